@@ -1,0 +1,1 @@
+//! Dataset layout `robocap-dataset/1` (being written).

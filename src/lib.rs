@@ -1,0 +1,8 @@
+//! robocap: capacitive-sensing precision pouring and material classification (RoboCAP).
+//!
+//! The library holds everything the two binaries share: the dataset layout, the neural-network
+//! layers on faer, the Poured Weight Predictor, its trainer, prediction and evaluation, plots.
+#![forbid(unsafe_op_in_unsafe_fn)]
+
+pub mod dataset;
+pub mod plot;
