@@ -5,4 +5,6 @@
 #![forbid(unsafe_op_in_unsafe_fn)]
 
 pub mod dataset;
+pub mod nn;
 pub mod plot;
+pub mod rng;

@@ -1,0 +1,21 @@
+//! Neural-network layers written by hand on faer, forward beside backward.
+//!
+//! - [`linear`]: `y = x W^T + b` with PyTorch's `[out, in]` weights, matmuls by faer.
+//! - [`activation`]: ReLU and inverted dropout.
+//! - [`mlp`]: the residual MLP (optional embedding) used by every model in robocap, with an
+//!   allocation-free inference pass and a training pass that keeps activations for backward.
+//! - [`adam`]: Adam with PyTorch's coupled weight decay, on the flat parameter buffer.
+//! - [`weights`]: safetensors files with checked loading.
+//!
+//! Every backward is checked against finite differences in the tests beside it.
+
+pub mod activation;
+pub mod adam;
+pub mod linear;
+pub mod mlp;
+pub mod weights;
+
+#[cfg(test)]
+pub(crate) mod testing;
+
+pub use mlp::{EmbeddingSpec, MlpSpec, MlpWorkspace, ResidualMlp, TensorSlot, TrainCache};

@@ -1,0 +1,245 @@
+//! Weight files: safetensors with PyTorch names and `[out, in]` layouts, F32, little-endian.
+//!
+//! Loading checks every tensor the architecture expects (name, dtype, shape, finite values)
+//! and fails with an error that names the file and the tensor, so that a bad file is refused at
+//! start-up, never discovered by the control loop.
+
+use super::mlp::{MlpSpec, ResidualMlp};
+use safetensors::tensor::{Dtype, TensorView};
+use safetensors::SafeTensors;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// What can be wrong with a weight file.
+#[derive(Debug, thiserror::Error)]
+pub enum WeightsError {
+    /// The file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// Not a safetensors file.
+    #[error("{path}: not a valid safetensors file: {message}")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What the parser said.
+        message: String,
+    },
+    /// A tensor the architecture needs is absent.
+    #[error("{path}: tensor `{tensor}` is missing (the architecture needs it)")]
+    Missing {
+        /// The file.
+        path: PathBuf,
+        /// The tensor's name.
+        tensor: String,
+    },
+    /// A tensor the architecture does not have.
+    #[error("{path}: tensor `{tensor}` is not part of this architecture")]
+    Unexpected {
+        /// The file.
+        path: PathBuf,
+        /// The tensor's name.
+        tensor: String,
+    },
+    /// A tensor of another element type.
+    #[error("{path}: tensor `{tensor}` has dtype {found}, expected F32")]
+    Dtype {
+        /// The file.
+        path: PathBuf,
+        /// The tensor's name.
+        tensor: String,
+        /// The dtype found.
+        found: String,
+    },
+    /// A tensor of another shape.
+    #[error("{path}: tensor `{tensor}` has shape {found:?}, expected {expected:?}")]
+    Shape {
+        /// The file.
+        path: PathBuf,
+        /// The tensor's name.
+        tensor: String,
+        /// Shape found.
+        found: Vec<usize>,
+        /// Shape expected.
+        expected: Vec<usize>,
+    },
+    /// NaN or infinity inside a tensor.
+    #[error("{path}: tensor `{tensor}` holds a non-finite value at flat index {index}")]
+    NonFinite {
+        /// The file.
+        path: PathBuf,
+        /// The tensor's name.
+        tensor: String,
+        /// Flat index of the first bad value.
+        index: usize,
+    },
+}
+
+/// Writes the parameters of `mlp` to `path` with `metadata` in the safetensors header.
+pub fn save_mlp(
+    path: &Path,
+    mlp: &ResidualMlp,
+    metadata: Option<HashMap<String, String>>,
+) -> Result<(), WeightsError> {
+    let bytes: Vec<u8> = mlp.params().iter().flat_map(|v| v.to_le_bytes()).collect();
+    let slots = mlp.spec().tensors();
+    let views: Vec<(String, TensorView<'_>)> = slots
+        .iter()
+        .map(|s| {
+            let data = &bytes[s.offset * 4..(s.offset + s.len()) * 4];
+            let view = TensorView::new(Dtype::F32, s.shape.clone(), data).expect("consistent view");
+            (s.name.clone(), view)
+        })
+        .collect();
+    let io = |source| WeightsError::Io {
+        path: path.to_owned(),
+        source,
+    };
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(io)?;
+    }
+    let serialized = safetensors::serialize(views, metadata).map_err(|e| WeightsError::Format {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
+    std::fs::write(path, serialized).map_err(io)
+}
+
+/// Reads a weight file for the architecture `spec`, checking every tensor.
+pub fn load_mlp(path: &Path, spec: MlpSpec) -> Result<ResidualMlp, WeightsError> {
+    let bytes = std::fs::read(path).map_err(|source| WeightsError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    mlp_from_bytes(path, &bytes, spec)
+}
+
+/// Parses safetensors bytes (named `path` in errors) for the architecture `spec`.
+pub fn mlp_from_bytes(
+    path: &Path,
+    bytes: &[u8],
+    spec: MlpSpec,
+) -> Result<ResidualMlp, WeightsError> {
+    let file = SafeTensors::deserialize(bytes).map_err(|e| WeightsError::Format {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
+    let slots = spec.tensors();
+    for name in file.names() {
+        if !slots.iter().any(|s| s.name == *name) {
+            return Err(WeightsError::Unexpected {
+                path: path.to_owned(),
+                tensor: name.to_string(),
+            });
+        }
+    }
+    let mut params = vec![0.0f32; spec.param_count()];
+    for slot in &slots {
+        let err_path = || path.to_owned();
+        let view = file.tensor(&slot.name).map_err(|_| WeightsError::Missing {
+            path: err_path(),
+            tensor: slot.name.clone(),
+        })?;
+        if view.dtype() != Dtype::F32 {
+            return Err(WeightsError::Dtype {
+                path: err_path(),
+                tensor: slot.name.clone(),
+                found: format!("{:?}", view.dtype()),
+            });
+        }
+        if view.shape() != slot.shape.as_slice() {
+            return Err(WeightsError::Shape {
+                path: err_path(),
+                tensor: slot.name.clone(),
+                found: view.shape().to_vec(),
+                expected: slot.shape.clone(),
+            });
+        }
+        let dst = &mut params[slot.range()];
+        for (i, (d, chunk)) in dst.iter_mut().zip(view.data().chunks_exact(4)).enumerate() {
+            let v = f32::from_le_bytes([chunk[0], chunk[1], chunk[2], chunk[3]]);
+            if !v.is_finite() {
+                return Err(WeightsError::NonFinite {
+                    path: err_path(),
+                    tensor: slot.name.clone(),
+                    index: i,
+                });
+            }
+            *d = v;
+        }
+    }
+    Ok(ResidualMlp::from_params(spec, params))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::EmbeddingSpec;
+    use crate::rng::Rng;
+
+    fn spec() -> MlpSpec {
+        MlpSpec {
+            inputs: 4,
+            embedding: Some(EmbeddingSpec { rows: 2, dim: 3 }),
+            hidden: 5,
+            blocks: 2,
+            outputs: 3,
+            output_relu: true,
+            dropout: 0.05,
+        }
+    }
+
+    #[test]
+    fn save_then_load_is_identical() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.safetensors");
+        let mlp = ResidualMlp::init(spec(), &mut Rng::seed_from_u64(3));
+        save_mlp(&path, &mlp, None).unwrap();
+        let back = load_mlp(&path, spec()).unwrap();
+        assert_eq!(back.params(), mlp.params());
+    }
+
+    #[test]
+    fn errors_name_the_tensor() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.safetensors");
+        let mut mlp = ResidualMlp::init(spec(), &mut Rng::seed_from_u64(3));
+        save_mlp(&path, &mlp, None).unwrap();
+
+        let mut other = spec();
+        other.hidden = 6;
+        let e = load_mlp(&path, other).unwrap_err().to_string();
+        assert!(
+            e.contains("`projection.weight`") && e.contains("shape"),
+            "{e}"
+        );
+
+        let mut more_blocks = spec();
+        more_blocks.blocks = 3;
+        let e = load_mlp(&path, more_blocks).unwrap_err().to_string();
+        assert!(e.contains("`linears.2.weight` is missing"), "{e}");
+
+        let mut fewer = spec();
+        fewer.blocks = 1;
+        let e = load_mlp(&path, fewer).unwrap_err().to_string();
+        assert!(e.contains("`linears.1.") && e.contains("not part"), "{e}");
+
+        let slot = spec()
+            .tensors()
+            .into_iter()
+            .find(|s| s.name == "out.bias")
+            .unwrap();
+        mlp.params_mut()[slot.offset + 1] = f32::NAN;
+        save_mlp(&path, &mlp, None).unwrap();
+        let e = load_mlp(&path, spec()).unwrap_err().to_string();
+        assert!(e.contains("`out.bias`") && e.contains("index 1"), "{e}");
+
+        std::fs::write(&path, b"garbage").unwrap();
+        let e = load_mlp(&path, spec()).unwrap_err().to_string();
+        assert!(e.contains("not a valid safetensors"), "{e}");
+    }
+}
