@@ -1,0 +1,146 @@
+//! The JSON model card written beside every PWP weight file.
+
+use crate::nn::MlpSpec;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Format tag of the card.
+pub const CARD_FORMAT: &str = "robocap-model-card/1";
+
+/// Per-electrode normalization: `(count - mean[e]) / std[e]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Normalization {
+    /// Mean count per electrode, e0..e9.
+    pub mean: Vec<f32>,
+    /// Standard deviation per electrode, e0..e9 (never zero).
+    pub std: Vec<f32>,
+}
+
+/// Where and how a model was trained.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainingInfo {
+    /// Dataset folder as given to the trainer.
+    pub dataset: String,
+    /// SHA-256 of the training trials' contents (ids, labels, counts, weights).
+    pub dataset_sha256: String,
+    /// Ids of the trials the weights were fitted on (the evaluator never judges a model on these).
+    pub train_trials: Vec<String>,
+    /// Ids of the trials used to pick the best epoch.
+    pub validation_trials: Vec<String>,
+    /// Seed of the run.
+    pub seed: u64,
+    /// Epochs run.
+    pub epochs: usize,
+    /// Epoch whose weights were kept (1-based).
+    pub best_epoch: usize,
+    /// Every hyperparameter of the run.
+    pub hyperparameters: serde_json::Value,
+    /// Model this one was fine-tuned from, if any.
+    pub fine_tuned_from: Option<String>,
+}
+
+/// The model card of a Poured Weight Predictor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PwpCard {
+    /// Always [`CARD_FORMAT`].
+    pub format: String,
+    /// Always `"pwp"`.
+    pub model: String,
+    /// The network.
+    pub architecture: MlpSpec,
+    /// Samples per window (10 = 0.1 s at 100 Hz).
+    pub window_samples: usize,
+    /// Electrodes per sample.
+    pub electrodes: usize,
+    /// Capacitance sample rate the model was trained at.
+    pub sample_rate_hz: f64,
+    /// Substance names in embedding-row order.
+    pub substances: Vec<String>,
+    /// Input normalization.
+    pub normalization: Normalization,
+    /// Meaning of the three outputs.
+    pub outputs: Vec<String>,
+    /// Provenance.
+    pub training: TrainingInfo,
+    /// Metrics reached (validation loss, cross-validated errors, ...).
+    pub metrics: serde_json::Map<String, serde_json::Value>,
+    /// Version of the trainer that wrote it.
+    pub trainer_version: String,
+}
+
+/// Path of the card that belongs to a weight file: same stem, `.json`.
+pub fn card_path(weights: &Path) -> PathBuf {
+    weights.with_extension("json")
+}
+
+impl PwpCard {
+    /// Output names, in order.
+    pub fn output_names() -> Vec<String> {
+        vec![
+            "dw_g: grams leaving the container during the window".into(),
+            "o_start: delay of the window's start to the scale, in samples".into(),
+            "o_end: delay of the window's end to the scale, in samples".into(),
+        ]
+    }
+
+    /// Embedding row of a substance, if the model knows it.
+    pub fn substance_row(&self, name: &str) -> Option<usize> {
+        self.substances.iter().position(|s| s == name)
+    }
+
+    /// Checks the card's internal consistency; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.format != CARD_FORMAT {
+            return Err(format!(
+                "format is `{}`, expected `{CARD_FORMAT}`",
+                self.format
+            ));
+        }
+        if self.model != "pwp" {
+            return Err(format!("model is `{}`, expected `pwp`", self.model));
+        }
+        let a = &self.architecture;
+        if a.inputs != self.window_samples * self.electrodes {
+            return Err(format!(
+                "architecture.inputs is {}, but window_samples x electrodes is {}",
+                a.inputs,
+                self.window_samples * self.electrodes
+            ));
+        }
+        if a.outputs != 3 {
+            return Err(format!("architecture.outputs is {}, expected 3", a.outputs));
+        }
+        match a.embedding {
+            Some(e) if e.rows == self.substances.len() => {}
+            Some(e) => {
+                return Err(format!(
+                    "architecture.embedding.rows is {}, but {} substances are listed",
+                    e.rows,
+                    self.substances.len()
+                ))
+            }
+            None => return Err("architecture.embedding is missing".into()),
+        }
+        let n = &self.normalization;
+        if n.mean.len() != self.electrodes || n.std.len() != self.electrodes {
+            return Err(format!(
+                "normalization has {} means and {} stds, expected {} each",
+                n.mean.len(),
+                n.std.len(),
+                self.electrodes
+            ));
+        }
+        if let Some(i) = n.mean.iter().position(|v| !v.is_finite()) {
+            return Err(format!("normalization.mean[{i}] is not finite"));
+        }
+        if let Some(i) = n.std.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+            return Err(format!(
+                "normalization.std[{i}] must be finite and positive"
+            ));
+        }
+        if !(self.sample_rate_hz.is_finite() && self.sample_rate_hz > 0.0) {
+            return Err("sample_rate_hz must be positive".into());
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,35 @@
+//! The Poured Weight Predictor (PWP): a residual MLP that reads one 0.1 s window of the 10
+//! capacitance signals plus a substance embedding and predicts the grams leaving the container
+//! in that window, with the two delays (start, end) until that flow lands on the scale.
+//!
+//! The network outputs its offsets in samples (the unit the paper's losses are written in,
+//! with `O_min` = 15 samples); [`PwpPredictor`] converts them to seconds.
+
+pub mod card;
+pub mod model;
+pub mod predictor;
+
+pub use card::{card_path, Normalization, PwpCard, TrainingInfo, CARD_FORMAT};
+pub use model::{ModelError, PwpModel};
+pub use predictor::{PwpOutput, PwpPredictor};
+
+use crate::nn::{EmbeddingSpec, MlpSpec};
+
+/// Samples per PWP window (0.1 s at 100 Hz).
+pub const WINDOW_SAMPLES: usize = 10;
+
+/// The paper's PWP architecture for `substances` embedding rows.
+pub fn paper_architecture(substances: usize, electrodes: usize) -> MlpSpec {
+    MlpSpec {
+        inputs: WINDOW_SAMPLES * electrodes,
+        embedding: Some(EmbeddingSpec {
+            rows: substances,
+            dim: 50,
+        }),
+        hidden: 256,
+        blocks: 7,
+        outputs: 3,
+        output_relu: true,
+        dropout: 0.05,
+    }
+}

@@ -1,0 +1,89 @@
+//! A PWP on disk and in memory: safetensors weights plus the JSON card beside them.
+
+use super::card::{card_path, PwpCard};
+use crate::nn::weights::{load_mlp, save_mlp, WeightsError};
+use crate::nn::ResidualMlp;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// Why a model could not be loaded or saved.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// The weight file.
+    #[error(transparent)]
+    Weights(#[from] WeightsError),
+    /// The card could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The card.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The card is not valid JSON of the expected shape.
+    #[error("{path}:{line}:{column}: {message}")]
+    CardSyntax {
+        /// The card.
+        path: PathBuf,
+        /// Line of the error.
+        line: usize,
+        /// Column of the error.
+        column: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// The card parses but contradicts itself.
+    #[error("{path}: {message}")]
+    CardInvalid {
+        /// The card.
+        path: PathBuf,
+        /// What is wrong, naming the field.
+        message: String,
+    },
+}
+
+/// Weights and card of one Poured Weight Predictor.
+#[derive(Debug, Clone)]
+pub struct PwpModel {
+    /// The network with its parameters.
+    pub mlp: ResidualMlp,
+    /// Its card.
+    pub card: PwpCard,
+}
+
+impl PwpModel {
+    /// Loads `<path>` (safetensors) and the card beside it (`<stem>.json`), checking both.
+    pub fn load(path: &Path) -> Result<Self, ModelError> {
+        let cpath = card_path(path);
+        let text = std::fs::read_to_string(&cpath).map_err(|source| ModelError::Io {
+            path: cpath.clone(),
+            source,
+        })?;
+        let card: PwpCard = serde_json::from_str(&text).map_err(|e| ModelError::CardSyntax {
+            path: cpath.clone(),
+            line: e.line(),
+            column: e.column(),
+            message: e.to_string(),
+        })?;
+        card.validate().map_err(|message| ModelError::CardInvalid {
+            path: cpath.clone(),
+            message,
+        })?;
+        let mlp = load_mlp(path, card.architecture)?;
+        Ok(PwpModel { mlp, card })
+    }
+
+    /// Writes the weights to `path` and the card beside them.
+    pub fn save(&self, path: &Path) -> Result<(), ModelError> {
+        let mut meta = HashMap::new();
+        meta.insert("format".to_string(), "pt".to_string());
+        meta.insert("robocap_model".to_string(), "pwp".to_string());
+        save_mlp(path, &self.mlp, Some(meta))?;
+        let cpath = card_path(path);
+        let json = serde_json::to_string_pretty(&self.card).expect("card serializes");
+        std::fs::write(&cpath, json + "\n").map_err(|source| ModelError::Io {
+            path: cpath,
+            source,
+        })
+    }
+}

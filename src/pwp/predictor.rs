@@ -1,0 +1,113 @@
+//! Allocation-free PWP inference on one 0.1 s window: the control tick's model call.
+
+use super::model::PwpModel;
+use crate::nn::MlpWorkspace;
+
+/// One PWP prediction for a window.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PwpOutput {
+    /// Grams predicted to leave the container during the window.
+    pub dw_g: f32,
+    /// Delay from the window's start to when its flow reaches the scale, seconds.
+    pub o_start_s: f32,
+    /// Delay from the window's end to when its flow reaches the scale, seconds.
+    pub o_end_s: f32,
+}
+
+impl PwpOutput {
+    /// True when every field is finite (the control loop stops safely otherwise).
+    pub fn is_finite(&self) -> bool {
+        self.dw_g.is_finite() && self.o_start_s.is_finite() && self.o_end_s.is_finite()
+    }
+}
+
+/// Runs a [`PwpModel`] on raw capacitance windows with every buffer allocated up front.
+#[derive(Debug, Clone)]
+pub struct PwpPredictor {
+    model: PwpModel,
+    workspace: MlpWorkspace,
+    normalized: Vec<f32>,
+    rows: Vec<usize>,
+    inv_std: Vec<f32>,
+}
+
+impl PwpPredictor {
+    /// Allocates for batches of up to `capacity` windows (1 for the control loop).
+    pub fn new(model: PwpModel, capacity: usize) -> Self {
+        let spec = *model.mlp.spec();
+        let inv_std = model
+            .card
+            .normalization
+            .std
+            .iter()
+            .map(|s| 1.0 / s)
+            .collect();
+        PwpPredictor {
+            workspace: MlpWorkspace::new(&spec, capacity),
+            normalized: vec![0.0; capacity * spec.inputs],
+            rows: vec![0; capacity],
+            inv_std,
+            model,
+        }
+    }
+
+    /// The model.
+    pub fn model(&self) -> &PwpModel {
+        &self.model
+    }
+
+    /// Values per window: samples x electrodes, sample-major.
+    pub fn window_len(&self) -> usize {
+        self.model.mlp.spec().inputs
+    }
+
+    /// Predicts one window of raw counts (`window_samples x electrodes`, sample-major: all
+    /// electrodes of the oldest sample first) for the substance in embedding row `substance`.
+    /// Allocates nothing.
+    ///
+    /// # Panics
+    /// When `window` has the wrong length or `substance` is not a row of the model.
+    #[inline]
+    pub fn predict(&mut self, window: &[f32], substance: usize) -> PwpOutput {
+        let mut out = [PwpOutput {
+            dw_g: 0.0,
+            o_start_s: 0.0,
+            o_end_s: 0.0,
+        }];
+        self.predict_batch(window, &[substance], &mut out);
+        out[0]
+    }
+
+    /// Predicts `out.len()` windows at once (offline evaluation); `windows` holds them back to
+    /// back. Allocates nothing while `out.len()` is within the capacity.
+    pub fn predict_batch(&mut self, windows: &[f32], substances: &[usize], out: &mut [PwpOutput]) {
+        let n = self.window_len();
+        let batch = out.len();
+        assert_eq!(windows.len(), batch * n, "window length");
+        assert!(batch <= self.rows.len(), "batch above capacity");
+        let card = &self.model.card;
+        let electrodes = card.electrodes;
+        let mean = &card.normalization.mean;
+        for (dst, src) in self.normalized[..batch * n]
+            .chunks_exact_mut(electrodes)
+            .zip(windows.chunks_exact(electrodes))
+        {
+            for e in 0..electrodes {
+                dst[e] = (src[e] - mean[e]) * self.inv_std[e];
+            }
+        }
+        self.rows[..batch].copy_from_slice(substances);
+        let per_s = 1.0 / card.sample_rate_hz as f32;
+        let y = self
+            .model
+            .mlp
+            .forward(&mut self.workspace, &self.normalized, &self.rows, batch);
+        for (o, y) in out.iter_mut().zip(y.chunks_exact(3)) {
+            *o = PwpOutput {
+                dw_g: y[0],
+                o_start_s: y[1] * per_s,
+                o_end_s: y[2] * per_s,
+            };
+        }
+    }
+}

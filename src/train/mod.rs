@@ -1,0 +1,3 @@
+//! Offline training (the `robocap-train` binary's library side).
+
+pub mod pwp;

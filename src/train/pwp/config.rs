@@ -1,0 +1,103 @@
+//! Hyperparameters of `robocap-train pwp`, readable from TOML, every default with its reason.
+
+use super::loss::LossConfig;
+use serde::{Deserialize, Serialize};
+
+/// Everything that shapes a PWP training run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PwpTrainConfig {
+    /// Passes over all training windows. 40 is where the validation loss of the 40 real pours
+    /// flattens with the defaults below; the best epoch is kept anyway.
+    pub epochs: usize,
+    /// Windows per step (paper: 128).
+    pub batch_size: usize,
+    /// Peak learning rate of Adam. The authors used 3e-5 on raw counts; inputs here are
+    /// standardized per electrode, which tolerates a larger step and converges in fewer epochs.
+    pub lr: f32,
+    /// Steps of linear warm-up before the linear decay to zero (authors: 100).
+    pub warmup_steps: usize,
+    /// Adam's L2 weight decay (authors: 1e-3).
+    pub weight_decay: f32,
+    /// Dropout inside the residual blocks (paper: 0.05).
+    pub dropout: f32,
+    /// Random prefixes per step for `L_aux`/`L_p2`. The authors cut one prefix per batch element
+    /// (128 per step, about 13,000 extra windows), which is why their epoch takes minutes; two per
+    /// step give the same expected gradient direction at 1/64 of the cost.
+    pub aux_prefixes: usize,
+    /// Shortest and longest prefix end, in seconds from the start of the recording and before its
+    /// end (authors: between 5 s from the start and 5 s before the end).
+    pub prefix_margin_s: f64,
+    /// Fraction of each substance's trials held out for validation (whole trials only).
+    pub val_fraction: f64,
+    /// Seed of everything random: split, init, shuffling, dropout, prefixes.
+    pub seed: u64,
+    /// Worker threads for a step (data-parallel halves of the batch, summed in a fixed order so
+    /// the result does not depend on scheduling).
+    pub threads: usize,
+    /// Loss weights and constants.
+    pub loss: LossConfig,
+}
+
+impl Default for PwpTrainConfig {
+    fn default() -> Self {
+        PwpTrainConfig {
+            epochs: 40,
+            batch_size: 128,
+            lr: 3e-4,
+            warmup_steps: 100,
+            weight_decay: 1e-3,
+            dropout: 0.05,
+            aux_prefixes: 2,
+            prefix_margin_s: 5.0,
+            val_fraction: 0.25,
+            seed: 412,
+            threads: 2,
+            loss: LossConfig::default(),
+        }
+    }
+}
+
+impl PwpTrainConfig {
+    /// Reads a TOML file; unknown keys are an error that names them.
+    pub fn from_toml_file(path: &std::path::Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    }
+
+    /// Learning rate at optimizer step `step` of `total`: linear warm-up, then linear decay.
+    pub fn lr_at(&self, step: usize, total: usize) -> f32 {
+        if step < self.warmup_steps {
+            return self.lr * (step + 1) as f32 / self.warmup_steps as f32;
+        }
+        let rest = total.saturating_sub(self.warmup_steps).max(1);
+        let done = step - self.warmup_steps;
+        self.lr * (1.0 - done as f32 / rest as f32).max(0.02)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toml_overrides_and_rejects_unknown_keys() {
+        let c: PwpTrainConfig = toml::from_str("epochs = 3\n[loss]\naux_weight = 0.5\n").unwrap();
+        assert_eq!(c.epochs, 3);
+        assert_eq!(c.loss.aux_weight, 0.5);
+        assert_eq!(c.batch_size, 128);
+        let e = toml::from_str::<PwpTrainConfig>("epoch = 3\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("epoch"), "{e}");
+    }
+
+    #[test]
+    fn schedule_warms_up_then_decays() {
+        let c = PwpTrainConfig::default();
+        assert!(c.lr_at(0, 1000) < c.lr_at(50, 1000));
+        assert_eq!(c.lr_at(99, 1000), c.lr);
+        assert!(c.lr_at(900, 1000) < c.lr_at(200, 1000));
+    }
+}
