@@ -161,11 +161,15 @@ fn widen_embedding(mlp: &ResidualMlp, rows: usize, rng: &mut Rng) -> ResidualMlp
     ResidualMlp::from_params(spec, params)
 }
 
-/// Draws a random prefix of `s`: start offset 0..=20 samples, end between the margins.
+/// Draws a random prefix of `s`: start offset 0..=20 samples, end between the margins (shrunk
+/// to a quarter of the recording for short ones). Returns (first start, windows); the windows
+/// always lie inside the recording.
 fn draw_prefix(s: &PourSeries, margin: usize, rng: &mut Rng) -> (usize, usize) {
-    let first_start = rng.range_inclusive(0, 2 * WINDOW_SAMPLES);
-    let lo = (margin).max(first_start + WINDOW_SAMPLES);
-    let hi = s.len().saturating_sub(margin).max(lo);
+    let len = s.len();
+    let margin = margin.min(len / 4);
+    let first_start = rng.range_inclusive(0, (2 * WINDOW_SAMPLES).min(len - WINDOW_SAMPLES));
+    let lo = margin.max(first_start + WINDOW_SAMPLES).min(len);
+    let hi = len.saturating_sub(margin).max(lo);
     let end = rng.range_inclusive(lo, hi);
     (first_start, ((end - first_start) / WINDOW_SAMPLES).max(1))
 }
@@ -285,7 +289,8 @@ fn evaluate(
     // Prefixes ending at a quarter, half and three quarters of the usable range, and at the end.
     for &t in idx {
         let s = &series[t];
-        let usable = s.len().saturating_sub(2 * margin);
+        let margin = margin.min(s.len() / 4);
+        let usable = s.len() - 2 * margin;
         for q in 1..=4 {
             let end = if q == 4 {
                 s.len()
