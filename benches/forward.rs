@@ -1,1 +1,127 @@
-fn main() {}
+//! Batch-1 inference latency of the two networks, beside the weight-streaming floor.
+//!
+//! - `pwp_forward_batch1`: `PwpPredictor::predict` on one window (paper architecture, 5
+//!   substances): normalization, the residual MLP, the unit conversion.
+//! - `classifier_forward_batch1`: the material classifier's shape (2000 inputs, 4 blocks of 256,
+//!   81 classes), `ResidualMlp::forward` at batch 1.
+//! - `weights_stream_baseline`: one read of every f32 of the PWP's parameter buffer (~2 MB),
+//!   summed with independent accumulators so that it runs at memory speed rather than at the
+//!   latency of one floating-point add. A batch-1 forward is a chain of matrix-vector products
+//!   that reads each weight once, so this is its floor; report the forward as a multiple of it.
+//!
+//! `cargo bench --bench forward` (short measurement times: about half a minute in all).
+
+use std::hint::black_box;
+use std::time::Duration;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use robocap::nn::{MlpSpec, MlpWorkspace, ResidualMlp};
+use robocap::pwp::{
+    paper_architecture, Normalization, PwpCard, PwpModel, PwpPredictor, TrainingInfo, CARD_FORMAT,
+    WINDOW_SAMPLES,
+};
+use robocap::rng::Rng;
+
+const SUBSTANCES: usize = 5;
+const ELECTRODES: usize = 10;
+
+fn pwp_model() -> PwpModel {
+    let spec = paper_architecture(SUBSTANCES, ELECTRODES);
+    let mlp = ResidualMlp::init(spec, &mut Rng::seed_from_u64(1));
+    let card = PwpCard {
+        format: CARD_FORMAT.into(),
+        model: "pwp".into(),
+        architecture: spec,
+        window_samples: WINDOW_SAMPLES,
+        electrodes: ELECTRODES,
+        sample_rate_hz: 100.0,
+        substances: (0..SUBSTANCES).map(|i| format!("substance{i}")).collect(),
+        normalization: Normalization {
+            mean: vec![700.0; ELECTRODES],
+            std: vec![20.0; ELECTRODES],
+        },
+        outputs: PwpCard::output_names(),
+        training: TrainingInfo {
+            dataset: "synthetic (benches/forward.rs)".into(),
+            dataset_sha256: "0".repeat(64),
+            train_trials: vec![],
+            validation_trials: vec![],
+            seed: 1,
+            epochs: 0,
+            best_epoch: 0,
+            hyperparameters: serde_json::Value::Null,
+            fine_tuned_from: None,
+        },
+        metrics: serde_json::Map::new(),
+        trainer_version: "bench".into(),
+    };
+    card.validate().expect("bench card");
+    PwpModel { mlp, card }
+}
+
+/// Sum of every value, 32 independent lanes (vectorizable, memory-bound).
+fn stream_sum(values: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 32];
+    let chunks = values.chunks_exact(32);
+    let tail: f32 = chunks.remainder().iter().sum();
+    for c in chunks {
+        for (a, v) in acc.iter_mut().zip(c) {
+            *a += *v;
+        }
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
+fn forward(c: &mut Criterion) {
+    let model = pwp_model();
+    let mut predictor = PwpPredictor::new(model, 1);
+    let mut rng = Rng::seed_from_u64(2);
+    let window: Vec<f32> = (0..predictor.window_len())
+        .map(|_| (550.0 + 350.0 * rng.uniform_f32()).round())
+        .collect();
+    c.bench_function("pwp_forward_batch1", |b| {
+        b.iter(|| predictor.predict(black_box(&window), black_box(2)))
+    });
+
+    let spec = MlpSpec {
+        inputs: 2000,
+        embedding: None,
+        hidden: 256,
+        blocks: 4,
+        outputs: 81,
+        output_relu: false,
+        dropout: 0.0,
+    };
+    let classifier = ResidualMlp::init(spec, &mut Rng::seed_from_u64(3));
+    let mut ws = MlpWorkspace::new(&spec, 1);
+    let x: Vec<f32> = (0..spec.inputs).map(|_| rng.normal() as f32).collect();
+    c.bench_function("classifier_forward_batch1", |b| {
+        b.iter(|| {
+            let y = classifier.forward(&mut ws, black_box(&x), &[], 1);
+            black_box(y[0])
+        })
+    });
+
+    // The predictor's own parameter buffer, the one its forward reads.
+    let params = predictor.model().mlp.params();
+    println!(
+        "weights_stream_baseline reads the PWP's {} parameters ({:.2} MB); the classifier has \
+         {} ({:.2} MB)",
+        params.len(),
+        (params.len() * 4) as f64 / 1e6,
+        spec.param_count(),
+        (spec.param_count() * 4) as f64 / 1e6
+    );
+    c.bench_function("weights_stream_baseline", |b| {
+        b.iter(|| stream_sum(black_box(params)))
+    });
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default()
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(3));
+    targets = forward
+}
+criterion_main!(benches);

@@ -1,0 +1,185 @@
+//! Proof that PWP inference allocates nothing: a counting global allocator sees every
+//! `alloc`, `alloc_zeroed` and `realloc` of every thread of this test binary, and 10,000
+//! predictions after a warm-up must add none.
+//!
+//! Why one `#[test]` holds both checks: the counter is global, so anything else running in the
+//! process while the loop is measured would be counted too. libtest runs each test on its own
+//! thread, and a second test's thread start-up, or the harness reporting its result, can land
+//! inside the measured window (a mutex between tests does not cover either: they happen outside
+//! the test functions). With a single test the harness' main thread only waits on a channel
+//! until it finishes, so the global count over the window is exactly the count of the loop
+//! (and of any thread it might spawn). The counter itself is proven first, in the same test, on
+//! this thread and on a spawned one.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::hint::black_box;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use robocap::nn::ResidualMlp;
+use robocap::pwp::{
+    paper_architecture, Normalization, PwpCard, PwpModel, PwpPredictor, TrainingInfo, CARD_FORMAT,
+    WINDOW_SAMPLES,
+};
+use robocap::rng::Rng;
+
+/// `alloc` + `alloc_zeroed` + `realloc` calls, all threads.
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+struct CountingAllocator;
+
+// SAFETY: every call is forwarded unchanged to `System`, which upholds the contract.
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: same contract as ours.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: same contract as ours.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: same contract as ours.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as ours.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: CountingAllocator = CountingAllocator;
+
+fn allocations() -> u64 {
+    ALLOCATIONS.load(Ordering::SeqCst)
+}
+
+const SUBSTANCES: usize = 5;
+const ELECTRODES: usize = 10;
+const CALLS: usize = 10_000;
+
+fn predictor() -> PwpPredictor {
+    let spec = paper_architecture(SUBSTANCES, ELECTRODES);
+    let mut rng = Rng::seed_from_u64(11);
+    let mlp = ResidualMlp::init(spec, &mut rng);
+    let card = PwpCard {
+        format: CARD_FORMAT.into(),
+        model: "pwp".into(),
+        architecture: spec,
+        window_samples: WINDOW_SAMPLES,
+        electrodes: ELECTRODES,
+        sample_rate_hz: 100.0,
+        substances: (0..SUBSTANCES).map(|i| format!("substance{i}")).collect(),
+        normalization: Normalization {
+            mean: (0..ELECTRODES).map(|e| 650.0 + 20.0 * e as f32).collect(),
+            std: (0..ELECTRODES).map(|e| 8.0 + 3.0 * e as f32).collect(),
+        },
+        outputs: PwpCard::output_names(),
+        training: TrainingInfo {
+            dataset: "synthetic (tests/pwp_forward_alloc.rs)".into(),
+            dataset_sha256: "0".repeat(64),
+            train_trials: vec![],
+            validation_trials: vec![],
+            seed: 11,
+            epochs: 0,
+            best_epoch: 0,
+            hyperparameters: serde_json::Value::Null,
+            fine_tuned_from: None,
+        },
+        metrics: serde_json::Map::new(),
+        trainer_version: "test".into(),
+    };
+    card.validate().unwrap();
+    PwpPredictor::new(PwpModel { mlp, card }, 1)
+}
+
+/// The counter sees allocations on this thread and on other threads.
+fn check_counter_sees_allocations() {
+    let before = allocations();
+    let v = black_box(vec![0u8; 10]);
+    let after = allocations();
+    drop(v);
+    assert!(
+        after > before,
+        "counter missed vec![0u8; 10] ({before} -> {after})"
+    );
+
+    let seen_on_other_thread = std::thread::spawn(|| {
+        let before = allocations();
+        let v = black_box(vec![1u32; 100]);
+        let after = allocations();
+        drop(v);
+        after - before
+    })
+    .join()
+    .unwrap();
+    assert!(
+        seen_on_other_thread >= 1,
+        "counter missed an allocation on another thread"
+    );
+
+    // A growing Vec goes through realloc.
+    let before = allocations();
+    let mut v: Vec<u64> = black_box(Vec::with_capacity(1));
+    for i in 0..64 {
+        v.push(black_box(i));
+    }
+    let after = allocations();
+    assert!(
+        after - before >= 2,
+        "counter missed reallocs ({before} -> {after})"
+    );
+}
+
+#[test]
+fn pwp_predict_allocates_nothing_and_the_counter_works() {
+    check_counter_sees_allocations();
+
+    let mut predictor = predictor();
+    let n = predictor.window_len();
+    // Inputs prepared before measuring: 64 distinct windows, cycled, and varying substances.
+    let mut rng = Rng::seed_from_u64(5);
+    let windows: Vec<f32> = (0..64 * n)
+        .map(|_| (550.0 + 350.0 * rng.uniform_f32()).round())
+        .collect();
+    let substances: Vec<usize> = (0..CALLS).map(|_| rng.below(SUBSTANCES)).collect();
+
+    // Warm-up: faer may set up thread-local scratch on its first call.
+    let warm_before = allocations();
+    let warm = predictor.predict(&windows[..n], 0);
+    let warm_allocations = allocations() - warm_before;
+    assert!(warm.is_finite());
+
+    let before = allocations();
+    let mut checksum = 0.0f64;
+    let mut all_finite = true;
+    for (k, &substance) in substances.iter().enumerate() {
+        let w = &windows[(k % 64) * n..(k % 64 + 1) * n];
+        let out = black_box(predictor.predict(black_box(w), black_box(substance)));
+        all_finite &= out.is_finite();
+        checksum += f64::from(out.dw_g) + f64::from(out.o_start_s) + f64::from(out.o_end_s);
+    }
+    let during = allocations() - before;
+    black_box(checksum);
+    println!(
+        "warm-up predict: {warm_allocations} allocations; {CALLS} measured predicts: {during}"
+    );
+
+    assert!(all_finite, "a prediction was not finite");
+    assert!(
+        checksum.is_finite() && checksum != 0.0,
+        "checksum {checksum}"
+    );
+    assert_eq!(
+        during,
+        0,
+        "{CALLS} predictions made {during} allocations (all threads), {:.3} per call",
+        during as f64 / CALLS as f64
+    );
+}
