@@ -7,8 +7,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PwpTrainConfig {
-    /// Passes over all training windows. 40 is where the validation loss of the 40 real pours
-    /// flattens with the defaults below; the best epoch is kept anyway.
+    /// Passes over all training windows. 20 take a few minutes on 2 cores; on the real pours
+    /// the validation loss is still falling slowly at 20 (docs/pwp.md), so a longer run may help
+    /// a little. The best epoch is kept, so more epochs cost time, never quality.
     pub epochs: usize,
     /// Windows per step (paper: 128).
     pub batch_size: usize,
@@ -42,7 +43,7 @@ pub struct PwpTrainConfig {
 impl Default for PwpTrainConfig {
     fn default() -> Self {
         PwpTrainConfig {
-            epochs: 40,
+            epochs: 20,
             batch_size: 128,
             lr: 3e-4,
             warmup_steps: 100,
