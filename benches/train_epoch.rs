@@ -22,7 +22,10 @@ fn data_dir() -> PathBuf {
 
 /// The dense matmuls of one step of `rows` rows, each on one of `threads` threads' share:
 /// forward W X per layer, backward dW += dY X^T and dX = W^T dY per layer.
-fn gemm_step(rows: usize, threads: usize, bufs: &mut [(Vec<Mat<f32>>, Vec<Mat<f32>>)]) {
+/// One thread's weights and inputs, layer by layer.
+type LayerBufs = (Vec<Mat<f32>>, Vec<Mat<f32>>);
+
+fn gemm_step(rows: usize, threads: usize, bufs: &mut [LayerBufs]) {
     let share = rows.div_ceil(threads);
     std::thread::scope(|s| {
         for (ws, xs) in bufs.iter_mut() {
@@ -94,7 +97,7 @@ fn main() {
         .chain(std::iter::repeat_n((256, 256), 7))
         .chain([(3, 256)])
         .collect();
-    let mut bufs: Vec<(Vec<Mat<f32>>, Vec<Mat<f32>>)> = (0..threads)
+    let mut bufs: Vec<LayerBufs> = (0..threads)
         .map(|_| {
             let ws = layer_shapes
                 .iter()

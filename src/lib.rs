@@ -5,6 +5,10 @@
 #![forbid(unsafe_op_in_unsafe_fn)]
 
 pub mod dataset;
+pub mod eval;
 pub mod nn;
 pub mod plot;
+pub mod predict;
+pub mod pwp;
 pub mod rng;
+pub mod train;

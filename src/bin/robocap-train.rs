@@ -28,7 +28,8 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Train the Poured Weight Predictor (PWP) on recorded pours.
-    #[command(long_about = "Train the Poured Weight Predictor (PWP) on recorded pours.\n\n\
+    #[command(
+        long_about = "Train the Poured Weight Predictor (PWP) on recorded pours.\n\n\
 The PWP reads 0.1 s windows (10 samples x 10 electrodes) plus a learned substance embedding and \
 predicts the grams leaving the container in the window and two delays (start, end) until that \
 flow lands on the scale. The loss is the paper's L_weight + 0.2 L_aux + 1.0 L_p1 + 0.1 L_p2.\n\n\
@@ -37,7 +38,8 @@ loss is kept. The same seed on the same data gives an identical weight file.\n\n
 Alongside OUT it writes OUT-stem.train.jsonl (one JSON record per epoch) and OUT-stem.loss.png.\n\n\
 Examples:\n  \
 robocap-train pwp --dataset ../shared/data/robocap-pours-2023 --out models/pwp.safetensors --cv 4\n  \
-robocap-train pwp --dataset lab-pours --substance honey --init models/pwp.safetensors --out models/pwp-honey.safetensors")]
+robocap-train pwp --dataset lab-pours --substance honey --init models/pwp.safetensors --out models/pwp-honey.safetensors"
+    )]
     Pwp(PwpArgs),
 }
 
@@ -60,7 +62,7 @@ struct PwpArgs {
     /// know gets a new embedding row; the model's normalization is kept.
     #[arg(long)]
     init: Option<PathBuf>,
-    /// Epochs (default 40).
+    /// Epochs (default 20).
     #[arg(long)]
     epochs: Option<usize>,
     /// Peak learning rate (default 3e-4).
@@ -112,13 +114,19 @@ impl PwpArgs {
 
 /// Companion file of `out`: same folder, stem plus `suffix`.
 fn beside(out: &Path, suffix: &str) -> PathBuf {
-    let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let stem = out
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
     out.with_file_name(format!("{stem}{suffix}"))
 }
 
 fn loss_curve(path: &Path, epochs: &[EpochLog]) -> Result<()> {
     let pts = |f: &dyn Fn(&EpochLog) -> Option<f64>| -> Vec<(f64, f64)> {
-        epochs.iter().filter_map(|e| f(e).map(|v| (e.epoch as f64, v))).collect()
+        epochs
+            .iter()
+            .filter_map(|e| f(e).map(|v| (e.epoch as f64, v)))
+            .collect()
     };
     let line = |name: &str, points, style| Series {
         name: name.into(),
@@ -127,11 +135,31 @@ fn loss_curve(path: &Path, epochs: &[EpochLog]) -> Result<()> {
     };
     LinePlot::new("PWP training loss", "epoch", "loss (log scale)")
         .log_y(true)
-        .series(line("train total", pts(&|e| Some(e.train.total)), SeriesStyle::Line))
-        .series(line("train L_weight", pts(&|e| Some(e.train.weight)), SeriesStyle::DashedLine))
-        .series(line("val total", pts(&|e| e.val.map(|v| v.total)), SeriesStyle::Line))
-        .series(line("val L_weight", pts(&|e| e.val.map(|v| v.weight)), SeriesStyle::DashedLine))
-        .series(line("val L_aux", pts(&|e| e.val.map(|v| v.aux)), SeriesStyle::Points))
+        .series(line(
+            "train total",
+            pts(&|e| Some(e.train.total)),
+            SeriesStyle::Line,
+        ))
+        .series(line(
+            "train L_weight",
+            pts(&|e| Some(e.train.weight)),
+            SeriesStyle::DashedLine,
+        ))
+        .series(line(
+            "val total",
+            pts(&|e| e.val.map(|v| v.total)),
+            SeriesStyle::Line,
+        ))
+        .series(line(
+            "val L_weight",
+            pts(&|e| e.val.map(|v| v.weight)),
+            SeriesStyle::DashedLine,
+        ))
+        .series(line(
+            "val L_aux",
+            pts(&|e| e.val.map(|v| v.aux)),
+            SeriesStyle::Points,
+        ))
         .save_png(path)
 }
 
@@ -188,12 +216,21 @@ fn run_pwp(args: PwpArgs) -> Result<()> {
     let trials: Vec<_> = dataset
         .trials
         .iter()
-        .filter(|t| args.substance.as_ref().is_none_or(|s| &t.meta.substance == s))
+        .filter(|t| {
+            args.substance
+                .as_ref()
+                .is_none_or(|s| &t.meta.substance == s)
+        })
         .collect();
     let names = dataset.substances();
     let rows: Vec<usize> = trials
         .iter()
-        .map(|t| names.iter().position(|n| *n == t.meta.substance).expect("listed"))
+        .map(|t| {
+            names
+                .iter()
+                .position(|n| *n == t.meta.substance)
+                .expect("listed")
+        })
         .collect();
     let folds = split::stratified_folds(&rows, k, &mut Rng::seed_from_u64(config.seed ^ 0xF01D));
     let cv_dir = beside(&args.out, "-cv");
@@ -201,7 +238,13 @@ fn run_pwp(args: PwpArgs) -> Result<()> {
     for (i, fold) in folds.iter().enumerate() {
         let held: Vec<String> = fold.iter().map(|&j| trials[j].id.clone()).collect();
         eprintln!("fold {}/{k}: holding out {}", i + 1, held.join(", "));
-        let m = train_and_save(&dataset, &args, config.clone(), held, &cv_dir.join(format!("fold-{i}.safetensors")))?;
+        let m = train_and_save(
+            &dataset,
+            &args,
+            config.clone(),
+            held,
+            &cv_dir.join(format!("fold-{i}.safetensors")),
+        )?;
         best_epochs.push(m.card.training.best_epoch);
     }
     let mut sorted = best_epochs.clone();

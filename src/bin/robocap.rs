@@ -1,1 +1,104 @@
-fn main() {}
+//! `robocap`: the lab's command line for RoboCAP — run the Poured Weight Predictor over recorded
+//! pours and evaluate it (later: pour, rig, sim, ...).
+//!
+//! One module per subcommand under `src/bin/robocap/`, each with its clap `Args` struct and a
+//! `run(args) -> anyhow::Result<()>`; adding a subcommand is one module, one enum variant and
+//! one match arm here. The work itself lives in the library (`robocap::predict`,
+//! `robocap::eval`), so the evaluators, tests and the controller share it.
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[path = "robocap/common.rs"]
+mod common;
+#[path = "robocap/eval_pwp.rs"]
+mod eval_pwp;
+#[path = "robocap/predict.rs"]
+mod predict;
+
+const ABOUT: &str = "RoboCAP: capacitive-sensing precision pouring — prediction and evaluation";
+
+const LONG_ABOUT: &str = "\
+RoboCAP: capacitive-sensing precision pouring with a UFactory xArm 7.
+
+A Poured Weight Predictor (PWP) reads each 0.1 s window of the gripper's 10 capacitance signals
+and predicts the grams that leave the container in it, plus the delays until they land on the
+scale. These subcommands run a trained PWP over recorded pours (datasets in the
+robocap-dataset/1 layout) and measure how well its running estimate follows the scale.
+
+Logging goes to stderr; set RUST_LOG (e.g. RUST_LOG=debug) to see more. Errors name the file
+at fault and make the exit code non-zero. `robocap help <command>` explains each command.
+
+Examples:
+  robocap predict --model models/pwp.safetensors --dataset data/pours --out out/pred --stride 0.01
+  robocap eval-pwp --model models/pwp-cv/fold-0.safetensors --model models/pwp-cv/fold-1.safetensors \\
+      --dataset data/pours --out out/eval-pwp";
+
+#[derive(Debug, Parser)]
+#[command(name = "robocap", version, about = ABOUT, long_about = LONG_ABOUT)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    #[command(about = predict::ABOUT, long_about = predict::LONG_ABOUT)]
+    Predict(predict::PredictArgs),
+    #[command(name = "eval-pwp", about = eval_pwp::ABOUT, long_about = eval_pwp::LONG_ABOUT)]
+    EvalPwp(eval_pwp::EvalPwpArgs),
+}
+
+fn main() -> ExitCode {
+    common::init_tracing();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Predict(args) => predict::run(args),
+        Command::EvalPwp(args) => eval_pwp::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}", error_chain(&e));
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The error and its causes joined by `: `, leaving out a cause whose text the previous
+/// message already contains (errors that print their source as well as returning it).
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    let mut previous = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if !previous.contains(&text) {
+            if !out.is_empty() {
+                out.push_str(": ");
+            }
+            out.push_str(&text);
+        }
+        previous = text;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn cli_is_well_formed() {
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn error_chain_drops_repeated_causes() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "gone");
+        let e = anyhow::Error::new(io)
+            .context("m.json: gone")
+            .context("loading m");
+        assert_eq!(error_chain(&e), "loading m: m.json: gone");
+    }
+}

@@ -14,12 +14,12 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum WeightsError {
     /// The file could not be read or written.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: PathBuf,
-        /// The cause.
-        source: std::io::Error,
+        /// The cause (in the message, not a separate source, so it is printed once).
+        error: std::io::Error,
     },
     /// Not a safetensors file.
     #[error("{path}: not a valid safetensors file: {message}")]
@@ -95,9 +95,9 @@ pub fn save_mlp(
             (s.name.clone(), view)
         })
         .collect();
-    let io = |source| WeightsError::Io {
+    let io = |error| WeightsError::Io {
         path: path.to_owned(),
-        source,
+        error,
     };
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(io)?;
@@ -111,9 +111,9 @@ pub fn save_mlp(
 
 /// Reads a weight file for the architecture `spec`, checking every tensor.
 pub fn load_mlp(path: &Path, spec: MlpSpec) -> Result<ResidualMlp, WeightsError> {
-    let bytes = std::fs::read(path).map_err(|source| WeightsError::Io {
+    let bytes = std::fs::read(path).map_err(|error| WeightsError::Io {
         path: path.to_owned(),
-        source,
+        error,
     })?;
     mlp_from_bytes(path, &bytes, spec)
 }

@@ -13,12 +13,12 @@ pub enum ModelError {
     #[error(transparent)]
     Weights(#[from] WeightsError),
     /// The card could not be read or written.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The card.
         path: PathBuf,
-        /// The cause.
-        source: std::io::Error,
+        /// The cause (in the message, not a separate source, so it is printed once).
+        error: std::io::Error,
     },
     /// The card is not valid JSON of the expected shape.
     #[error("{path}:{line}:{column}: {message}")]
@@ -55,9 +55,9 @@ impl PwpModel {
     /// Loads `<path>` (safetensors) and the card beside it (`<stem>.json`), checking both.
     pub fn load(path: &Path) -> Result<Self, ModelError> {
         let cpath = card_path(path);
-        let text = std::fs::read_to_string(&cpath).map_err(|source| ModelError::Io {
+        let text = std::fs::read_to_string(&cpath).map_err(|error| ModelError::Io {
             path: cpath.clone(),
-            source,
+            error,
         })?;
         let card: PwpCard = serde_json::from_str(&text).map_err(|e| ModelError::CardSyntax {
             path: cpath.clone(),
@@ -81,9 +81,6 @@ impl PwpModel {
         save_mlp(path, &self.mlp, Some(meta))?;
         let cpath = card_path(path);
         let json = serde_json::to_string_pretty(&self.card).expect("card serializes");
-        std::fs::write(&cpath, json + "\n").map_err(|source| ModelError::Io {
-            path: cpath,
-            source,
-        })
+        std::fs::write(&cpath, json + "\n").map_err(|error| ModelError::Io { path: cpath, error })
     }
 }

@@ -56,6 +56,11 @@ impl PwpPredictor {
         &self.model
     }
 
+    /// Largest batch [`predict_batch`](Self::predict_batch) takes.
+    pub fn capacity(&self) -> usize {
+        self.rows.len()
+    }
+
     /// Values per window: samples x electrodes, sample-major.
     pub fn window_len(&self) -> usize {
         self.model.mlp.spec().inputs

@@ -1,0 +1,59 @@
+//! What every subcommand shares: logging, loading with context, progress bars.
+
+use anyhow::{Context, Result};
+use robocap::dataset::Dataset;
+use robocap::pwp::PwpModel;
+use std::io::IsTerminal;
+use std::path::Path;
+
+/// Logs to stderr, filtered by `RUST_LOG` (default `info`).
+pub fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .with_target(false)
+        .init();
+}
+
+/// Loads a PWP and its card, the error naming the file.
+pub fn load_model(path: &Path) -> Result<PwpModel> {
+    let model =
+        PwpModel::load(path).with_context(|| format!("loading model {}", path.display()))?;
+    tracing::info!(
+        model = %path.display(),
+        substances = %model.card.substances.join(","),
+        "loaded PWP"
+    );
+    Ok(model)
+}
+
+/// Loads a dataset, the error naming the folder (and the trial files at fault).
+pub fn load_dataset(path: &Path) -> Result<Dataset> {
+    let dataset =
+        Dataset::load(path).with_context(|| format!("loading dataset {}", path.display()))?;
+    tracing::info!(dataset = %path.display(), trials = dataset.trials.len(), "loaded dataset");
+    Ok(dataset)
+}
+
+/// A progress bar on stderr when it is a terminal, hidden otherwise.
+pub fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
+    if !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len);
+    let style = indicatif::ProgressStyle::with_template(&format!(
+        "{{spinner}} {what} [{{bar:30}}] {{pos}}/{{len}} {{msg}} ({{elapsed}}, eta {{eta}})"
+    ))
+    .expect("valid template")
+    .progress_chars("=> ");
+    bar.set_style(style);
+    bar
+}
+
+/// Creates a folder and its parents, the error naming it.
+pub fn create_dir(path: &Path) -> Result<()> {
+    std::fs::create_dir_all(path).with_context(|| format!("creating {}", path.display()))
+}

@@ -1,0 +1,18 @@
+//! Offline evaluation of trained models on recorded trials (`robocap eval-pwp`).
+//!
+//! - [`fit`]: least-squares quadratic fits (calibration maps; reusable for overpour fits).
+//! - [`pwp`]: the PWP's metrics on one trial (tracking, final-total and level errors) and
+//!   their means over trials, as pure functions of prediction rows and the trial.
+//! - [`crossval`]: which model judges which trial (never one that trained on it), calibration
+//!   on each model's own training trials, and the whole evaluation with its JSON report.
+//! - [`figure`]: the per-trial plot (measured weight, shifted estimate, stop levels).
+//! - [`table`]: the plain-text summary table.
+
+pub mod crossval;
+pub mod figure;
+pub mod fit;
+pub mod pwp;
+pub mod table;
+
+pub use crossval::{choose_model, evaluate_pwp, ModelChoice, PwpEvalConfig, PwpEvaluation};
+pub use fit::{eval_quadratic, fit_quadratic};
