@@ -75,9 +75,9 @@ impl PwpModel {
 
     /// Writes the weights to `path` and the card beside them.
     pub fn save(&self, path: &Path) -> Result<(), ModelError> {
-        let mut meta = HashMap::new();
-        meta.insert("format".to_string(), "pt".to_string());
-        meta.insert("robocap_model".to_string(), "pwp".to_string());
+        // One key only: the header is written from a HashMap, whose iteration order differs
+        // between maps, and the same model must give the same bytes.
+        let meta = HashMap::from([("format".to_string(), "pt".to_string())]);
         save_mlp(path, &self.mlp, Some(meta))?;
         let cpath = card_path(path);
         let json = serde_json::to_string_pretty(&self.card).expect("card serializes");
