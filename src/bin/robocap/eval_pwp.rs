@@ -200,7 +200,7 @@ fn write_outputs(
         let trial = dataset
             .trial(&t.id)
             .expect("judged trials are in the dataset");
-        let model = &args.models[t.choice.model];
+        let model = std::path::Path::new(&labels[t.choice.model]);
         let title = format!(
             "{} ({}), model {}{}",
             t.id,
