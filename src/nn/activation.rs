@@ -34,11 +34,23 @@ pub fn dropout_backward(d: &mut [f32], mask: &[f32]) {
     dropout_forward(d, mask)
 }
 
-/// Fills a dropout mask for probability `p` from a uniform `[0, 1)` source.
-pub fn fill_dropout_mask(mask: &mut [f32], p: f32, mut uniform: impl FnMut() -> f32) {
+/// Fills a dropout mask for probability `p` from a source of random 64-bit words, using each
+/// word's four 16-bit lanes as four uniform draws (the resolution of `p` is 1/65536): the mask
+/// of a training step has a million entries, and one generator call per entry was a tenth of the
+/// epoch.
+pub fn fill_dropout_mask(mask: &mut [f32], p: f32, mut next_u64: impl FnMut() -> u64) {
     let keep = 1.0 / (1.0 - p);
-    for m in mask {
-        *m = if uniform() < p { 0.0 } else { keep };
+    let threshold = (p.clamp(0.0, 1.0) * 65536.0) as u32;
+    for chunk in mask.chunks_mut(4) {
+        let mut bits = next_u64();
+        for m in chunk {
+            *m = if ((bits & 0xFFFF) as u32) < threshold {
+                0.0
+            } else {
+                keep
+            };
+            bits >>= 16;
+        }
     }
 }
 
@@ -73,7 +85,7 @@ mod tests {
     fn dropout_mask_keeps_expectation_and_backward_matches() {
         let mut rng = SmallRng(5);
         let mut mask = vec![0.0; 100_000];
-        fill_dropout_mask(&mut mask, 0.05, || (rng.next_f32() + 1.0) / 2.0);
+        fill_dropout_mask(&mut mask, 0.05, || rng.next_u64());
         let dropped = mask.iter().filter(|m| **m == 0.0).count() as f64 / 1e5;
         assert!((dropped - 0.05).abs() < 0.005, "dropped fraction {dropped}");
         let mean: f64 = mask.iter().map(|m| *m as f64).sum::<f64>() / 1e5;

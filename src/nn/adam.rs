@@ -50,24 +50,89 @@ impl Adam {
 
     /// One update of `params` from `grads` at learning rate `lr` (the schedule's current value).
     pub fn step(&mut self, cfg: &AdamConfig, lr: f32, params: &mut [f32], grads: &[f32]) {
-        assert_eq!(params.len(), self.m.len());
-        assert_eq!(grads.len(), self.m.len());
+        self.step_parts(cfg, lr, params, &[grads], 1);
+    }
+
+    /// One update whose gradient is the sum of `parts` (the data-parallel workers' gradients,
+    /// added in the order given, so the result does not depend on scheduling), over `threads`
+    /// contiguous ranges of the parameters in parallel. Elementwise, so identical for any
+    /// `threads`.
+    pub fn step_parts(
+        &mut self,
+        cfg: &AdamConfig,
+        lr: f32,
+        params: &mut [f32],
+        parts: &[&[f32]],
+        threads: usize,
+    ) {
+        let n = self.m.len();
+        assert_eq!(params.len(), n);
+        assert!(!parts.is_empty() && parts.iter().all(|g| g.len() == n));
         self.step += 1;
         let bc1 = 1.0 - cfg.beta1.powi(self.step as i32);
         let bc2 = 1.0 - cfg.beta2.powi(self.step as i32);
-        let step_size = lr / bc1;
-        let bc2_sqrt = bc2.sqrt();
-        for (((p, g), m), v) in params
+        let scalars = (lr / bc1, bc2.sqrt());
+        let chunk = n.div_ceil(threads.max(1)).max(1);
+        let run = |lo: usize, p: &mut [f32], m: &mut [f32], v: &mut [f32]| {
+            update_range(cfg, scalars, lo, p, m, v, parts)
+        };
+        if threads <= 1 {
+            run(0, params, &mut self.m, &mut self.v);
+            return;
+        }
+        std::thread::scope(|scope| {
+            let mut jobs = params
+                .chunks_mut(chunk)
+                .zip(self.m.chunks_mut(chunk))
+                .zip(self.v.chunks_mut(chunk))
+                .enumerate();
+            let first = jobs.next();
+            for (i, ((p, m), v)) in jobs {
+                let run = &run;
+                scope.spawn(move || run(i * chunk, p, m, v));
+            }
+            if let Some((_, ((p, m), v))) = first {
+                run(0, p, m, v);
+            }
+        });
+    }
+}
+
+/// Adam on one contiguous range starting at flat index `lo`, in blocks whose summed gradient
+/// sits on the stack so every loop is a plain zip the compiler vectorizes.
+fn update_range(
+    cfg: &AdamConfig,
+    (step_size, bc2_sqrt): (f32, f32),
+    lo: usize,
+    params: &mut [f32],
+    m: &mut [f32],
+    v: &mut [f32],
+    parts: &[&[f32]],
+) {
+    const BLOCK: usize = 256;
+    let mut g = [0.0f32; BLOCK];
+    let mut start = 0;
+    while start < params.len() {
+        let end = (start + BLOCK).min(params.len());
+        let g = &mut g[..end - start];
+        g.copy_from_slice(&parts[0][lo + start..lo + end]);
+        for part in &parts[1..] {
+            for (a, b) in g.iter_mut().zip(&part[lo + start..lo + end]) {
+                *a += *b;
+            }
+        }
+        for (((p, m), v), g) in params[start..end]
             .iter_mut()
-            .zip(grads)
-            .zip(&mut self.m)
-            .zip(&mut self.v)
+            .zip(&mut m[start..end])
+            .zip(&mut v[start..end])
+            .zip(g.iter())
         {
             let g = *g + cfg.weight_decay * *p;
             *m = cfg.beta1 * *m + (1.0 - cfg.beta1) * g;
             *v = cfg.beta2 * *v + (1.0 - cfg.beta2) * g * g;
             *p -= step_size * *m / (v.sqrt() / bc2_sqrt + cfg.eps);
         }
+        start = end;
     }
 }
 
@@ -85,6 +150,29 @@ mod tests {
         assert!((p[0] - 0.9).abs() < 1e-5, "{}", p[0]);
         assert!((p[1] + 1.9).abs() < 1e-3, "{}", p[1]);
         assert_eq!(p[2], 0.5);
+    }
+
+    #[test]
+    fn parallel_summed_step_equals_serial_step_on_the_sum() {
+        let cfg = AdamConfig {
+            weight_decay: 1e-3,
+            ..Default::default()
+        };
+        let g1: Vec<f32> = (0..1001)
+            .map(|i| ((i * 37 % 101) as f32 - 50.0) * 0.01)
+            .collect();
+        let g2: Vec<f32> = (0..1001)
+            .map(|i| ((i * 53 % 97) as f32 - 48.0) * 0.02)
+            .collect();
+        let sum: Vec<f32> = g1.iter().zip(&g2).map(|(a, b)| a + b).collect();
+        let start: Vec<f32> = (0..1001).map(|i| (i as f32 * 0.001).sin()).collect();
+        let (mut a, mut b) = (start.clone(), start);
+        let (mut adam_a, mut adam_b) = (Adam::new(1001), Adam::new(1001));
+        for _ in 0..3 {
+            adam_a.step(&cfg, 0.01, &mut a, &sum);
+            adam_b.step_parts(&cfg, 0.01, &mut b, &[&g1, &g2], 3);
+        }
+        assert_eq!(a, b);
     }
 
     #[test]

@@ -363,7 +363,7 @@ impl ResidualMlp {
             relu_forward(r);
             let mask = &mut cache.masks[i * n..(i + 1) * n];
             if train && s.dropout > 0.0 {
-                fill_dropout_mask(mask, s.dropout, || rng.uniform_f32());
+                fill_dropout_mask(mask, s.dropout, || rng.next_u64());
             } else {
                 mask.fill(1.0);
             }

@@ -408,7 +408,6 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
             rng: rng.fork(100 + i as u64),
         })
         .collect();
-    let mut grads = vec![0.0f32; spec.param_count()];
     let (mut out, mut dout) = (Vec::new(), Vec::new());
     let mut batch = Batch::default();
     let mut log = match &job.log_path {
@@ -447,12 +446,9 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
                 &mut out,
                 &mut dout,
             );
-            grads.copy_from_slice(&workers[0].grads);
-            for w in &workers[1..] {
-                grads.iter_mut().zip(&w.grads).for_each(|(g, x)| *g += *x);
-            }
             let lr = cfg.lr_at(step, total_steps);
-            adam.step(&adam_cfg, lr, mlp.params_mut(), &grads);
+            let parts: Vec<&[f32]> = workers.iter().map(|w| w.grads.as_slice()).collect();
+            adam.step_parts(&adam_cfg, lr, mlp.params_mut(), &parts, cfg.threads);
             step += 1;
             // Per-step means, averaged over the epoch.
             let t = sums.terms(&cfg.loss);
