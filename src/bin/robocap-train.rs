@@ -62,7 +62,7 @@ struct PwpArgs {
     /// know gets a new embedding row; the model's normalization is kept.
     #[arg(long)]
     init: Option<PathBuf>,
-    /// Epochs (default 20).
+    /// Epochs (default 40).
     #[arg(long)]
     epochs: Option<usize>,
     /// Peak learning rate (default 3e-4).

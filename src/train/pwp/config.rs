@@ -7,9 +7,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PwpTrainConfig {
-    /// Passes over all training windows. 20 take a few minutes on 2 cores; on the real pours
-    /// the validation loss is still falling slowly at 20 (docs/pwp.md), so a longer run may help
-    /// a little. The best epoch is kept, so more epochs cost time, never quality.
+    /// Passes over all training windows. With 20, the four cross-validation folds on the real
+    /// pours kept epochs 17, 18, 18 and 13: the validation loss was still falling, so the default
+    /// is 40. The best epoch is kept, so more epochs cost time, never quality.
     pub epochs: usize,
     /// Windows per step (paper: 128).
     pub batch_size: usize,
@@ -43,7 +43,7 @@ pub struct PwpTrainConfig {
 impl Default for PwpTrainConfig {
     fn default() -> Self {
         PwpTrainConfig {
-            epochs: 20,
+            epochs: 40,
             batch_size: 128,
             lr: 3e-4,
             warmup_steps: 100,
