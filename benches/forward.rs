@@ -17,8 +17,7 @@ use std::time::Duration;
 use criterion::{criterion_group, criterion_main, Criterion};
 use robocap::nn::{MlpSpec, MlpWorkspace, ResidualMlp};
 use robocap::pwp::{
-    paper_architecture, Normalization, PwpCard, PwpModel, PwpPredictor, TrainingInfo, CARD_FORMAT,
-    WINDOW_SAMPLES,
+    paper_architecture, Normalization, PwpCard, PwpModel, PwpPredictor, TrainingInfo,
 };
 use robocap::rng::Rng;
 
@@ -28,33 +27,15 @@ const ELECTRODES: usize = 10;
 fn pwp_model() -> PwpModel {
     let spec = paper_architecture(SUBSTANCES, ELECTRODES);
     let mlp = ResidualMlp::init(spec, &mut Rng::seed_from_u64(1));
-    let card = PwpCard {
-        format: CARD_FORMAT.into(),
-        model: "pwp".into(),
-        architecture: spec,
-        window_samples: WINDOW_SAMPLES,
-        electrodes: ELECTRODES,
-        sample_rate_hz: 100.0,
-        substances: (0..SUBSTANCES).map(|i| format!("substance{i}")).collect(),
-        normalization: Normalization {
+    let card = PwpCard::new(
+        spec,
+        (0..SUBSTANCES).map(|i| format!("substance{i}")).collect(),
+        Normalization {
             mean: vec![700.0; ELECTRODES],
             std: vec![20.0; ELECTRODES],
         },
-        outputs: PwpCard::output_names(),
-        training: TrainingInfo {
-            dataset: "synthetic (benches/forward.rs)".into(),
-            dataset_sha256: "0".repeat(64),
-            train_trials: vec![],
-            validation_trials: vec![],
-            seed: 1,
-            epochs: 0,
-            best_epoch: 0,
-            hyperparameters: serde_json::Value::Null,
-            fine_tuned_from: None,
-        },
-        metrics: serde_json::Map::new(),
-        trainer_version: "bench".into(),
-    };
+        TrainingInfo::untrained("synthetic (benches/forward.rs)", 1),
+    );
     card.validate().expect("bench card");
     PwpModel { mlp, card }
 }

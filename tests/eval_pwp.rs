@@ -6,7 +6,7 @@
 use robocap::dataset::{Capacitance, Dataset, DatasetInfo, Trial, TrialKind, TrialMeta};
 use robocap::dataset::{WeightSeries, ELECTRODES};
 use robocap::nn::{EmbeddingSpec, MlpSpec, ResidualMlp};
-use robocap::pwp::{Normalization, PwpCard, PwpModel, TrainingInfo, CARD_FORMAT};
+use robocap::pwp::{Normalization, PwpCard, PwpModel, TrainingInfo};
 use robocap::rng::Rng;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -76,20 +76,14 @@ fn write_model(path: &Path, substances: &[&str], train: &[&str], seed: u64) {
         .find(|s| s.name == "out.bias")
         .unwrap();
     mlp.params_mut()[bias.range()].copy_from_slice(&[1.0, 20.0, 20.0]);
-    let card = PwpCard {
-        format: CARD_FORMAT.into(),
-        model: "pwp".into(),
-        architecture: spec,
-        window_samples: 10,
-        electrodes: ELECTRODES,
-        sample_rate_hz: 100.0,
-        substances: substances.iter().map(|s| s.to_string()).collect(),
-        normalization: Normalization {
+    let card = PwpCard::new(
+        spec,
+        substances.iter().map(|s| s.to_string()).collect(),
+        Normalization {
             mean: vec![590.0; ELECTRODES],
             std: vec![30.0; ELECTRODES],
         },
-        outputs: PwpCard::output_names(),
-        training: TrainingInfo {
+        TrainingInfo {
             dataset: "tiny".into(),
             dataset_sha256: String::new(),
             train_trials: train.iter().map(|s| s.to_string()).collect(),
@@ -100,9 +94,7 @@ fn write_model(path: &Path, substances: &[&str], train: &[&str], seed: u64) {
             hyperparameters: serde_json::Value::Null,
             fine_tuned_from: None,
         },
-        metrics: Default::default(),
-        trainer_version: "test".into(),
-    };
+    );
     PwpModel { mlp, card }.save(path).expect("model saved");
 }
 

@@ -17,8 +17,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use robocap::nn::ResidualMlp;
 use robocap::pwp::{
-    paper_architecture, Normalization, PwpCard, PwpModel, PwpPredictor, TrainingInfo, CARD_FORMAT,
-    WINDOW_SAMPLES,
+    paper_architecture, Normalization, PwpCard, PwpModel, PwpPredictor, TrainingInfo,
 };
 use robocap::rng::Rng;
 
@@ -68,33 +67,15 @@ fn predictor() -> PwpPredictor {
     let spec = paper_architecture(SUBSTANCES, ELECTRODES);
     let mut rng = Rng::seed_from_u64(11);
     let mlp = ResidualMlp::init(spec, &mut rng);
-    let card = PwpCard {
-        format: CARD_FORMAT.into(),
-        model: "pwp".into(),
-        architecture: spec,
-        window_samples: WINDOW_SAMPLES,
-        electrodes: ELECTRODES,
-        sample_rate_hz: 100.0,
-        substances: (0..SUBSTANCES).map(|i| format!("substance{i}")).collect(),
-        normalization: Normalization {
+    let card = PwpCard::new(
+        spec,
+        (0..SUBSTANCES).map(|i| format!("substance{i}")).collect(),
+        Normalization {
             mean: (0..ELECTRODES).map(|e| 650.0 + 20.0 * e as f32).collect(),
             std: (0..ELECTRODES).map(|e| 8.0 + 3.0 * e as f32).collect(),
         },
-        outputs: PwpCard::output_names(),
-        training: TrainingInfo {
-            dataset: "synthetic (tests/pwp_forward_alloc.rs)".into(),
-            dataset_sha256: "0".repeat(64),
-            train_trials: vec![],
-            validation_trials: vec![],
-            seed: 11,
-            epochs: 0,
-            best_epoch: 0,
-            hyperparameters: serde_json::Value::Null,
-            fine_tuned_from: None,
-        },
-        metrics: serde_json::Map::new(),
-        trainer_version: "test".into(),
-    };
+        TrainingInfo::untrained("synthetic (tests/pwp_forward_alloc.rs)", 11),
+    );
     card.validate().unwrap();
     PwpPredictor::new(PwpModel { mlp, card }, 1)
 }

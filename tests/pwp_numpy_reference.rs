@@ -13,7 +13,7 @@ use std::time::{Duration, Instant, SystemTime};
 use robocap::nn::ResidualMlp;
 use robocap::pwp::{
     paper_architecture, Normalization, PwpCard, PwpModel, PwpOutput, PwpPredictor, TrainingInfo,
-    CARD_FORMAT, WINDOW_SAMPLES,
+    WINDOW_SAMPLES,
 };
 use robocap::rng::Rng;
 
@@ -155,19 +155,13 @@ fn test_model() -> PwpModel {
     let std = (0..ELECTRODES)
         .map(|_| 5.0 + 35.0 * rng.uniform_f32())
         .collect();
-    let card = PwpCard {
-        format: CARD_FORMAT.into(),
-        model: "pwp".into(),
-        architecture: spec,
-        window_samples: WINDOW_SAMPLES,
-        electrodes: ELECTRODES,
-        sample_rate_hz: 100.0,
-        substances: ["water", "rice", "sugar", "lentils", "flour"]
+    let card = PwpCard::new(
+        spec,
+        ["water", "rice", "sugar", "lentils", "flour"]
             .map(String::from)
             .to_vec(),
-        normalization: Normalization { mean, std },
-        outputs: PwpCard::output_names(),
-        training: TrainingInfo {
+        Normalization { mean, std },
+        TrainingInfo {
             dataset: "synthetic (tests/pwp_numpy_reference.rs)".into(),
             dataset_sha256: "0".repeat(64),
             train_trials: vec![],
@@ -178,9 +172,7 @@ fn test_model() -> PwpModel {
             hyperparameters: serde_json::json!({ "init": "random, untrained" }),
             fine_tuned_from: None,
         },
-        metrics: serde_json::Map::new(),
-        trainer_version: format!("robocap {} (test)", env!("CARGO_PKG_VERSION")),
-    };
+    );
     card.validate().expect("test card is consistent");
     PwpModel { mlp, card }
 }

@@ -73,7 +73,49 @@ pub fn card_path(weights: &Path) -> PathBuf {
     weights.with_extension("json")
 }
 
+impl TrainingInfo {
+    /// Provenance of a model that was not trained (tests, benchmarks, synthetic examples).
+    pub fn untrained(dataset: impl Into<String>, seed: u64) -> Self {
+        TrainingInfo {
+            dataset: dataset.into(),
+            dataset_sha256: "0".repeat(64),
+            train_trials: Vec::new(),
+            validation_trials: Vec::new(),
+            seed,
+            epochs: 0,
+            best_epoch: 0,
+            hyperparameters: serde_json::Value::Null,
+            fine_tuned_from: None,
+        }
+    }
+}
+
 impl PwpCard {
+    /// A card for a PWP at 100 Hz with windows of [`WINDOW_SAMPLES`](super::WINDOW_SAMPLES),
+    /// its inputs `architecture.inputs / window` electrodes wide, and no metrics yet.
+    pub fn new(
+        architecture: MlpSpec,
+        substances: Vec<String>,
+        normalization: Normalization,
+        training: TrainingInfo,
+    ) -> Self {
+        let window_samples = super::WINDOW_SAMPLES;
+        PwpCard {
+            format: CARD_FORMAT.into(),
+            model: "pwp".into(),
+            architecture,
+            window_samples,
+            electrodes: architecture.inputs / window_samples,
+            sample_rate_hz: 100.0,
+            substances,
+            normalization,
+            outputs: Self::output_names(),
+            training,
+            metrics: serde_json::Map::new(),
+            trainer_version: env!("CARGO_PKG_VERSION").into(),
+        }
+    }
+
     /// Output names, in order.
     pub fn output_names() -> Vec<String> {
         vec![

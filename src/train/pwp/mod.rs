@@ -19,7 +19,7 @@ use crate::dataset::{Dataset, TrialKind, ELECTRODES};
 use crate::nn::adam::{Adam, AdamConfig};
 use crate::nn::{EmbeddingSpec, MlpWorkspace, ResidualMlp, TrainCache};
 use crate::pwp::{
-    paper_architecture, Normalization, PwpCard, PwpModel, TrainingInfo, CARD_FORMAT, WINDOW_SAMPLES,
+    paper_architecture, Normalization, PwpCard, PwpModel, TrainingInfo, WINDOW_SAMPLES,
 };
 use crate::rng::Rng;
 use anyhow::{bail, Context, Result};
@@ -524,30 +524,19 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
             .collect::<Vec<_>>()
     };
     let dataset_sha256 = series_hash(&train_series, &substances);
-    let card = PwpCard {
-        format: CARD_FORMAT.into(),
-        model: "pwp".into(),
-        architecture: spec,
-        window_samples: WINDOW_SAMPLES,
-        electrodes: ELECTRODES,
-        sample_rate_hz: 100.0,
-        substances,
-        normalization: norm,
-        outputs: PwpCard::output_names(),
-        training: TrainingInfo {
-            dataset: job.dataset_label.clone(),
-            dataset_sha256,
-            train_trials: ids(&train_idx),
-            validation_trials: ids(&val_idx),
-            seed: cfg.seed,
-            epochs: cfg.epochs,
-            best_epoch,
-            hyperparameters: serde_json::to_value(&cfg)?,
-            fine_tuned_from: job.init.as_ref().map(|m| m.card.training.dataset.clone()),
-        },
-        metrics,
-        trainer_version: env!("CARGO_PKG_VERSION").into(),
+    let training = TrainingInfo {
+        dataset: job.dataset_label.clone(),
+        dataset_sha256,
+        train_trials: ids(&train_idx),
+        validation_trials: ids(&val_idx),
+        seed: cfg.seed,
+        epochs: cfg.epochs,
+        best_epoch,
+        hyperparameters: serde_json::to_value(&cfg)?,
+        fine_tuned_from: job.init.as_ref().map(|m| m.card.training.dataset.clone()),
     };
+    let mut card = PwpCard::new(spec, substances, norm, training);
+    card.metrics = metrics;
     Ok(PwpTrainOutcome {
         model: PwpModel { mlp, card },
         epochs: history,
