@@ -9,6 +9,7 @@ pub mod eval;
 pub mod nn;
 pub mod plot;
 pub mod predict;
+pub mod proto;
 pub mod pwp;
 pub mod rng;
 pub mod train;
