@@ -11,5 +11,7 @@ pub mod plot;
 pub mod predict;
 pub mod proto;
 pub mod pwp;
+pub mod rig;
 pub mod rng;
+pub mod sim;
 pub mod train;

@@ -15,6 +15,10 @@ mod common;
 mod eval_pwp;
 #[path = "robocap/predict.rs"]
 mod predict;
+#[path = "robocap/rig.rs"]
+mod rig;
+#[path = "robocap/sim.rs"]
+mod sim;
 
 const ABOUT: &str = "RoboCAP: capacitive-sensing precision pouring — prediction and evaluation";
 
@@ -47,6 +51,10 @@ enum Command {
     Predict(predict::PredictArgs),
     #[command(name = "eval-pwp", about = eval_pwp::ABOUT, long_about = eval_pwp::LONG_ABOUT)]
     EvalPwp(eval_pwp::EvalPwpArgs),
+    #[command(about = rig::ABOUT, long_about = rig::LONG_ABOUT)]
+    Rig(Box<rig::RigArgs>),
+    #[command(about = sim::ABOUT, long_about = sim::LONG_ABOUT)]
+    Sim(sim::SimArgs),
 }
 
 fn main() -> ExitCode {
@@ -55,6 +63,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Predict(args) => predict::run(args),
         Command::EvalPwp(args) => eval_pwp::run(args),
+        Command::Rig(args) => rig::run(*args),
+        Command::Sim(args) => sim::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,343 @@
+//! What a rig is started with: addresses, symlink folder, the world, and the fault schedule.
+//! Every field has a TOML key (`robocap rig --config rig.toml`); the CLI's flags override them.
+//!
+//! ```toml
+//! seed = 7                      # fault schedule (the world has its own seed under [world])
+//! bind = "127.0.0.1"
+//! command_port = 502            # 0 = any free port
+//! report_port = 30003
+//! link_dir = "/tmp/robocap-rig" # symlinks teensy0, teensy1, scale
+//! scale_boot_s = 0.2            # the scale's Arduino resets when its port is opened
+//!
+//! [world]
+//! substance = "water"
+//! container = "pp"
+//! fill_g = 150.0
+//!
+//! [faults.teensy0]              # also teensy1, scale
+//! drop_p = 0.001                # per byte
+//! corrupt_p = 0.001             # per byte
+//! vanish = [{ at_s = 5.0, for_s = 2.0 }]
+//!
+//! [faults.electrodes]           # e0-e4 first jaw, e5-e9 second
+//! stuck = [3]
+//! saturated = [7]
+//! from_s = 0.0
+//!
+//! [faults.scale]
+//! garbage_p = 0.05              # per line
+//! overload = [{ at_s = 10.0, for_s = 1.0 }]
+//!
+//! [faults.arm]
+//! reply_delay_ms = 2.0
+//! reply_jitter_ms = 1.0
+//! stall_p = 0.01
+//! stall_ms = 190.0
+//! error_code = 31
+//! error_after_motion_s = 1.0
+//! drop_after_s = 20.0
+//! drop_count = 1
+//! ```
+
+use std::net::{IpAddr, Ipv4Addr};
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+pub use super::link::Window;
+
+/// Everything [`super::Rig::start`] needs. `Default` is a fault-free rig on 127.0.0.1 with
+/// free ports and a private symlink folder.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RigConfig {
+    /// Seed of every fault schedule and of the Teensy clocks (boot offsets, jitter).
+    pub seed: u64,
+    /// Address the arm's TCP ports listen on (loopback only in tests).
+    pub bind: IpAddr,
+    /// The private protocol's port (the official SDK uses 502). 0 = any free port.
+    pub command_port: u16,
+    /// The report stream's port (30003 for the SDK's `report_type='real'`). 0 = any free port.
+    pub report_port: u16,
+    /// Where the stable symlinks `teensy0`, `teensy1`, `scale` go. `None`: a fresh private
+    /// folder under the temp dir, removed at stop.
+    pub link_dir: Option<PathBuf>,
+    /// Seconds the scale's Arduino stays silent after its port is opened (it resets on open;
+    /// a real Uno takes about 1.6 s, bootloader and `tare()`), before its banner.
+    pub scale_boot_s: f64,
+    /// The simulated world.
+    pub world: WorldSettings,
+    /// The fault schedule.
+    pub faults: Faults,
+}
+
+impl Default for RigConfig {
+    fn default() -> Self {
+        RigConfig {
+            seed: 0,
+            bind: IpAddr::V4(Ipv4Addr::LOCALHOST),
+            command_port: 0,
+            report_port: 0,
+            link_dir: None,
+            scale_boot_s: 0.2,
+            world: WorldSettings::default(),
+            faults: Faults::default(),
+        }
+    }
+}
+
+/// The world's settings that a rig's config can change; unset fields keep the simulator's
+/// defaults (PP cup, water, 150 g).
+#[derive(Debug, Clone, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WorldSettings {
+    pub container: Option<String>,
+    pub substance: Option<String>,
+    pub fill_g: Option<f64>,
+    pub day: Option<u32>,
+    pub seed: Option<u64>,
+}
+
+/// The fault schedule of every device.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Faults {
+    pub teensy0: SerialFaults,
+    pub teensy1: SerialFaults,
+    pub electrodes: ElectrodeFaults,
+    pub scale: ScaleFaults,
+    pub arm: ArmFaults,
+}
+
+impl Faults {
+    /// The serial faults of Teensy `jaw` (0 or 1).
+    pub fn teensy(&self, jaw: usize) -> &SerialFaults {
+        if jaw == 0 {
+            &self.teensy0
+        } else {
+            &self.teensy1
+        }
+    }
+
+    /// Mutable access to the serial faults of Teensy `jaw`.
+    pub fn teensy_mut(&mut self, jaw: usize) -> &mut SerialFaults {
+        if jaw == 0 {
+            &mut self.teensy0
+        } else {
+            &mut self.teensy1
+        }
+    }
+}
+
+/// Byte-level faults and vanishing of one serial device.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SerialFaults {
+    /// Probability that a byte is lost.
+    pub drop_p: f64,
+    /// Probability that a byte arrives altered.
+    pub corrupt_p: f64,
+    /// Windows during which the device is unplugged (pty closed, symlink gone).
+    pub vanish: Vec<Window>,
+}
+
+/// Electrode faults (indices e0-e9: e0-e4 the first jaw's Teensy, e5-e9 the second's).
+#[derive(Debug, Clone, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ElectrodeFaults {
+    /// Electrodes that freeze at the count they read at `from_s`.
+    pub stuck: Vec<usize>,
+    /// Electrodes that read 65535 (touchRead's overflow value) from `from_s` on.
+    pub saturated: Vec<usize>,
+    /// When the electrode faults start, seconds of rig time.
+    pub from_s: f64,
+}
+
+/// Faults of the scale's serial line.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScaleFaults {
+    pub drop_p: f64,
+    pub corrupt_p: f64,
+    pub vanish: Vec<Window>,
+    /// Probability that a line is replaced by a line of printable garbage.
+    pub garbage_p: f64,
+    /// Windows during which the load cell is overloaded and the sketch prints its saturated
+    /// reading ([`super::scale::OVERLOAD_G`]).
+    pub overload: Vec<Window>,
+}
+
+/// Faults of the simulated arm controller.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ArmFaults {
+    /// Every command reply held back this long, milliseconds.
+    pub reply_delay_ms: f64,
+    /// Plus a uniform random extra of up to this, milliseconds.
+    pub reply_jitter_ms: f64,
+    /// Probability that a reply stalls.
+    pub stall_p: f64,
+    /// How long a stall holds the reply, milliseconds (xArm users report about 190 ms).
+    pub stall_ms: f64,
+    /// Controller error raised once joint motion has lasted `error_after_motion_s`
+    /// (31: collision caused abnormal current). The arm stops, state 4, until cleaned.
+    pub error_code: Option<u8>,
+    pub error_after_motion_s: f64,
+    /// Connections to the command and report ports are closed this long after they open.
+    pub drop_after_s: Option<f64>,
+    /// How many connections per port are dropped (then the rig lets clients reconnect).
+    pub drop_count: u32,
+}
+
+impl Default for ArmFaults {
+    fn default() -> Self {
+        ArmFaults {
+            reply_delay_ms: 0.0,
+            reply_jitter_ms: 0.0,
+            stall_p: 0.0,
+            stall_ms: 190.0,
+            error_code: None,
+            error_after_motion_s: 0.5,
+            drop_after_s: None,
+            drop_count: 1,
+        }
+    }
+}
+
+impl RigConfig {
+    /// Parses a TOML config.
+    pub fn from_toml(text: &str) -> Result<RigConfig, String> {
+        let cfg: RigConfig = toml::from_str(text).map_err(|e| e.to_string())?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks ranges; the message names the key at fault.
+    pub fn validate(&self) -> Result<(), String> {
+        let prob = |key: &str, p: f64| {
+            if (0.0..=1.0).contains(&p) {
+                Ok(())
+            } else {
+                Err(format!("{key} = {p}: a probability must lie in [0, 1]"))
+            }
+        };
+        let windows = |key: &str, ws: &[Window]| {
+            for w in ws {
+                if !(w.at_s.is_finite() && w.for_s.is_finite() && w.at_s >= 0.0 && w.for_s > 0.0) {
+                    return Err(format!(
+                        "{key}: window at_s = {}, for_s = {} needs at_s >= 0 and for_s > 0",
+                        w.at_s, w.for_s
+                    ));
+                }
+            }
+            Ok(())
+        };
+        for (name, f) in [
+            ("teensy0", &self.faults.teensy0),
+            ("teensy1", &self.faults.teensy1),
+        ] {
+            prob(&format!("faults.{name}.drop_p"), f.drop_p)?;
+            prob(&format!("faults.{name}.corrupt_p"), f.corrupt_p)?;
+            if f.drop_p + f.corrupt_p > 1.0 {
+                return Err(format!("faults.{name}: drop_p + corrupt_p exceeds 1"));
+            }
+            windows(&format!("faults.{name}.vanish"), &f.vanish)?;
+        }
+        let s = &self.faults.scale;
+        prob("faults.scale.drop_p", s.drop_p)?;
+        prob("faults.scale.corrupt_p", s.corrupt_p)?;
+        if s.drop_p + s.corrupt_p > 1.0 {
+            return Err("faults.scale: drop_p + corrupt_p exceeds 1".into());
+        }
+        prob("faults.scale.garbage_p", s.garbage_p)?;
+        windows("faults.scale.vanish", &s.vanish)?;
+        windows("faults.scale.overload", &s.overload)?;
+        let e = &self.faults.electrodes;
+        for &i in e.stuck.iter().chain(&e.saturated) {
+            if i >= 10 {
+                return Err(format!(
+                    "faults.electrodes: electrode {i} does not exist (e0-e9)"
+                ));
+            }
+        }
+        if !(e.from_s.is_finite() && e.from_s >= 0.0) {
+            return Err(format!(
+                "faults.electrodes.from_s = {}: must be >= 0",
+                e.from_s
+            ));
+        }
+        let a = &self.faults.arm;
+        for (key, v) in [
+            ("reply_delay_ms", a.reply_delay_ms),
+            ("reply_jitter_ms", a.reply_jitter_ms),
+            ("stall_ms", a.stall_ms),
+            ("error_after_motion_s", a.error_after_motion_s),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("faults.arm.{key} = {v}: must be >= 0"));
+            }
+        }
+        prob("faults.arm.stall_p", a.stall_p)?;
+        if a.error_code == Some(0) {
+            return Err("faults.arm.error_code = 0: 0 means no error; leave it out".into());
+        }
+        if let Some(d) = a.drop_after_s {
+            if !(d.is_finite() && d >= 0.0) {
+                return Err(format!("faults.arm.drop_after_s = {d}: must be >= 0"));
+            }
+        }
+        if !(self.scale_boot_s.is_finite() && (0.0..=10.0).contains(&self.scale_boot_s)) {
+            return Err(format!(
+                "scale_boot_s = {}: must lie in 0..10",
+                self.scale_boot_s
+            ));
+        }
+        if let Some(f) = self.world.fill_g {
+            if !(f.is_finite() && f >= 0.0) {
+                return Err(format!("world.fill_g = {f}: must be >= 0"));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_documented_example_parses() {
+        let doc = include_str!("config.rs");
+        let example: String = doc
+            .lines()
+            .skip_while(|l| !l.starts_with("//! ```toml"))
+            .skip(1)
+            .take_while(|l| !l.starts_with("//! ```"))
+            .map(|l| l.trim_start_matches("//!").trim_start_matches(' '))
+            .collect::<Vec<_>>()
+            .join("\n");
+        let cfg = RigConfig::from_toml(&example).unwrap();
+        assert_eq!(cfg.command_port, 502);
+        assert_eq!(
+            cfg.faults.teensy0.vanish,
+            vec![Window {
+                at_s: 5.0,
+                for_s: 2.0
+            }]
+        );
+        assert_eq!(cfg.faults.electrodes.saturated, vec![7]);
+        assert_eq!(cfg.faults.arm.error_code, Some(31));
+        assert_eq!(cfg.world.substance.as_deref(), Some("water"));
+    }
+
+    #[test]
+    fn bad_values_are_named() {
+        let e = RigConfig::from_toml("[faults.scale]\ngarbage_p = 2.0").unwrap_err();
+        assert!(e.contains("faults.scale.garbage_p"), "{e}");
+        let e = RigConfig::from_toml("[faults.electrodes]\nstuck = [10]").unwrap_err();
+        assert!(e.contains("electrode 10"), "{e}");
+        let e = RigConfig::from_toml("[faults.arm]\nstal_p = 0.1").unwrap_err();
+        assert!(e.contains("stal_p"), "{e}");
+        assert_eq!(RigConfig::from_toml("").unwrap(), RigConfig::default());
+    }
+}

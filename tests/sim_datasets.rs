@@ -1,0 +1,142 @@
+//! Simulated datasets: the grasp and pour sets in the robocap-dataset/1 layout, through the
+//! library and through `robocap sim`.
+
+use robocap::dataset::{ArmPhase, Dataset, TrialKind};
+use robocap::sim::dataset::{
+    grasp_configs, pour_configs, write_grasps, write_pours, GraspVariation, PourVariation,
+};
+use robocap::sim::{Container, PourSimConfig, Substance, WeightOutput};
+use serde_json::json;
+use std::process::Command;
+
+#[test]
+fn the_full_grasp_set_is_3240_trials_of_81_classes() {
+    let all = grasp_configs(
+        &Container::ALL,
+        &Substance::ALL,
+        4,
+        10,
+        0,
+        &GraspVariation::default(),
+    );
+    assert_eq!(all.len(), 3240);
+    let classes: std::collections::BTreeSet<(Container, Substance)> = all
+        .iter()
+        .map(|c| (c.world.container, c.world.substance))
+        .collect();
+    assert_eq!(classes.len(), 81);
+    assert!(all.iter().all(|c| c.world.validate().is_ok()));
+}
+
+#[test]
+fn grasp_set_round_trips() {
+    let dir = tempfile::tempdir().unwrap();
+    let configs = grasp_configs(
+        &[Container::Glass, Container::Pp],
+        &[Substance::Rice, Substance::Vinegar],
+        2,
+        2,
+        7,
+        &GraspVariation::default(),
+    );
+    write_grasps(dir.path(), &configs, json!({"test": true}), |_| {}).unwrap();
+    let ds = Dataset::load(dir.path()).unwrap();
+    assert_eq!(ds.info.kind, TrialKind::Grasp);
+    assert_eq!(ds.trials.len(), 16);
+    let t = ds.trial("glass-rice-d1-i01").unwrap();
+    assert_eq!(t.meta.container, "glass");
+    assert_eq!(t.meta.substance, "rice");
+    assert_eq!((t.meta.day, t.meta.iteration), (Some(1), Some(1)));
+    assert!(t.meta.fill_g.unwrap() > 50.0);
+    assert_eq!(t.len(), 200);
+    assert!(t.weight.is_none() && t.arm.is_none());
+    // Writing never overwrites.
+    assert!(write_grasps(dir.path(), &configs, json!({}), |_| {}).is_err());
+}
+
+#[test]
+fn pour_set_round_trips_with_weight_and_arm() {
+    for weight in [WeightOutput::Authors, WeightOutput::Held, WeightOutput::Raw] {
+        let dir = tempfile::tempdir().unwrap();
+        let base = PourSimConfig {
+            weight,
+            rotate_back_at_s: Some(9.0),
+            ..PourSimConfig::default()
+        };
+        let configs = pour_configs(&base, Substance::Oil, 2, 1, &PourVariation::default());
+        write_pours(dir.path(), &configs, json!({}), |_| {}).unwrap();
+        let ds = Dataset::load(dir.path()).unwrap();
+        assert_eq!(ds.info.kind, TrialKind::Pour);
+        let t = ds.trial("oil-01").unwrap();
+        assert_eq!(t.len(), 2001);
+        let w = t.weight.as_ref().unwrap();
+        match weight {
+            WeightOutput::Raw => assert!((195..=201).contains(&w.len()), "{}", w.len()),
+            _ => assert_eq!(w.len(), 2001),
+        }
+        let arm = t.arm.as_ref().unwrap();
+        assert_eq!(arm.phase[0], Some(ArmPhase::Forward));
+        assert_eq!(arm.phase[2000], Some(ArmPhase::Back));
+        let peak = arm.angle_deg.iter().cloned().fold(0.0, f64::max);
+        assert!(peak > 70.0 && peak < 90.0, "{peak}");
+        assert_eq!(t.meta.stop_s, Some(9.0));
+        assert!(t.meta.final_g.unwrap() > 20.0);
+    }
+}
+
+#[test]
+fn robocap_sim_writes_both_sets() {
+    let dir = tempfile::tempdir().unwrap();
+    let exe = env!("CARGO_BIN_EXE_robocap");
+    let grasps = dir.path().join("g");
+    let out = Command::new(exe)
+        .args(["sim", "grasps", "--days", "1", "--iterations", "2"])
+        .args([
+            "--containers",
+            "pp,wood",
+            "--substances",
+            "water,lentils,honey",
+        ])
+        .arg("--out")
+        .arg(&grasps)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(Dataset::load(&grasps).unwrap().trials.len(), 12);
+
+    let pours = dir.path().join("p");
+    let out = Command::new(exe)
+        .args([
+            "sim",
+            "pours",
+            "--substance",
+            "rice",
+            "--trials",
+            "2",
+            "--out",
+        ])
+        .arg(&pours)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let ds = Dataset::load(&pours).unwrap();
+    assert_eq!(ds.trials.len(), 2);
+    assert!((ds.trials[0].meta.fill_g.unwrap() - 150.0).abs() <= 1.0);
+
+    let bad = Command::new(exe)
+        .args(["sim", "pours", "--substance", "tea", "--out"])
+        .arg(dir.path().join("x"))
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("tea") && err.contains("water"), "{err}");
+}
