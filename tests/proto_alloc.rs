@@ -6,9 +6,7 @@
 //! One `#[test]` only, for the reason given in `pwp_forward_alloc.rs`: the counter is global, and
 //! a second test's thread (or the harness) could allocate inside the measured window.
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::hint::black_box;
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use robocap::proto::scale::{emit_hx711, parse_line, ScaleLine, ScaleLineDecoder};
 use robocap::proto::teensy::text::{TextDecoder, TextSample};
@@ -19,43 +17,12 @@ use robocap::proto::xarm::{
 };
 use robocap::rng::Rng;
 
-/// `alloc` + `alloc_zeroed` + `realloc` calls, all threads.
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+mod counting_alloc;
 
-struct CountingAllocator;
-
-// SAFETY: every call is forwarded unchanged to `System`, which upholds the contract.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as ours.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as ours.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as ours.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as ours.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
+use counting_alloc::allocations;
 
 #[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
-
-fn allocations() -> u64 {
-    ALLOCATIONS.load(Ordering::SeqCst)
-}
+static GLOBAL: counting_alloc::CountingAllocator = counting_alloc::CountingAllocator;
 
 #[test]
 fn decoders_and_codecs_allocate_nothing_after_construction() {

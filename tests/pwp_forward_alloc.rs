@@ -11,9 +11,7 @@
 //! (and of any thread it might spawn). The counter itself is proven first, in the same test, on
 //! this thread and on a spawned one.
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::hint::black_box;
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use robocap::nn::ResidualMlp;
 use robocap::pwp::{
@@ -21,43 +19,12 @@ use robocap::pwp::{
 };
 use robocap::rng::Rng;
 
-/// `alloc` + `alloc_zeroed` + `realloc` calls, all threads.
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+mod counting_alloc;
 
-struct CountingAllocator;
-
-// SAFETY: every call is forwarded unchanged to `System`, which upholds the contract.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as ours.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as ours.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as ours.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as ours.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
+use counting_alloc::allocations;
 
 #[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
-
-fn allocations() -> u64 {
-    ALLOCATIONS.load(Ordering::SeqCst)
-}
+static GLOBAL: counting_alloc::CountingAllocator = counting_alloc::CountingAllocator;
 
 const SUBSTANCES: usize = 5;
 const ELECTRODES: usize = 10;

@@ -5,10 +5,10 @@
 //! `target/pyenv`, created on first use with `python3 -m venv` and
 //! `pip install numpy safetensors`.
 
-use std::fs::OpenOptions;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-use std::time::{Duration, Instant, SystemTime};
+
+mod python_env;
 
 use robocap::nn::ResidualMlp;
 use robocap::pwp::{
@@ -23,122 +23,6 @@ const CASES: usize = 64;
 
 fn manifest_dir() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-// ---------------------------------------------------------------------------------------------
-// Python interpreter
-
-/// Holds `target/pyenv.lock` (created with `create_new`, so one holder across processes and
-/// threads) and removes it on drop, also when the holder panics.
-struct LockFile(PathBuf);
-
-impl LockFile {
-    fn acquire(path: &Path) -> LockFile {
-        let deadline = Instant::now() + Duration::from_secs(15 * 60);
-        loop {
-            match OpenOptions::new().write(true).create_new(true).open(path) {
-                Ok(_) => return LockFile(path.to_owned()),
-                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                    // A holder killed outright leaves the file behind; creating the venv takes
-                    // well under ten minutes, so an older lock is stale.
-                    let age = std::fs::metadata(path)
-                        .and_then(|m| m.modified())
-                        .ok()
-                        .and_then(|t| SystemTime::now().duration_since(t).ok());
-                    if age.is_some_and(|a| a > Duration::from_secs(10 * 60)) {
-                        let _ = std::fs::remove_file(path);
-                        continue;
-                    }
-                    assert!(
-                        Instant::now() < deadline,
-                        "timed out waiting for {}; remove it if no test is running",
-                        path.display()
-                    );
-                    std::thread::sleep(Duration::from_millis(200));
-                }
-                Err(e) => panic!("cannot create {}: {e}", path.display()),
-            }
-        }
-    }
-}
-
-impl Drop for LockFile {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.0);
-    }
-}
-
-fn has_modules(python: &Path) -> bool {
-    Command::new(python)
-        .args(["-c", "import numpy, safetensors.numpy"])
-        .output()
-        .is_ok_and(|o| o.status.success())
-}
-
-fn run_setup(cmd: &mut Command) -> Result<(), String> {
-    let shown = format!("{cmd:?}");
-    let out = cmd.output().map_err(|e| format!("{shown}: {e}"))?;
-    if out.status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "{shown} failed ({}):\n{}{}",
-            out.status,
-            String::from_utf8_lossy(&out.stdout),
-            String::from_utf8_lossy(&out.stderr)
-        ))
-    }
-}
-
-/// The interpreter to run the reference with.
-fn python() -> PathBuf {
-    if let Some(p) = std::env::var_os("ROBOCAP_PYTHON") {
-        return PathBuf::from(p);
-    }
-    let target = manifest_dir().join("target");
-    let venv = target.join("pyenv");
-    let python = venv.join("bin").join("python");
-    if python.exists() && has_modules(&python) {
-        return python;
-    }
-    std::fs::create_dir_all(&target).expect("create target/");
-    let _lock = LockFile::acquire(&target.join("pyenv.lock"));
-    // Another test may have finished the venv while this one waited for the lock.
-    if python.exists() && has_modules(&python) {
-        return python;
-    }
-    let created = (|| {
-        if !python.exists() {
-            run_setup(Command::new("python3").arg("-m").arg("venv").arg(&venv))?;
-        }
-        run_setup(Command::new(&python).args([
-            "-m",
-            "pip",
-            "install",
-            "--quiet",
-            "numpy",
-            "safetensors",
-        ]))?;
-        if has_modules(&python) {
-            Ok(())
-        } else {
-            Err(format!(
-                "{} still cannot import numpy and safetensors",
-                python.display()
-            ))
-        }
-    })();
-    if let Err(e) = created {
-        panic!(
-            "could not set up the Python venv {} for the numpy reference:\n{e}\n\
-             Set ROBOCAP_PYTHON to a Python 3 interpreter that has `numpy` and `safetensors` \
-             installed (e.g. `ROBOCAP_PYTHON=/usr/bin/python3 cargo test --test \
-             pwp_numpy_reference`), or delete {} and retry.",
-            venv.display(),
-            venv.display()
-        );
-    }
-    python
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -267,7 +151,7 @@ fn fixture() -> Fixture {
 }
 
 fn run_reference(model: &Path, cases: &Path) -> Output {
-    let python = python();
+    let python = python_env::python_with("numpy, safetensors.numpy");
     let script = manifest_dir().join("tests").join("pwp_reference.py");
     Command::new(&python)
         .arg(&script)
