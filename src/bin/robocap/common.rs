@@ -4,7 +4,7 @@ use anyhow::{Context, Result};
 use robocap::dataset::Dataset;
 use robocap::pwp::PwpModel;
 use std::io::IsTerminal;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Logs to stderr, filtered by `RUST_LOG` (default `info`).
 pub fn init_tracing() {
@@ -56,4 +56,27 @@ pub fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
 /// Creates a folder and its parents, the error naming it.
 pub fn create_dir(path: &Path) -> Result<()> {
     std::fs::create_dir_all(path).with_context(|| format!("creating {}", path.display()))
+}
+
+/// The weight files named on the command line, a folder standing for every `*.safetensors`
+/// inside it (sorted), as `robocap-train pwp --cv` writes its fold models.
+pub fn expand_model_paths(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            let mut inside: Vec<PathBuf> = std::fs::read_dir(p)
+                .with_context(|| format!("reading {}", p.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| f.extension().is_some_and(|x| x == "safetensors"))
+                .collect();
+            inside.sort();
+            if inside.is_empty() {
+                anyhow::bail!("{}: no .safetensors files in this folder", p.display());
+            }
+            out.extend(inside);
+        } else {
+            out.push(p.clone());
+        }
+    }
+    Ok(out)
 }

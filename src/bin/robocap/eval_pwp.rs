@@ -1,6 +1,6 @@
 //! `robocap eval-pwp`: cross-validation aware evaluation of PWP models on recorded pours.
 
-use crate::common::{create_dir, load_dataset, load_model, progress_bar};
+use crate::common::{create_dir, expand_model_paths, load_dataset, load_model, progress_bar};
 use anyhow::{Context, Result};
 use clap::Args;
 use robocap::eval::crossval::{evaluate_pwp, PwpEvalConfig, PwpEvaluation};
@@ -73,29 +73,6 @@ pub struct EvalPwpArgs {
     /// Prediction threads (default: the number of cores).
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
-}
-
-/// The weight files named on the command line, a folder standing for every `*.safetensors`
-/// inside it (sorted), as `robocap-train pwp --cv` writes its fold models.
-fn expand_model_paths(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
-    let mut out = Vec::new();
-    for p in paths {
-        if p.is_dir() {
-            let mut inside: Vec<PathBuf> = std::fs::read_dir(p)
-                .with_context(|| format!("reading {}", p.display()))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|f| f.extension().is_some_and(|x| x == "safetensors"))
-                .collect();
-            inside.sort();
-            if inside.is_empty() {
-                anyhow::bail!("{}: no .safetensors files in this folder", p.display());
-            }
-            out.extend(inside);
-        } else {
-            out.push(p.clone());
-        }
-    }
-    Ok(out)
 }
 
 pub fn run(args: EvalPwpArgs) -> Result<()> {

@@ -1,7 +1,7 @@
 //! `robocap sim`: simulated datasets (grasps for classification, pours like the real ones)
 //! and the comparison of simulated with real pours.
 
-use crate::common::{create_dir, load_dataset, load_model, progress_bar};
+use crate::common::{create_dir, expand_model_paths, load_dataset, load_model, progress_bar};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
 use robocap::sim::compare::{overlay_plots, run_compare, CompareConfig};
@@ -261,35 +261,13 @@ fn pours(a: PoursArgs) -> Result<()> {
     Ok(())
 }
 
-/// The weight files named, a folder standing for every `*.safetensors` inside it (sorted).
-fn model_paths(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
-    let mut out = Vec::new();
-    for p in paths {
-        if p.is_dir() {
-            let mut inside: Vec<PathBuf> = std::fs::read_dir(p)
-                .with_context(|| format!("reading {}", p.display()))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|q| q.extension().is_some_and(|x| x == "safetensors"))
-                .collect();
-            inside.sort();
-            if inside.is_empty() {
-                bail!("{} holds no *.safetensors", p.display());
-            }
-            out.extend(inside);
-        } else {
-            out.push(p.clone());
-        }
-    }
-    Ok(out)
-}
-
 fn compare(a: CompareArgs) -> Result<()> {
     let real = load_dataset(&a.real)?;
     let (sim_model, real_models) = if a.no_pwp {
         (None, Vec::new())
     } else {
         let m = load_model(&a.model)?;
-        let folds = model_paths(&a.real_model)?
+        let folds = expand_model_paths(&a.real_model)?
             .iter()
             .map(|p| load_model(p))
             .collect::<Result<Vec<_>>>()?;
