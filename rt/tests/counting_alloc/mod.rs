@@ -1,0 +1,46 @@
+//! A global allocator that counts every allocation of every thread, for the tests that prove a
+//! hot path allocates nothing. A test binary declares `mod counting_alloc;` and installs it with
+//! `#[global_allocator] static GLOBAL: counting_alloc::CountingAllocator = counting_alloc::CountingAllocator;`.
+//! (The same as the root crate's tests/counting_alloc: a test file cannot be shared across
+//! packages without reaching outside this one.)
+#![allow(dead_code)]
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// `alloc` + `alloc_zeroed` + `realloc` calls, all threads.
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+/// Forwards to `System`, counting.
+pub struct CountingAllocator;
+
+// SAFETY: every call is forwarded unchanged to `System`, which upholds the contract.
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: same contract as ours.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: same contract as ours.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: same contract as ours.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as ours.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+/// Allocations counted so far, all threads.
+pub fn allocations() -> u64 {
+    ALLOCATIONS.load(Ordering::SeqCst)
+}
