@@ -4,7 +4,11 @@
 #[inline]
 pub fn relu_forward(x: &mut [f32]) {
     for v in x {
-        *v = v.max(0.0);
+        // Not `v.max(0.0)`: that turns NaN into 0 and would hide a broken input or weight
+        // from the controller's finiteness check. NaN stays NaN, as in PyTorch.
+        if *v < 0.0 {
+            *v = 0.0;
+        }
     }
 }
 
@@ -58,6 +62,15 @@ pub fn fill_dropout_mask(mask: &mut [f32], p: f32, mut next_u64: impl FnMut() ->
 mod tests {
     use super::*;
     use crate::nn::testing::{assert_close, finite_diff, SmallRng};
+
+    #[test]
+    fn relu_keeps_nan_so_a_broken_input_is_seen() {
+        let mut x = [-1.0, 0.5, f32::NAN, -0.0];
+        relu_forward(&mut x);
+        assert_eq!(x[0], 0.0);
+        assert_eq!(x[1], 0.5);
+        assert!(x[2].is_nan());
+    }
 
     #[test]
     fn relu_backward_matches_finite_differences() {

@@ -9,17 +9,11 @@ use crate::proto::teensy::ELECTRODES;
 
 use super::clock::{Pacer, RigClock};
 use super::link::{add, Link};
-use super::scale::{ScaleDevice, PERIOD_S as SCALE_PERIOD_S};
+use super::plant::{Plant, DT_S};
+use super::scale::ScaleDevice;
 use super::teensy::TeensyDevice;
-use super::{Shared, WorldStats};
+use super::WorldStats;
 
-/// World step, seconds.
-pub(super) const DT_S: f64 = 1e-3;
-/// Steps between Teensy samples (100 Hz).
-const TEENSY_EVERY: u64 = 10;
-/// Steps between scale readings, and the phase of a reading within that period.
-const SCALE_EVERY: u64 = (SCALE_PERIOD_S / DT_S) as u64;
-const SCALE_PHASE: u64 = SCALE_EVERY / 2;
 /// Steps taken under one lock before letting the device threads at the world.
 const BURST: u64 = 20;
 /// A step more than this late counts as late, milliseconds.
@@ -35,7 +29,7 @@ pub(super) struct Outputs {
 
 /// Steps the world every millisecond on absolute deadlines until `stop`.
 pub(super) fn run_world(
-    shared: Arc<Mutex<Shared>>,
+    shared: Arc<Mutex<Plant>>,
     clock: RigClock,
     stop: Arc<AtomicBool>,
     out: Outputs,
@@ -55,7 +49,7 @@ pub(super) fn run_world(
             {
                 let mut g = shared.lock().unwrap_or_else(|p| p.into_inner());
                 for _ in 0..n {
-                    step(&mut g, k, &out, &stats);
+                    step(&mut g, &out, &stats);
                     k += 1;
                 }
             }
@@ -68,18 +62,11 @@ pub(super) fn run_world(
     }
 }
 
-/// Step `k`: world time `k ms` to `(k + 1) ms`.
-fn step(s: &mut Shared, k: u64, out: &Outputs, stats: &WorldStats) {
-    let t = (k + 1) as f64 * DT_S;
-    let wrist = s.world.wrist_angle_rad();
-    let v = s.arm.step(t, DT_S, wrist);
-    s.world.set_wrist_velocity(v);
-    if let Some(mm) = s.arm.take_gripper_target_mm() {
-        s.world.set_gripper_target(mm);
-    }
-    s.world.step(DT_S);
-    if (k + 1) % TEENSY_EVERY == 0 {
-        let counts = s.world.sample_counts();
+/// One plant step; its samples go to the device threads.
+fn step(plant: &mut Plant, out: &Outputs, stats: &WorldStats) {
+    let step = plant.step();
+    let t = step.t_s;
+    if let Some(counts) = step.counts {
         for (jaw, tx) in out.teensy.iter().enumerate() {
             let half: [u16; ELECTRODES] = core::array::from_fn(|i| counts[jaw * ELECTRODES + i]);
             if let Err(TrySendError::Full(_)) = tx.try_send((t, half)) {
@@ -87,8 +74,7 @@ fn step(s: &mut Shared, k: u64, out: &Outputs, stats: &WorldStats) {
             }
         }
     }
-    if (k + 1) % SCALE_EVERY == SCALE_PHASE {
-        let grams = s.world.scale_reading_g();
+    if let Some(grams) = step.scale_g {
         if let Err(TrySendError::Full(_)) = out.scale.try_send((t, grams)) {
             add(&stats.sample_overflows, 1);
         }

@@ -33,6 +33,7 @@ pub mod clock;
 pub mod config;
 mod engine;
 pub mod link;
+pub mod plant;
 pub mod pty;
 pub mod scale;
 pub mod teensy;
@@ -56,6 +57,7 @@ pub use link::LinkCounts;
 use arm::ArmModel;
 use clock::RigClock;
 use link::{ByteFaults, LinkStats, Tracer, Vanishing};
+use plant::Plant;
 use pty::{OnOpen, PtyLink};
 
 /// Why a rig could not start or stop cleanly.
@@ -145,19 +147,7 @@ struct WorldStats {
 }
 
 /// The world and the arm controller, behind one lock.
-struct Shared {
-    world: World,
-    arm: ArmModel,
-}
-
-impl Shared {
-    /// Joint angles as the arm reports them: joint 7 is the world's wrist.
-    fn joints(&self) -> [f32; 7] {
-        let mut j = self.arm.joints();
-        j[6] = self.world.wrist_angle_rad() as f32;
-        j
-    }
-}
+type Shared = Plant;
 
 /// Namespace of [`Rig::start`].
 pub struct Rig;
@@ -350,10 +340,7 @@ impl Rig {
 
         let clock = RigClock::start();
         let stop = Arc::new(AtomicBool::new(false));
-        let shared = Arc::new(Mutex::new(Shared {
-            world,
-            arm: ArmModel::new(&f.arm),
-        }));
+        let shared = Arc::new(Mutex::new(Plant::new(world, ArmModel::new(&f.arm))));
         let mut threads = Vec::new();
         let mut spawn = |name: &str, body: Box<dyn FnOnce() + Send>| {
             std::thread::Builder::new()

@@ -1,0 +1,103 @@
+//! The settings of a pour: motion, limits and fault thresholds. Every field has the default a
+//! lab would start from; a `[control]` table in robocap.toml overrides any of them.
+
+use serde::{Deserialize, Serialize};
+
+/// How the controller pours and when it gives up.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ControlConfig {
+    /// Forward tilt speed of the wrist, deg/s (the paper: 9).
+    pub forward_deg_s: f64,
+    /// Rotate-back speed, deg/s. The overpour calibration holds for this speed only.
+    pub back_deg_s: f64,
+    /// Largest tilt from the starting angle, deg; reaching it starts rotate-back.
+    pub max_angle_deg: f64,
+    /// Longest forward pour, s; reaching it starts rotate-back.
+    pub pour_time_limit_s: f64,
+    /// After rotate-back, how long to wait for the last drops before the pour is done, s.
+    pub settle_s: f64,
+    /// How long each velocity command stays in force, s: if robocap stalls, the arm stops by
+    /// itself this long after the last command.
+    pub command_duration_s: f64,
+    /// Rotate-back is complete within this angle of the start, deg.
+    pub back_tolerance_deg: f64,
+    /// Longest wait for both jaws, a full window and an arm report before pouring, s.
+    pub start_timeout_s: f64,
+    /// A jaw that delivers no frame for this long is a fault, s.
+    pub jaw_timeout_s: f64,
+    /// An arm that reports nothing for this long is a fault, s.
+    pub arm_timeout_s: f64,
+    /// Counts outside `[min, max]` are a fault (65535 is touchRead's overflow).
+    pub counts_min: u16,
+    pub counts_max: u16,
+    /// An electrode whose fresh samples repeat one count this long is stuck, s (the 40 real
+    /// pours never repeat a count for more than 0.34 s).
+    pub stuck_s: f64,
+    /// Longest rotate-back after a fault before the arm is stopped where it is, s.
+    pub abort_back_limit_s: f64,
+}
+
+impl Default for ControlConfig {
+    fn default() -> Self {
+        ControlConfig {
+            forward_deg_s: 9.0,
+            back_deg_s: 30.0,
+            max_angle_deg: 123.5,
+            pour_time_limit_s: 30.0,
+            settle_s: 3.0,
+            command_duration_s: 0.1,
+            back_tolerance_deg: 1.0,
+            start_timeout_s: 3.0,
+            jaw_timeout_s: 0.05,
+            arm_timeout_s: 0.1,
+            counts_min: 1,
+            counts_max: 65_000,
+            stuck_s: 1.5,
+            abort_back_limit_s: 10.0,
+        }
+    }
+}
+
+impl ControlConfig {
+    /// Checks that every setting makes sense; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("forward_deg_s", self.forward_deg_s),
+            ("back_deg_s", self.back_deg_s),
+            ("max_angle_deg", self.max_angle_deg),
+            ("pour_time_limit_s", self.pour_time_limit_s),
+            ("command_duration_s", self.command_duration_s),
+            ("back_tolerance_deg", self.back_tolerance_deg),
+            ("start_timeout_s", self.start_timeout_s),
+            ("jaw_timeout_s", self.jaw_timeout_s),
+            ("arm_timeout_s", self.arm_timeout_s),
+            ("stuck_s", self.stuck_s),
+            ("abort_back_limit_s", self.abort_back_limit_s),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("control.{name} must be a positive number, got {v}"));
+            }
+        }
+        if !(self.settle_s.is_finite() && self.settle_s >= 0.0) {
+            return Err(format!(
+                "control.settle_s must be >= 0, got {}",
+                self.settle_s
+            ));
+        }
+        if self.max_angle_deg > 180.0 {
+            return Err(format!(
+                "control.max_angle_deg {} is past upside down (180)",
+                self.max_angle_deg
+            ));
+        }
+        if self.counts_min >= self.counts_max {
+            return Err(format!(
+                "control.counts_min {} must be below counts_max {}",
+                self.counts_min, self.counts_max
+            ));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,144 @@
+//! Everything that ends a pour early, and what each demands of the arm.
+
+use std::fmt;
+
+/// Why a pour was aborted.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Fault {
+    /// No frame from a jaw for longer than `jaw_timeout_s`.
+    JawSilent { jaw: u8, silent_ms: f64 },
+    /// A count outside `[counts_min, counts_max]`.
+    CountsOutOfRange { electrode: u8, count: u16 },
+    /// An electrode repeating one count for longer than `stuck_s`.
+    ElectrodeStuck {
+        electrode: u8,
+        count: u16,
+        seconds: f64,
+    },
+    /// The arm reports an error code.
+    ArmError { code: u8 },
+    /// The arm is in a state it should not be in while pouring (stopped, paused).
+    ArmState { state: u8 },
+    /// No report from the arm for longer than `arm_timeout_s`.
+    ArmSilent { silent_ms: f64 },
+    /// A connection to the arm dropped.
+    ArmDisconnected { command_port: bool },
+    /// The arm refused a command (reply status byte).
+    CommandRejected { register: u8, status: u8 },
+    /// The PWP produced a non-finite output.
+    ModelNotFinite,
+    /// The operator asked to stop (Ctrl-C, SIGTERM).
+    Interrupted,
+    /// The sensors or the arm were not ready within `start_timeout_s`.
+    NotReady {
+        jaws_ready: [bool; 2],
+        arm_ready: bool,
+    },
+}
+
+impl Fault {
+    /// Whether the arm itself is unwell, so that the controller must stop it where it is
+    /// (`set_state(4)`) instead of rotating back.
+    pub fn stops_the_arm(&self) -> bool {
+        matches!(
+            self,
+            Fault::ArmError { .. }
+                | Fault::ArmState { .. }
+                | Fault::ArmSilent { .. }
+                | Fault::ArmDisconnected { .. }
+                | Fault::CommandRejected { .. }
+        )
+    }
+
+    /// A short machine-friendly name, for logs and trial metadata.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Fault::JawSilent { .. } => "jaw_silent",
+            Fault::CountsOutOfRange { .. } => "counts_out_of_range",
+            Fault::ElectrodeStuck { .. } => "electrode_stuck",
+            Fault::ArmError { .. } => "arm_error",
+            Fault::ArmState { .. } => "arm_state",
+            Fault::ArmSilent { .. } => "arm_silent",
+            Fault::ArmDisconnected { .. } => "arm_disconnected",
+            Fault::CommandRejected { .. } => "command_rejected",
+            Fault::ModelNotFinite => "model_not_finite",
+            Fault::Interrupted => "interrupted",
+            Fault::NotReady { .. } => "not_ready",
+        }
+    }
+}
+
+impl fmt::Display for Fault {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            Fault::JawSilent { jaw, silent_ms } => {
+                write!(
+                    f,
+                    "no frame from jaw {jaw} (Teensy {jaw}) for {silent_ms:.0} ms"
+                )
+            }
+            Fault::CountsOutOfRange { electrode, count } => {
+                write!(
+                    f,
+                    "electrode e{electrode} read {count}, outside the valid range"
+                )
+            }
+            Fault::ElectrodeStuck {
+                electrode,
+                count,
+                seconds,
+            } => write!(
+                f,
+                "electrode e{electrode} stuck at {count} for {seconds:.1} s"
+            ),
+            Fault::ArmError { code } => write!(f, "the arm reports error code {code}"),
+            Fault::ArmState { state } => write!(
+                f,
+                "the arm went to state {state} ({}) while pouring",
+                state_name(state)
+            ),
+            Fault::ArmSilent { silent_ms } => {
+                write!(f, "no report from the arm for {silent_ms:.0} ms")
+            }
+            Fault::ArmDisconnected { command_port } => write!(
+                f,
+                "the arm's {} connection dropped",
+                if command_port { "command" } else { "report" }
+            ),
+            Fault::CommandRejected { register, status } => write!(
+                f,
+                "the arm refused a command (register {register}, status 0x{status:02x})"
+            ),
+            Fault::ModelNotFinite => write!(f, "the PWP produced a non-finite output"),
+            Fault::Interrupted => write!(f, "interrupted by the operator"),
+            Fault::NotReady {
+                jaws_ready,
+                arm_ready,
+            } => {
+                write!(f, "not ready to pour:")?;
+                for (jaw, ready) in jaws_ready.iter().enumerate() {
+                    if !ready {
+                        write!(f, " no frames from jaw {jaw};")?;
+                    }
+                }
+                if !arm_ready {
+                    write!(f, " no report from the arm;")?;
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+/// The xArm's name for a state number.
+pub fn state_name(state: u8) -> &'static str {
+    match state {
+        1 => "moving",
+        2 => "ready",
+        3 => "paused",
+        4 => "stopped",
+        5 => "mode changing",
+        6 => "stopped",
+        _ => "unknown",
+    }
+}

@@ -1,0 +1,332 @@
+//! Overpoured Weight Estimation: how much still reaches the receiver after rotate-back begins,
+//! and the stop weight that makes the total land on the target.
+//!
+//! Per substance, `overpour_g(x) = c0 + c1 x + c2 x^2`, `x` being the controller's estimate of
+//! grams poured at the moment it began rotating back (not the scale's reading: the polynomial
+//! absorbs whatever the estimate lags or leads the flow). The stop weight solves
+//! `x + overpour_g(x) = target`, less an optional `extra_margin_g` (the authors' controller
+//! subtracted one per substance).
+//!
+//! One calibration file per substance, `calibration/owe-<substance>.toml`:
+//!
+//! ```toml
+//! format = "robocap-owe/1"
+//! substance = "water"
+//! c0 = 5.1841583
+//! c1 = 0.49093983
+//! c2 = -0.00267289
+//! extra_margin_g = 3.1        # optional, default 0
+//! fit_range_g = [30.0, 100.0] # estimates the fit saw; targets outside are warned about
+//! source = "..."              # where the numbers came from
+//! ```
+//!
+//! Any further keys (fit statistics, the pours it was fitted on) are kept when read and written
+//! back unchanged.
+
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Format tag of an OWE calibration file.
+pub const FORMAT: &str = "robocap-owe/1";
+
+/// Why a calibration could not be read or used.
+#[derive(Debug, thiserror::Error)]
+pub enum OweError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("{path}: field `{field}`: {message}")]
+    Field {
+        path: PathBuf,
+        field: &'static str,
+        message: String,
+    },
+    #[error("no overpour calibration for `{substance}` (looked for {looked})")]
+    Missing { substance: String, looked: String },
+    #[error(
+        "the overpour polynomial of `{substance}` has no stop weight for a {target_g} g target \
+         in [0, {target_g}] g (c0 = {c0}, c1 = {c1}, c2 = {c2})"
+    )]
+    NoStopWeight {
+        substance: String,
+        target_g: f64,
+        c0: f64,
+        c1: f64,
+        c2: f64,
+    },
+}
+
+/// One substance's overpour polynomial, as stored in `calibration/owe-<substance>.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OweCalibration {
+    pub format: String,
+    pub substance: String,
+    pub c0: f64,
+    pub c1: f64,
+    pub c2: f64,
+    #[serde(default)]
+    pub extra_margin_g: f64,
+    /// Range of estimates `x` the fit saw, grams.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fit_range_g: Option<[f64; 2]>,
+    /// Where the numbers came from.
+    #[serde(default)]
+    pub source: String,
+    /// Keys this version does not know, kept as they were.
+    #[serde(flatten)]
+    pub extra: toml::Table,
+}
+
+/// The stop decision for one pour.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StopPlan {
+    /// Requested grams.
+    pub target_g: f64,
+    /// Rotate back once the estimate reaches this, grams.
+    pub stop_weight_g: f64,
+    /// What the polynomial expects to follow, grams.
+    pub expected_overpour_g: f64,
+    /// Whether the stop weight lies outside the estimates the polynomial was fitted on.
+    pub extrapolated: bool,
+}
+
+impl OweCalibration {
+    /// A calibration from coefficients.
+    pub fn new(substance: impl Into<String>, c: [f64; 3]) -> OweCalibration {
+        OweCalibration {
+            format: FORMAT.into(),
+            substance: substance.into(),
+            c0: c[0],
+            c1: c[1],
+            c2: c[2],
+            extra_margin_g: 0.0,
+            fit_range_g: None,
+            source: String::new(),
+            extra: toml::Table::new(),
+        }
+    }
+
+    /// Grams expected to follow a rotate-back begun at estimate `x_g`.
+    pub fn overpour_g(&self, x_g: f64) -> f64 {
+        self.c0 + self.c1 * x_g + self.c2 * x_g * x_g
+    }
+
+    /// The stop weight for `target_g`: the root of `x + overpour(x) = target` in
+    /// `[0, target]` (the one nearest the linear solution when both are), less the margin,
+    /// floored at 0. Fails when no root lies in range, which a sane polynomial never does for
+    /// targets it was fitted for.
+    pub fn plan(&self, target_g: f64) -> Result<StopPlan, OweError> {
+        let no_root = || OweError::NoStopWeight {
+            substance: self.substance.clone(),
+            target_g,
+            c0: self.c0,
+            c1: self.c1,
+            c2: self.c2,
+        };
+        if !(target_g.is_finite() && target_g > 0.0) {
+            return Err(no_root());
+        }
+        // c2 x^2 + (1 + c1) x + (c0 - target) = 0
+        let (a, b, c) = (self.c2, 1.0 + self.c1, self.c0 - target_g);
+        let linear = if b != 0.0 { -c / b } else { f64::NAN };
+        let in_range = |x: f64| x.is_finite() && (-1e-9..=target_g + 1e-9).contains(&x);
+        let root = if a.abs() < 1e-12 {
+            Some(linear).filter(|&x| in_range(x))
+        } else {
+            let disc = b * b - 4.0 * a * c;
+            if disc < 0.0 {
+                None
+            } else {
+                // The numerically stable pair of roots.
+                let q = -0.5 * (b + b.signum() * disc.sqrt());
+                let roots = [q / a, if q != 0.0 { c / q } else { f64::NAN }];
+                roots.into_iter().filter(|&x| in_range(x)).min_by(|x, y| {
+                    let key = |r: &f64| {
+                        if linear.is_finite() {
+                            (r - linear).abs()
+                        } else {
+                            *r
+                        }
+                    };
+                    key(x).total_cmp(&key(y))
+                })
+            }
+        };
+        let x = root.ok_or_else(no_root)?.clamp(0.0, target_g);
+        let stop = (x - self.extra_margin_g).max(0.0);
+        let extrapolated = self
+            .fit_range_g
+            .is_some_and(|[lo, hi]| stop < lo - 1e-9 || stop > hi + 1e-9);
+        Ok(StopPlan {
+            target_g,
+            stop_weight_g: stop,
+            expected_overpour_g: self.overpour_g(stop),
+            extrapolated,
+        })
+    }
+
+    /// Checks what a file must hold.
+    fn validate(&self, path: &Path) -> Result<(), OweError> {
+        let field = |field, message: String| OweError::Field {
+            path: path.to_owned(),
+            field,
+            message,
+        };
+        if self.format != FORMAT {
+            return Err(field(
+                "format",
+                format!("expected \"{FORMAT}\", found \"{}\"", self.format),
+            ));
+        }
+        for (name, v) in [("c0", self.c0), ("c1", self.c1), ("c2", self.c2)] {
+            if !v.is_finite() {
+                return Err(field(name, format!("{v} is not a finite number")));
+            }
+        }
+        if !(self.extra_margin_g.is_finite() && self.extra_margin_g >= 0.0) {
+            return Err(field(
+                "extra_margin_g",
+                format!(
+                    "{} is not a non-negative number of grams",
+                    self.extra_margin_g
+                ),
+            ));
+        }
+        if let Some([lo, hi]) = self.fit_range_g {
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+                return Err(field("fit_range_g", format!("[{lo}, {hi}] is not a range")));
+            }
+        }
+        Ok(())
+    }
+
+    /// Reads and checks a calibration file.
+    pub fn load(path: &Path) -> Result<OweCalibration, OweError> {
+        let text = std::fs::read_to_string(path).map_err(|source| OweError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        let cal: OweCalibration = toml::from_str(&text).map_err(|e| OweError::Parse {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })?;
+        cal.validate(path)?;
+        Ok(cal)
+    }
+
+    /// Writes the calibration as TOML.
+    pub fn save(&self, path: &Path) -> Result<(), OweError> {
+        let text = toml::to_string(self).map_err(|e| OweError::Parse {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })?;
+        std::fs::write(path, text).map_err(|source| OweError::Io {
+            path: path.to_owned(),
+            source,
+        })
+    }
+}
+
+/// `<dir>/owe-<substance>.toml`.
+pub fn calibration_path(dir: &Path, substance: &str) -> PathBuf {
+    dir.join(format!("owe-{substance}.toml"))
+}
+
+/// Loads the calibration of `substance` from `dir`.
+pub fn load_for(dir: &Path, substance: &str) -> Result<OweCalibration, OweError> {
+    let path = calibration_path(dir, substance);
+    if !path.exists() {
+        return Err(OweError::Missing {
+            substance: substance.into(),
+            looked: path.display().to_string(),
+        });
+    }
+    let cal = OweCalibration::load(&path)?;
+    if cal.substance != substance {
+        return Err(OweError::Field {
+            path,
+            field: "substance",
+            message: format!("says `{}`, the file name says `{substance}`", cal.substance),
+        });
+    }
+    Ok(cal)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn authors_water() -> OweCalibration {
+        let mut c = OweCalibration::new("water", [5.1841583, 0.49093983, -0.00267289]);
+        c.fit_range_g = Some([30.0, 100.0]);
+        c
+    }
+
+    #[test]
+    fn the_stop_weight_plus_its_overpour_is_the_target() {
+        let cal = authors_water();
+        for target in [40.0, 75.0, 100.0, 140.0] {
+            let plan = cal.plan(target).unwrap();
+            let total = plan.stop_weight_g + cal.overpour_g(plan.stop_weight_g);
+            assert!((total - target).abs() < 1e-9, "{target}: {plan:?}");
+            assert!((0.0..=target).contains(&plan.stop_weight_g));
+        }
+        // Water at 100 g: the authors' rig rotated back at about 70 g.
+        let x = cal.plan(100.0).unwrap().stop_weight_g;
+        assert!((x - 70.0).abs() < 1.0, "{x}");
+    }
+
+    #[test]
+    fn the_margin_lowers_the_stop_weight_and_extrapolation_is_flagged() {
+        let mut cal = authors_water();
+        let plain = cal.plan(100.0).unwrap().stop_weight_g;
+        cal.extra_margin_g = 3.1;
+        assert!((cal.plan(100.0).unwrap().stop_weight_g - (plain - 3.1)).abs() < 1e-9);
+        assert!(cal.plan(20.0).unwrap().extrapolated);
+        assert!(!cal.plan(100.0).unwrap().extrapolated);
+    }
+
+    #[test]
+    fn linear_and_impossible_polynomials() {
+        let lin = OweCalibration::new("rice", [2.0, 0.25, 0.0]);
+        assert!((lin.plan(102.0).unwrap().stop_weight_g - 80.0).abs() < 1e-9);
+        // Overpour bigger than any target: no stop weight in [0, target].
+        let hopeless = OweCalibration::new("x", [500.0, 0.0, 0.0]);
+        let e = hopeless.plan(100.0).unwrap_err().to_string();
+        assert!(e.contains("no stop weight") && e.contains("100"), "{e}");
+        assert!(lin.plan(f64::NAN).is_err());
+    }
+
+    #[test]
+    fn files_round_trip_keep_unknown_keys_and_name_bad_fields() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut cal = authors_water();
+        cal.extra.insert("pours".into(), toml::Value::Integer(40));
+        let path = calibration_path(dir.path(), "water");
+        cal.save(&path).unwrap();
+        assert_eq!(load_for(dir.path(), "water").unwrap(), cal);
+
+        std::fs::write(
+            &path,
+            "format = \"robocap-owe/1\"\nsubstance = \"water\"\nc0 = 1\nc1 = 0.1\n",
+        )
+        .unwrap();
+        let e = load_for(dir.path(), "water").unwrap_err().to_string();
+        assert!(e.contains("owe-water.toml") && e.contains("c2"), "{e}");
+
+        std::fs::write(
+            &path,
+            toml::to_string(&OweCalibration::new("oil", [0.0; 3])).unwrap(),
+        )
+        .unwrap();
+        let e = load_for(dir.path(), "water").unwrap_err().to_string();
+        assert!(e.contains("substance") && e.contains("oil"), "{e}");
+
+        let e = load_for(dir.path(), "rice").unwrap_err().to_string();
+        assert!(e.contains("owe-rice.toml"), "{e}");
+    }
+}

@@ -1,0 +1,549 @@
+//! The control tick: one function of (state, inputs) -> (state, outputs), called every 10 ms.
+//!
+//! [`Controller::tick`] takes what arrived since the last tick (each jaw's samples, the arm's
+//! events, whether the operator asked to stop) and the time, and returns at most one arm
+//! command and one telemetry record. It reads no clock, touches no device and allocates
+//! nothing: the real-time thread ([`super::realtime`]) calls it on the wall clock with samples
+//! from the serial readers, the lockstep runner ([`super::lockstep`]) calls it in virtual time
+//! with samples from the simulator, and both get the very same decisions.
+//!
+//! Per tick: align the jaws into a frame ([`JawAligner`]), check it ([`ElectrodeHealth`]),
+//! slide the 0.1 s window, run the PWP on it and add the window's grams scaled by
+//! tick / window (0.01 s / 0.1 s, [`crate::predict::accumulate`]), then step the state machine
+//! ([`super::phase`]) and command the wrist.
+
+use super::config::ControlConfig;
+use super::fault::Fault;
+use super::frames::{AlignedFrame, ElectrodeHealth, Implausible, JawAligner, SampleWindow};
+use super::owe::StopPlan;
+use super::phase::{Phase, Reason, Transition};
+use crate::dataset::ELECTRODES;
+use crate::io::{ArmCommand, ArmEvent, JawSample};
+use crate::predict::accumulate;
+use crate::proto::xarm::cmd::{reg, state, Status};
+use crate::pwp::{PwpOutput, PwpPredictor, WINDOW_SAMPLES};
+
+/// The tick period, ns: one sample of each jaw.
+pub const TICK_NS: u64 = 10_000_000;
+/// Samples per tick (the window slides by one sample).
+const STRIDE_SAMPLES: usize = 1;
+
+/// What arrived since the last tick.
+#[derive(Debug, Clone, Copy)]
+pub struct TickInputs<'a> {
+    /// Now, ns on the loop's clock ([`robocap_rt::now_ns`], or virtual time).
+    pub now_ns: u64,
+    /// Each jaw's new samples, oldest first.
+    pub jaws: [&'a [JawSample]; 2],
+    /// The arm's new events, oldest first.
+    pub arm: &'a [ArmEvent],
+    /// The operator asked to stop.
+    pub interrupt: bool,
+}
+
+/// What one tick decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickOutputs {
+    /// A command for the arm thread.
+    pub command: Option<ArmCommand>,
+    /// Telemetry for the recorder.
+    pub record: TickRecord,
+}
+
+/// One tick as the recorder keeps it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickRecord {
+    /// Seconds since the first tick.
+    pub t_s: f64,
+    /// Phase after the tick.
+    pub phase: Phase,
+    /// The frame the window received (zeros before both jaws spoke).
+    pub counts: [u16; ELECTRODES],
+    /// Which jaws delivered a new sample this tick.
+    pub fresh: [bool; 2],
+    /// Arrival of the frame's newest sample, ns (0 without a frame).
+    pub newest_sample_ns: u64,
+    /// The PWP's output on this tick's window, if it ran.
+    pub pwp: Option<PwpOutput>,
+    /// Estimated grams poured since the forward tilt began.
+    pub estimate_g: f64,
+    /// Rotate back once the estimate reaches this.
+    pub stop_weight_g: f64,
+    /// Wrist tilt from the start angle (the arm's last report), deg; NaN before a report.
+    pub tilt_deg: f64,
+    /// Commanded wrist velocity, deg/s (0 when stopped or not commanding).
+    pub command_deg_s: f64,
+    /// The transition this tick made.
+    pub transition: Option<Transition>,
+}
+
+/// The arm as the controller last heard of it.
+#[derive(Debug, Clone, Copy, Default)]
+struct ArmView {
+    last_report_ns: Option<u64>,
+    state: u8,
+    mode: u8,
+    joint7_rad: f32,
+    error: u8,
+    disconnected: Option<bool>,
+    rejected: Option<(u8, u8)>,
+}
+
+impl ArmView {
+    fn update(&mut self, events: &[ArmEvent]) {
+        for ev in events {
+            match *ev {
+                ArmEvent::Report {
+                    received_ns,
+                    state,
+                    mode,
+                    joint7_rad,
+                } => {
+                    self.last_report_ns = Some(received_ns);
+                    self.state = state;
+                    self.mode = mode;
+                    self.joint7_rad = joint7_rad;
+                }
+                ArmEvent::ErrWarn { error, .. } => self.error = error,
+                ArmEvent::Sent {
+                    register, status, ..
+                } => {
+                    // Warnings (0x20) are not refusals; error, not-ready and invalid are.
+                    let s = Status(status);
+                    if register == reg::VC_SET_JOINTV && (s.error() || s.not_ready() || s.invalid())
+                    {
+                        self.rejected.get_or_insert((register, status));
+                    }
+                }
+                ArmEvent::Disconnected { command_port, .. } => {
+                    self.disconnected.get_or_insert(command_port);
+                }
+            }
+        }
+    }
+
+    /// Whether the arm may move: state ready or moving, velocity mode.
+    fn ready(&self) -> bool {
+        matches!(self.state, state::MOVING | state::SLEEPING) && self.mode == 4
+    }
+}
+
+/// The result of a pour, once [`Controller::is_finished`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outcome {
+    /// Done or Aborted (or where it stands, if asked early).
+    pub phase: Phase,
+    /// The fault that aborted it.
+    pub fault: Option<Fault>,
+    /// Target and stop weight.
+    pub plan: StopPlan,
+    /// The estimate when rotate-back began, g.
+    pub estimate_at_stop_g: Option<f64>,
+    /// Seconds since the first tick when rotate-back began.
+    pub stop_s: Option<f64>,
+    /// The estimate at the end, g.
+    pub final_estimate_g: f64,
+    /// The arm's error code as last polled (0 = none); after an arm fault the runners keep
+    /// listening briefly ([`Controller::observe_arm`]) so that a stop is explained by its code.
+    pub arm_error: u8,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Frames lost per jaw (decoders' estimate) and ticks a jaw's sample was held.
+    pub jaw_missed: [u64; 2],
+    pub jaw_held: [u64; 2],
+}
+
+/// Transitions kept for the outcome (a pour makes at most five).
+const LOG_CAP: usize = 8;
+
+/// The controller of one pour: everything the tick needs, allocated before the first tick.
+pub struct Controller {
+    cfg: ControlConfig,
+    plan: StopPlan,
+    predictor: PwpPredictor,
+    substance_row: usize,
+    aligner: JawAligner,
+    window: SampleWindow,
+    health: ElectrodeHealth,
+    stuck_samples: u32,
+    arm: ArmView,
+    input: [f32; WINDOW_SAMPLES * ELECTRODES],
+    phase: Phase,
+    phase_since_ns: u64,
+    first_ns: Option<u64>,
+    start_joint7_rad: f32,
+    estimate_g: f64,
+    estimate_at_stop_g: Option<f64>,
+    stop_s: Option<f64>,
+    fault: Option<Fault>,
+    log: heapless::Vec<Transition, LOG_CAP>,
+    ticks: u64,
+}
+
+impl Controller {
+    /// A controller for one pour of the predictor's substance row `substance_row`, stopping
+    /// as `plan` says. Fails when the settings are inconsistent.
+    pub fn new(
+        cfg: ControlConfig,
+        plan: StopPlan,
+        predictor: PwpPredictor,
+        substance_row: usize,
+    ) -> Result<Controller, String> {
+        cfg.validate()?;
+        let substances = predictor.model().card.substances.len();
+        if substance_row >= substances {
+            return Err(format!(
+                "substance row {substance_row} is not in the model's {substances} substances"
+            ));
+        }
+        if predictor.window_len() != WINDOW_SAMPLES * ELECTRODES {
+            return Err(format!(
+                "the model reads windows of {} values; the controller makes {}",
+                predictor.window_len(),
+                WINDOW_SAMPLES * ELECTRODES
+            ));
+        }
+        let stuck_samples = (cfg.stuck_s * 1e9 / TICK_NS as f64).ceil() as u32;
+        Ok(Controller {
+            cfg,
+            plan,
+            predictor,
+            substance_row,
+            aligner: JawAligner::default(),
+            window: SampleWindow::default(),
+            health: ElectrodeHealth::default(),
+            stuck_samples,
+            arm: ArmView::default(),
+            input: [0.0; WINDOW_SAMPLES * ELECTRODES],
+            phase: Phase::Ready,
+            phase_since_ns: 0,
+            first_ns: None,
+            start_joint7_rad: 0.0,
+            estimate_g: 0.0,
+            estimate_at_stop_g: None,
+            stop_s: None,
+            fault: None,
+            log: heapless::Vec::new(),
+            ticks: 0,
+        })
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &ControlConfig {
+        &self.cfg
+    }
+
+    /// Where the pour is.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// Whether the pour is over (Done or Aborted).
+    pub fn is_finished(&self) -> bool {
+        self.phase.is_final()
+    }
+
+    /// Every transition so far, in order.
+    pub fn transitions(&self) -> &[Transition] {
+        &self.log
+    }
+
+    /// The result so far.
+    pub fn outcome(&self) -> Outcome {
+        let (jaw_missed, jaw_held) = self.aligner.losses();
+        Outcome {
+            phase: self.phase,
+            fault: self.fault,
+            plan: self.plan,
+            estimate_at_stop_g: self.estimate_at_stop_g,
+            stop_s: self.stop_s,
+            final_estimate_g: self.estimate_g,
+            arm_error: self.arm.error,
+            ticks: self.ticks,
+            jaw_missed,
+            jaw_held,
+        }
+    }
+
+    /// Takes arm events without ticking: after the pour ends, so that an error code polled
+    /// just after an unexpected stop still reaches the outcome.
+    pub fn observe_arm(&mut self, events: &[ArmEvent]) {
+        self.arm.update(events);
+    }
+
+    /// One tick; see the module documentation.
+    pub fn tick(&mut self, inputs: &TickInputs<'_>) -> TickOutputs {
+        let now = inputs.now_ns;
+        let first = *self.first_ns.get_or_insert(now);
+        let t_s = now.saturating_sub(first) as f64 * 1e-9;
+        self.ticks += 1;
+        self.arm.update(inputs.arm);
+
+        let frame = self.aligner.update(inputs.jaws);
+        let mut implausible = None;
+        if let Some(f) = &frame {
+            self.window.push(f.counts);
+            implausible = self.health.check(
+                f,
+                (self.cfg.counts_min, self.cfg.counts_max),
+                self.stuck_samples,
+            );
+        }
+
+        // The PWP runs while the wrist moves; the estimate grows in Forward only. It is the
+        // stop decision's variable, and what flows after rotate-back is the overpour
+        // calibration's business (the model never saw a cup rotating back).
+        let mut pwp = None;
+        let mut model_fault = false;
+        if self.phase.is_moving() && self.window.is_full() {
+            self.window.write_to(&mut self.input);
+            let out = self.predictor.predict(&self.input, self.substance_row);
+            if !out.is_finite() {
+                model_fault = true;
+            } else if self.phase == Phase::Forward {
+                self.estimate_g =
+                    accumulate(self.estimate_g, out.dw_g, STRIDE_SAMPLES, WINDOW_SAMPLES);
+            }
+            pwp = Some(out);
+        }
+
+        let fault = self.detect_fault(now, inputs.interrupt, implausible, model_fault);
+        let (transition, command) = self.step_phase(now, t_s, fault, frame.as_ref());
+
+        let tilt_deg = if self.arm.last_report_ns.is_some() {
+            f64::from(self.arm.joint7_rad - self.start_joint7_rad).to_degrees()
+        } else {
+            f64::NAN
+        };
+        let command_deg_s = match command {
+            Some(ArmCommand::Wrist { velocity_rad_s, .. }) => {
+                f64::from(velocity_rad_s).to_degrees()
+            }
+            _ => 0.0,
+        };
+        TickOutputs {
+            command,
+            record: TickRecord {
+                t_s,
+                phase: self.phase,
+                counts: frame.map_or([0; ELECTRODES], |f| f.counts),
+                fresh: frame.map_or([false; 2], |f| f.fresh),
+                newest_sample_ns: frame.map_or(0, |f| f.newest_ns),
+                pwp,
+                estimate_g: self.estimate_g,
+                stop_weight_g: self.plan.stop_weight_g,
+                tilt_deg,
+                command_deg_s,
+                transition,
+            },
+        }
+    }
+
+    /// The first fault visible this tick, if any matters in the current phase.
+    fn detect_fault(
+        &self,
+        now: u64,
+        interrupt: bool,
+        implausible: Option<Implausible>,
+        model_fault: bool,
+    ) -> Option<Fault> {
+        if self.phase.is_final() {
+            return None;
+        }
+        if interrupt {
+            return Some(Fault::Interrupted);
+        }
+        // Arm faults first: they decide whether the arm can still be rotated back.
+        if self.arm.error != 0 {
+            return Some(Fault::ArmError {
+                code: self.arm.error,
+            });
+        }
+        if let Some(command_port) = self.arm.disconnected {
+            return Some(Fault::ArmDisconnected { command_port });
+        }
+        if let Some((register, status)) = self.arm.rejected {
+            return Some(Fault::CommandRejected { register, status });
+        }
+        if self.phase != Phase::Ready {
+            let silent_ms = |since: Option<u64>| {
+                since.map_or(f64::INFINITY, |t| now.saturating_sub(t) as f64 * 1e-6)
+            };
+            let arm_ms = silent_ms(self.arm.last_report_ns);
+            if arm_ms > self.cfg.arm_timeout_s * 1e3 {
+                return Some(Fault::ArmSilent { silent_ms: arm_ms });
+            }
+            if self.phase.is_moving() && !matches!(self.arm.state, state::MOVING | state::SLEEPING)
+            {
+                return Some(Fault::ArmState {
+                    state: self.arm.state,
+                });
+            }
+            for (jaw, since) in self.aligner.last_received_ns().into_iter().enumerate() {
+                let ms = silent_ms(since);
+                if ms > self.cfg.jaw_timeout_s * 1e3 {
+                    return Some(Fault::JawSilent {
+                        jaw: jaw as u8,
+                        silent_ms: ms,
+                    });
+                }
+            }
+        }
+        match implausible {
+            Some(Implausible::OutOfRange { electrode, count }) => {
+                return Some(Fault::CountsOutOfRange { electrode, count })
+            }
+            Some(Implausible::Stuck {
+                electrode,
+                count,
+                samples,
+            }) => {
+                return Some(Fault::ElectrodeStuck {
+                    electrode,
+                    count,
+                    seconds: samples as f64 * TICK_NS as f64 * 1e-9,
+                })
+            }
+            None => {}
+        }
+        model_fault.then_some(Fault::ModelNotFinite)
+    }
+
+    /// Moves the state machine and picks this tick's command.
+    fn step_phase(
+        &mut self,
+        now: u64,
+        t_s: f64,
+        fault: Option<Fault>,
+        frame: Option<&AlignedFrame>,
+    ) -> (Option<Transition>, Option<ArmCommand>) {
+        let in_phase_s = now.saturating_sub(self.phase_since_ns) as f64 * 1e-9;
+        let tilt_deg = f64::from(self.arm.joint7_rad - self.start_joint7_rad).to_degrees();
+        // Rotating back is already what a sensor fault asks for: only an arm fault changes it.
+        let fault = fault.filter(|f| self.phase != Phase::Aborting || f.stops_the_arm());
+        let (next, reason) = match (self.phase, fault) {
+            (Phase::Done | Phase::Aborted, _) => return (None, None),
+            (_, Some(f)) if f.stops_the_arm() || self.phase == Phase::Ready => {
+                (Phase::Aborted, Reason::Fault(f))
+            }
+            (Phase::Settling, Some(f)) => (Phase::Aborted, Reason::Fault(f)),
+            (_, Some(f)) => (Phase::Aborting, Reason::Fault(f)),
+            (Phase::Ready, None) => {
+                let jaws_ready = [0, 1].map(|j| frame.is_some_and(|f| f.fresh[j]));
+                let arm_ready = self.arm.last_report_ns.is_some() && self.arm.ready();
+                if jaws_ready == [true, true] && arm_ready && self.window.is_full() {
+                    self.start_joint7_rad = self.arm.joint7_rad;
+                    (Phase::Forward, Reason::Ready)
+                } else if in_phase_s > self.cfg.start_timeout_s {
+                    let f = Fault::NotReady {
+                        jaws_ready: self.aligner.last_received_ns().map(|t| t.is_some()),
+                        arm_ready,
+                    };
+                    (Phase::Aborted, Reason::Fault(f))
+                } else {
+                    (Phase::Ready, Reason::Ready)
+                }
+            }
+            (Phase::Forward, None) => {
+                if self.estimate_g >= self.plan.stop_weight_g {
+                    (
+                        Phase::Back,
+                        Reason::StopWeight {
+                            estimate_g: self.estimate_g,
+                            stop_weight_g: self.plan.stop_weight_g,
+                        },
+                    )
+                } else if tilt_deg >= self.cfg.max_angle_deg {
+                    (Phase::Back, Reason::MaxAngle { tilt_deg })
+                } else if in_phase_s >= self.cfg.pour_time_limit_s {
+                    (
+                        Phase::Back,
+                        Reason::TimeLimit {
+                            seconds: in_phase_s,
+                        },
+                    )
+                } else {
+                    (Phase::Forward, Reason::Ready)
+                }
+            }
+            (Phase::Back | Phase::Aborting, None) if tilt_deg <= self.cfg.back_tolerance_deg => {
+                let to = if self.phase == Phase::Back {
+                    Phase::Settling
+                } else {
+                    Phase::Aborted
+                };
+                (to, Reason::BackAtStart { tilt_deg })
+            }
+            (Phase::Aborting, None) if in_phase_s > self.cfg.abort_back_limit_s => (
+                Phase::Aborted,
+                Reason::BackTooLong {
+                    seconds: in_phase_s,
+                },
+            ),
+            (Phase::Settling, None) if in_phase_s >= self.cfg.settle_s => {
+                (Phase::Done, Reason::Settled)
+            }
+            (phase, None) => (phase, Reason::Settled),
+        };
+
+        let from = self.phase;
+        let transition = (next != from).then(|| {
+            self.phase = next;
+            self.phase_since_ns = now;
+            if let Reason::Fault(f) = reason {
+                self.fault.get_or_insert(f);
+            }
+            if from == Phase::Forward {
+                self.estimate_at_stop_g = Some(self.estimate_g);
+                self.stop_s = Some(t_s);
+            }
+            if next == Phase::Forward {
+                self.estimate_g = 0.0;
+            }
+            let t = Transition {
+                t_s,
+                from,
+                to: next,
+                reason,
+            };
+            // Capacity covers the longest path through the machine; a full log drops nothing
+            // that matters (the fault and the stop are kept in their own fields).
+            let _ = self.log.push(t);
+            t
+        });
+        if from == Phase::Ready && next == Phase::Forward {
+            // The tick that starts the pour restarts the clock of the Ready phase too.
+            self.phase_since_ns = now;
+        }
+        (transition, self.command(now, transition.is_some()))
+    }
+
+    /// The command of the phase just entered or continued.
+    fn command(&self, now: u64, entered: bool) -> Option<ArmCommand> {
+        let wrist = |deg_s: f64| ArmCommand::Wrist {
+            velocity_rad_s: deg_s.to_radians() as f32,
+            duration_s: self.cfg.command_duration_s as f32,
+            issued_ns: now,
+        };
+        match self.phase {
+            Phase::Ready => None,
+            Phase::Forward => Some(wrist(self.cfg.forward_deg_s)),
+            Phase::Back | Phase::Aborting => Some(wrist(-self.cfg.back_deg_s)),
+            Phase::Settling | Phase::Done => entered.then(|| wrist(0.0)),
+            Phase::Aborted => {
+                let stop_arm = self.fault.is_some_and(|f| f.stops_the_arm())
+                    || self
+                        .log
+                        .last()
+                        .is_some_and(|t| matches!(t.reason, Reason::BackTooLong { .. }));
+                if !entered {
+                    None
+                } else if stop_arm {
+                    Some(ArmCommand::Stop { issued_ns: now })
+                } else {
+                    Some(wrist(0.0))
+                }
+            }
+        }
+    }
+}

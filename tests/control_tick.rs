@@ -1,0 +1,459 @@
+//! The control tick and its state machine: whole pours in virtual time on the simulator, and
+//! every fault the tick detects, fed through its inputs exactly as the I/O threads would.
+
+use robocap::control::lockstep::{self, LockstepConfig};
+use robocap::control::{
+    ControlConfig, Controller, Fault, OweCalibration, Phase, Reason, TickInputs, TickOutputs,
+    TICK_NS,
+};
+use robocap::io::{ArmCommand, ArmEvent, JawSample};
+use robocap::pwp::{PwpModel, PwpPredictor};
+use robocap::sim::{Substance, World, WorldConfig};
+use std::path::Path;
+use std::sync::OnceLock;
+
+fn model() -> PwpModel {
+    static MODEL: OnceLock<PwpModel> = OnceLock::new();
+    MODEL
+        .get_or_init(|| {
+            PwpModel::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("models/pwp.safetensors"))
+                .expect("the shipped PWP loads")
+        })
+        .clone()
+}
+
+fn controller(cfg: ControlConfig, substance: &str, stop_g: f64) -> Controller {
+    let model = model();
+    let row = model.card.substance_row(substance).unwrap();
+    let plan = OweCalibration::new(substance, [0.0; 3])
+        .plan(stop_g)
+        .unwrap();
+    Controller::new(cfg, plan, PwpPredictor::new(model, 1), row).unwrap()
+}
+
+fn world(substance: &str, seed: u64) -> World {
+    World::new(WorldConfig {
+        substance: substance.parse::<Substance>().unwrap(),
+        seed,
+        ..WorldConfig::default()
+    })
+}
+
+fn reasons(pour: &lockstep::LockstepPour) -> Vec<(Phase, Phase, Reason)> {
+    pour.log
+        .ticks
+        .iter()
+        .filter_map(|t| t.transition)
+        .map(|t| (t.from, t.to, t.reason))
+        .collect()
+}
+
+#[test]
+fn a_lockstep_pour_stops_at_the_stop_weight_and_returns_upright() {
+    let pour = lockstep::run(
+        controller(ControlConfig::default(), "water", 60.0),
+        world("water", 3),
+        &LockstepConfig::default(),
+    );
+    let path: Vec<(Phase, Phase)> = reasons(&pour).iter().map(|r| (r.0, r.1)).collect();
+    assert_eq!(
+        path,
+        [
+            (Phase::Ready, Phase::Forward),
+            (Phase::Forward, Phase::Back),
+            (Phase::Back, Phase::Settling),
+            (Phase::Settling, Phase::Done)
+        ]
+    );
+    let o = pour.outcome;
+    assert_eq!(o.phase, Phase::Done);
+    assert!(o.fault.is_none());
+    let at_stop = o.estimate_at_stop_g.unwrap();
+    assert!((60.0..62.0).contains(&at_stop), "stopped at {at_stop}");
+    assert!(matches!(reasons(&pour)[1].2, Reason::StopWeight { .. }));
+    // Something was poured, less than the fill, and the wrist is upright again.
+    assert!(pour.true_g > 10.0 && pour.true_g < 150.0, "{}", pour.true_g);
+    let last = pour.log.ticks.last().unwrap();
+    assert!(last.tilt_deg.abs() <= 1.5, "{}", last.tilt_deg);
+    // The estimate is frozen once rotate-back begins.
+    assert_eq!(o.final_estimate_g, at_stop);
+    // Every record of the moving phases commands the wrist.
+    assert!(pour
+        .log
+        .ticks
+        .iter()
+        .filter(|t| t.phase == Phase::Forward)
+        .all(|t| t.command_deg_s > 8.9));
+}
+
+#[test]
+fn the_maximum_angle_and_the_time_limit_start_rotate_back() {
+    let cfg = ControlConfig {
+        max_angle_deg: 40.0,
+        ..ControlConfig::default()
+    };
+    let pour = lockstep::run(
+        controller(cfg, "rice", 500.0),
+        world("rice", 1),
+        &LockstepConfig::default(),
+    );
+    let r = reasons(&pour);
+    match r[1].2 {
+        Reason::MaxAngle { tilt_deg } => assert!((40.0..42.0).contains(&tilt_deg), "{tilt_deg}"),
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(pour.outcome.phase, Phase::Done);
+
+    let cfg = ControlConfig {
+        pour_time_limit_s: 2.0,
+        ..ControlConfig::default()
+    };
+    let pour = lockstep::run(
+        controller(cfg, "rice", 500.0),
+        world("rice", 1),
+        &LockstepConfig::default(),
+    );
+    match reasons(&pour)[1].2 {
+        Reason::TimeLimit { seconds } => assert!((2.0..2.05).contains(&seconds), "{seconds}"),
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn an_arm_error_mid_pour_stops_the_arm_where_it_is() {
+    let cfg = LockstepConfig {
+        arm_faults: robocap::rig::ArmFaults {
+            error_code: Some(31),
+            error_after_motion_s: 1.0,
+            ..Default::default()
+        },
+        ..LockstepConfig::default()
+    };
+    let pour = lockstep::run(
+        controller(ControlConfig::default(), "water", 60.0),
+        world("water", 0),
+        &cfg,
+    );
+    assert_eq!(pour.outcome.phase, Phase::Aborted);
+    // The stopped state (from the 10 ms report) or the code (from the 100 ms error poll),
+    // whichever comes first; the code reaches the outcome either way.
+    assert!(
+        matches!(
+            pour.outcome.fault,
+            Some(Fault::ArmError { code: 31 } | Fault::ArmState { state: 4 })
+        ),
+        "{:?}",
+        pour.outcome.fault
+    );
+    assert_eq!(pour.outcome.arm_error, 31);
+    assert!(pour.log.ticks.last().unwrap().tilt_deg > 5.0, "stopped where it was");
+}
+
+/// A synthetic rig for the tick: both jaws deliver noisy counts every tick, the arm reports
+/// in velocity mode and integrates the commanded wrist velocity.
+struct Feed {
+    k: u64,
+    joint7: f32,
+    velocity: f32,
+    counts: [u16; 10],
+}
+
+impl Feed {
+    fn new() -> Feed {
+        Feed {
+            k: 0,
+            joint7: 0.0,
+            velocity: 0.0,
+            counts: [600, 760, 790, 630, 860, 680, 700, 720, 560, 680],
+        }
+    }
+
+    fn jaw(&self, jaw: usize, now: u64) -> JawSample {
+        JawSample {
+            jaw: jaw as u8,
+            counts: core::array::from_fn(|i| {
+                let e = jaw * 5 + i;
+                self.counts[e] + ((self.k * 7 + e as u64 * 3) % 5) as u16
+            }),
+            micros: (now / 1000) as u32,
+            received_ns: now,
+            missed_before: 0,
+        }
+    }
+
+    /// One tick; `edit` may change what arrives.
+    fn tick(
+        &mut self,
+        c: &mut Controller,
+        edit: impl FnOnce(&mut [Vec<JawSample>; 2], &mut Vec<ArmEvent>, &mut bool),
+    ) -> TickOutputs {
+        self.k += 1;
+        let now = self.k * TICK_NS;
+        self.joint7 += self.velocity * 0.01;
+        let mut jaws = [vec![self.jaw(0, now)], vec![self.jaw(1, now)]];
+        let mut arm = vec![ArmEvent::Report {
+            received_ns: now,
+            state: if self.velocity != 0.0 { 1 } else { 2 },
+            mode: 4,
+            joint7_rad: self.joint7,
+        }];
+        let mut interrupt = false;
+        edit(&mut jaws, &mut arm, &mut interrupt);
+        let out = c.tick(&TickInputs {
+            now_ns: now,
+            jaws: [&jaws[0], &jaws[1]],
+            arm: &arm,
+            interrupt,
+        });
+        match out.command {
+            Some(ArmCommand::Wrist { velocity_rad_s, .. }) => self.velocity = velocity_rad_s,
+            Some(ArmCommand::Stop { .. }) => self.velocity = 0.0,
+            _ => {}
+        }
+        out
+    }
+
+    /// Ticks until the pour is in Forward, then `n` more.
+    fn pour_for(&mut self, c: &mut Controller, n: usize) {
+        for _ in 0..200 {
+            if c.phase() == Phase::Forward {
+                break;
+            }
+            self.tick(c, |_, _, _| {});
+        }
+        assert_eq!(c.phase(), Phase::Forward);
+        for _ in 0..n {
+            self.tick(c, |_, _, _| {});
+        }
+        assert_eq!(c.phase(), Phase::Forward, "still pouring");
+    }
+}
+
+fn pouring() -> (Controller, Feed) {
+    let mut c = controller(ControlConfig::default(), "water", 500.0);
+    let mut f = Feed::new();
+    f.pour_for(&mut c, 50);
+    (c, f)
+}
+
+/// Runs until the pour ends (at most 20 s), returning the commands seen.
+fn finish(
+    c: &mut Controller,
+    f: &mut Feed,
+    mut edit: impl FnMut(&mut [Vec<JawSample>; 2]),
+) -> Vec<ArmCommand> {
+    let mut commands = Vec::new();
+    for _ in 0..2000 {
+        if c.is_finished() {
+            break;
+        }
+        let out = f.tick(c, |j, _, _| edit(j));
+        commands.extend(out.command);
+    }
+    assert!(c.is_finished(), "phase {:?}", c.phase());
+    commands
+}
+
+#[test]
+fn a_silent_jaw_rotates_back_and_aborts_with_the_jaw_named() {
+    let (mut c, mut f) = pouring();
+    let commands = finish(&mut c, &mut f, |j| j[1].clear());
+    let o = c.outcome();
+    assert_eq!(o.phase, Phase::Aborted);
+    match o.fault {
+        Some(Fault::JawSilent { jaw: 1, silent_ms }) => assert!((50.0..=70.0).contains(&silent_ms)),
+        other => panic!("{other:?}"),
+    }
+    // It rotated back (negative velocity) and never stopped the arm by set_state(4).
+    assert!(commands
+        .iter()
+        .any(|c| matches!(c, ArmCommand::Wrist { velocity_rad_s, .. } if *velocity_rad_s < 0.0)));
+    assert!(!commands
+        .iter()
+        .any(|c| matches!(c, ArmCommand::Stop { .. })));
+    assert!(
+        f.joint7.to_degrees().abs() <= 1.5,
+        "{}",
+        f.joint7.to_degrees()
+    );
+    let t = c.transitions();
+    assert_eq!(t[t.len() - 2].to, Phase::Aborting);
+    assert_eq!(t[t.len() - 1].to, Phase::Aborted);
+}
+
+#[test]
+fn implausible_counts_abort_the_pour() {
+    let (mut c, mut f) = pouring();
+    finish(&mut c, &mut f, |j| j[0][0].counts[2] = 65_535);
+    assert_eq!(
+        c.outcome().fault,
+        Some(Fault::CountsOutOfRange {
+            electrode: 2,
+            count: 65_535
+        })
+    );
+
+    let (mut c, mut f) = pouring();
+    finish(&mut c, &mut f, |j| j[1][0].counts[3] = 777);
+    match c.outcome().fault {
+        Some(Fault::ElectrodeStuck {
+            electrode: 8,
+            count: 777,
+            seconds,
+        }) => assert!((1.5..1.6).contains(&seconds), "{seconds}"),
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn arm_faults_stop_the_arm_at_once() {
+    type Edit = fn(&mut Vec<ArmEvent>, u64);
+    let cases: [(&str, Edit, fn(Fault) -> bool); 5] = [
+        (
+            "error",
+            |a, now| {
+                a.push(ArmEvent::ErrWarn {
+                    received_ns: now,
+                    error: 22,
+                    warn: 0,
+                })
+            },
+            |f| f == Fault::ArmError { code: 22 },
+        ),
+        (
+            "state",
+            |a, now| {
+                a[0] = ArmEvent::Report {
+                    received_ns: now,
+                    state: 4,
+                    mode: 4,
+                    joint7_rad: 0.1,
+                }
+            },
+            |f| f == Fault::ArmState { state: 4 },
+        ),
+        (
+            "silent",
+            |a, _| a.clear(),
+            |f| matches!(f, Fault::ArmSilent { silent_ms } if (100.0..=120.0).contains(&silent_ms)),
+        ),
+        (
+            "disconnected",
+            |a, now| {
+                a.push(ArmEvent::Disconnected {
+                    at_ns: now,
+                    command_port: true,
+                })
+            },
+            |f| f == Fault::ArmDisconnected { command_port: true },
+        ),
+        (
+            "rejected",
+            |a, now| {
+                a.push(ArmEvent::Sent {
+                    register: 81,
+                    issued_ns: now,
+                    written_ns: now,
+                    status: 0x10,
+                })
+            },
+            |f| {
+                f == Fault::CommandRejected {
+                    register: 81,
+                    status: 0x10,
+                }
+            },
+        ),
+    ];
+    for (name, edit, expected) in cases {
+        let (mut c, mut f) = pouring();
+        let mut last = None;
+        for _ in 0..100 {
+            let now = (f.k + 1) * TICK_NS;
+            let out = f.tick(&mut c, |_, a, _| edit(a, now));
+            if c.is_finished() {
+                last = Some(out);
+                break;
+            }
+        }
+        let out = last.unwrap_or_else(|| panic!("{name}: never finished"));
+        let fault = c.outcome().fault.unwrap();
+        assert!(expected(fault), "{name}: {fault:?}");
+        assert_eq!(c.phase(), Phase::Aborted, "{name}");
+        assert!(
+            matches!(out.command, Some(ArmCommand::Stop { .. })),
+            "{name}: {:?}",
+            out.command
+        );
+    }
+}
+
+#[test]
+fn an_interrupt_rotates_back_and_a_warning_is_not_a_refusal() {
+    let (mut c, mut f) = pouring();
+    // A warning bit on an acknowledged command is not a fault.
+    for _ in 0..10 {
+        let now = (f.k + 1) * TICK_NS;
+        f.tick(&mut c, |_, a, _| {
+            a.push(ArmEvent::Sent {
+                register: 81,
+                issued_ns: now,
+                written_ns: now,
+                status: 0x20,
+            })
+        });
+    }
+    assert_eq!(c.phase(), Phase::Forward);
+    f.tick(&mut c, |_, _, i| *i = true);
+    assert_eq!(c.phase(), Phase::Aborting);
+    finish(&mut c, &mut f, |_| {});
+    assert_eq!(c.outcome().fault, Some(Fault::Interrupted));
+}
+
+#[test]
+fn a_model_that_outputs_nan_is_a_fault_not_a_zero() {
+    let mut model = model();
+    let n = model.mlp.params().len();
+    model.mlp.params_mut()[n - 1] = f32::NAN; // the last output bias
+    let row = model.card.substance_row("water").unwrap();
+    let plan = OweCalibration::new("water", [0.0; 3]).plan(500.0).unwrap();
+    let mut c = Controller::new(
+        ControlConfig::default(),
+        plan,
+        PwpPredictor::new(model, 1),
+        row,
+    )
+    .unwrap();
+    let mut f = Feed::new();
+    for _ in 0..30 {
+        f.tick(&mut c, |_, _, _| {});
+    }
+    assert_eq!(c.outcome().fault, Some(Fault::ModelNotFinite));
+    finish(&mut c, &mut f, |_| {});
+    assert_eq!(c.phase(), Phase::Aborted);
+}
+
+#[test]
+fn sensors_that_never_arrive_end_in_not_ready() {
+    let mut c = controller(ControlConfig::default(), "water", 60.0);
+    let mut f = Feed::new();
+    let mut commands = Vec::new();
+    for _ in 0..400 {
+        let out = f.tick(&mut c, |j, _, _| j[0].clear());
+        commands.extend(out.command);
+        if c.is_finished() {
+            break;
+        }
+    }
+    assert_eq!(c.phase(), Phase::Aborted);
+    assert_eq!(
+        c.outcome().fault,
+        Some(Fault::NotReady {
+            jaws_ready: [false, true],
+            arm_ready: true
+        })
+    );
+    assert!(commands
+        .iter()
+        .all(|c| !matches!(c, ArmCommand::Wrist { velocity_rad_s, .. } if *velocity_rad_s > 0.0)));
+}
