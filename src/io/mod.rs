@@ -12,6 +12,11 @@
 //! on their port; the control thread never blocks on any of these rings (a full ring is counted
 //! by whoever pushes, never waited on).
 
+pub mod arm;
+pub mod scale_reader;
+pub mod serial;
+pub mod teensy_reader;
+
 use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Electrodes per jaw (one Teensy each).
