@@ -146,8 +146,14 @@ fn an_arm_error_mid_pour_stops_the_arm_where_it_is() {
         pour.outcome.fault
     );
     assert_eq!(pour.outcome.arm_error, 31);
-    assert!(pour.log.ticks.last().unwrap().tilt_deg > 5.0, "stopped where it was");
+    assert!(
+        pour.log.ticks.last().unwrap().tilt_deg > 5.0,
+        "stopped where it was"
+    );
 }
+
+/// Where the synthetic clock starts: hours into the machine's uptime, like CLOCK_MONOTONIC.
+const EPOCH_NS: u64 = 7_200 * 1_000_000_000;
 
 /// A synthetic rig for the tick: both jaws deliver noisy counts every tick, the arm reports
 /// in velocity mode and integrates the commanded wrist velocity.
@@ -188,7 +194,8 @@ impl Feed {
         edit: impl FnOnce(&mut [Vec<JawSample>; 2], &mut Vec<ArmEvent>, &mut bool),
     ) -> TickOutputs {
         self.k += 1;
-        let now = self.k * TICK_NS;
+        // Far from 0, as the monotonic clock is.
+        let now = EPOCH_NS + self.k * TICK_NS;
         self.joint7 += self.velocity * 0.01;
         let mut jaws = [vec![self.jaw(0, now)], vec![self.jaw(1, now)]];
         let mut arm = vec![ArmEvent::Report {
@@ -308,7 +315,8 @@ fn implausible_counts_abort_the_pour() {
 #[test]
 fn arm_faults_stop_the_arm_at_once() {
     type Edit = fn(&mut Vec<ArmEvent>, u64);
-    let cases: [(&str, Edit, fn(Fault) -> bool); 5] = [
+    type Expected = fn(Fault) -> bool;
+    let cases: [(&str, Edit, Expected); 5] = [
         (
             "error",
             |a, now| {
@@ -369,7 +377,7 @@ fn arm_faults_stop_the_arm_at_once() {
         let (mut c, mut f) = pouring();
         let mut last = None;
         for _ in 0..100 {
-            let now = (f.k + 1) * TICK_NS;
+            let now = EPOCH_NS + (f.k + 1) * TICK_NS;
             let out = f.tick(&mut c, |_, a, _| edit(a, now));
             if c.is_finished() {
                 last = Some(out);
@@ -393,7 +401,7 @@ fn an_interrupt_rotates_back_and_a_warning_is_not_a_refusal() {
     let (mut c, mut f) = pouring();
     // A warning bit on an acknowledged command is not a fault.
     for _ in 0..10 {
-        let now = (f.k + 1) * TICK_NS;
+        let now = EPOCH_NS + (f.k + 1) * TICK_NS;
         f.tick(&mut c, |_, a, _| {
             a.push(ArmEvent::Sent {
                 register: 81,

@@ -15,6 +15,7 @@ pub mod frames;
 pub mod lockstep;
 pub mod owe;
 pub mod phase;
+pub mod realtime;
 pub mod record;
 pub mod tick;
 

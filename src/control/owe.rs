@@ -26,6 +26,10 @@
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// The stop weight may exceed the target by this factor at most (an estimate that runs far
+/// ahead of the flow); beyond, the polynomial is not trusted.
+const MAX_STOP_OVER_TARGET: f64 = 2.0;
+
 /// Format tag of an OWE calibration file.
 pub const FORMAT: &str = "robocap-owe/1";
 
@@ -49,7 +53,7 @@ pub enum OweError {
     Missing { substance: String, looked: String },
     #[error(
         "the overpour polynomial of `{substance}` has no stop weight for a {target_g} g target \
-         in [0, {target_g}] g (c0 = {c0}, c1 = {c1}, c2 = {c2})"
+         between 0 and twice the target (c0 = {c0}, c1 = {c1}, c2 = {c2})"
     )]
     NoStopWeight {
         substance: String,
@@ -116,9 +120,10 @@ impl OweCalibration {
     }
 
     /// The stop weight for `target_g`: the root of `x + overpour(x) = target` in
-    /// `[0, target]` (the one nearest the linear solution when both are), less the margin,
-    /// floored at 0. Fails when no root lies in range, which a sane polynomial never does for
-    /// targets it was fitted for.
+    /// `[0, 2 target]` (the one nearest the linear solution when both are), less the margin,
+    /// floored at 0. The overpour is negative where the estimate runs ahead of the flow (the
+    /// stop weight then lies above the target). Fails when no root lies in range, which a sane
+    /// polynomial never does for targets it was fitted for.
     pub fn plan(&self, target_g: f64) -> Result<StopPlan, OweError> {
         let no_root = || OweError::NoStopWeight {
             substance: self.substance.clone(),
@@ -133,7 +138,8 @@ impl OweCalibration {
         // c2 x^2 + (1 + c1) x + (c0 - target) = 0
         let (a, b, c) = (self.c2, 1.0 + self.c1, self.c0 - target_g);
         let linear = if b != 0.0 { -c / b } else { f64::NAN };
-        let in_range = |x: f64| x.is_finite() && (-1e-9..=target_g + 1e-9).contains(&x);
+        let upper = MAX_STOP_OVER_TARGET * target_g;
+        let in_range = |x: f64| x.is_finite() && (-1e-9..=upper + 1e-9).contains(&x);
         let root = if a.abs() < 1e-12 {
             Some(linear).filter(|&x| in_range(x))
         } else {
@@ -156,7 +162,7 @@ impl OweCalibration {
                 })
             }
         };
-        let x = root.ok_or_else(no_root)?.clamp(0.0, target_g);
+        let x = root.ok_or_else(no_root)?.clamp(0.0, upper);
         let stop = (x - self.extra_margin_g).max(0.0);
         let extrapolated = self
             .fit_range_g
@@ -273,7 +279,7 @@ mod tests {
             let plan = cal.plan(target).unwrap();
             let total = plan.stop_weight_g + cal.overpour_g(plan.stop_weight_g);
             assert!((total - target).abs() < 1e-9, "{target}: {plan:?}");
-            assert!((0.0..=target).contains(&plan.stop_weight_g));
+            assert!((0.0..=2.0 * target).contains(&plan.stop_weight_g));
         }
         // Water at 100 g: the authors' rig rotated back at about 70 g.
         let x = cal.plan(100.0).unwrap().stop_weight_g;
@@ -294,7 +300,10 @@ mod tests {
     fn linear_and_impossible_polynomials() {
         let lin = OweCalibration::new("rice", [2.0, 0.25, 0.0]);
         assert!((lin.plan(102.0).unwrap().stop_weight_g - 80.0).abs() < 1e-9);
-        // Overpour bigger than any target: no stop weight in [0, target].
+        // A negative overpour (the estimate runs ahead): the stop weight exceeds the target.
+        let ahead = OweCalibration::new("lentils", [-20.0, 0.0, 0.0]);
+        assert!((ahead.plan(100.0).unwrap().stop_weight_g - 120.0).abs() < 1e-9);
+        // Overpour bigger than any target: no stop weight at all.
         let hopeless = OweCalibration::new("x", [500.0, 0.0, 0.0]);
         let e = hopeless.plan(100.0).unwrap_err().to_string();
         assert!(e.contains("no stop weight") && e.contains("100"), "{e}");

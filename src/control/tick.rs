@@ -55,6 +55,8 @@ pub struct TickOutputs {
 pub struct TickRecord {
     /// Seconds since the first tick.
     pub t_s: f64,
+    /// The tick's time on the loop's clock, ns (to place other streams, e.g. the scale).
+    pub at_ns: u64,
     /// Phase after the tick.
     pub phase: Phase,
     /// The frame the window received (zeros before both jaws spoke).
@@ -274,7 +276,11 @@ impl Controller {
     /// One tick; see the module documentation.
     pub fn tick(&mut self, inputs: &TickInputs<'_>) -> TickOutputs {
         let now = inputs.now_ns;
-        let first = *self.first_ns.get_or_insert(now);
+        let first = *self.first_ns.get_or_insert_with(|| {
+            // The Ready phase's clock starts at the first tick, on whatever clock `now` is.
+            self.phase_since_ns = now;
+            now
+        });
         let t_s = now.saturating_sub(first) as f64 * 1e-9;
         self.ticks += 1;
         self.arm.update(inputs.arm);
@@ -325,6 +331,7 @@ impl Controller {
             command,
             record: TickRecord {
                 t_s,
+                at_ns: now,
                 phase: self.phase,
                 counts: frame.map_or([0; ELECTRODES], |f| f.counts),
                 fresh: frame.map_or([false; 2], |f| f.fresh),

@@ -1,0 +1,205 @@
+//! The control thread: the tick on the wall clock, pinned, on absolute 10 ms deadlines.
+//!
+//! Per period: wake at the deadline ([`robocap_rt::Periodic`]), drain the jaws' and the arm's
+//! rings into fixed stack buffers, call [`Controller::tick`], push its command into the arm's
+//! ring and its record into the telemetry ring, and record the latencies. Nothing here
+//! allocates, locks or makes a system call but the sleep and the clock: the rings are rtrb's
+//! wait-free SPSC queues, the buffers are `heapless`, the histograms preallocated. A full ring
+//! is counted, never waited on.
+//!
+//! Latencies, all on [`robocap_rt::now_ns`]:
+//! - wake-up lateness: deadline to wake-up;
+//! - compute: wake-up to the end of the tick's work;
+//! - sample-to-command: from draining the newest sample (the tick's start) to the command
+//!   being in the arm's ring — what the controller adds between a sample and the arm;
+//! - sample age: a sample's arrival at the reader to its drain (up to a period: the readers
+//!   and the loop are not phase-locked);
+//! - command-to-wire: a command's push to its request being written to the socket by the arm
+//!   thread (reported back by [`ArmEvent::Sent`]).
+
+use super::tick::{Controller, Outcome, TickInputs, TickRecord, TICK_NS};
+use crate::io::{ArmCommand, ArmEvent, Counter, JawSample};
+use robocap_rt::{now_ns, LatencyHistogram, LoopStats, Periodic, RtGrant, RtRequest};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+
+/// Samples per jaw one tick takes off its ring (a tick normally finds one; more means the
+/// loop was late, and the oldest beyond this are dropped and counted).
+pub const DRAIN_SAMPLES: usize = 16;
+/// Arm events one tick takes off its ring.
+pub const DRAIN_EVENTS: usize = 32;
+
+/// The rings of the control thread.
+pub struct LoopRings {
+    pub jaws: [rtrb::Consumer<JawSample>; 2],
+    pub arm_events: rtrb::Consumer<ArmEvent>,
+    pub commands: rtrb::Producer<ArmCommand>,
+    pub telemetry: rtrb::Producer<TickRecord>,
+}
+
+/// How the control thread runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopConfig {
+    /// Period, ns (10 ms: the sensors' rate; tests may run faster).
+    pub period_ns: u64,
+    /// Busy-wait this long before each deadline, ns (0: sleep only).
+    pub spin_ns: u64,
+    /// Core, SCHED_FIFO priority, mlockall.
+    pub rt: RtRequest,
+    /// Stop after this many ticks even if the pour is not finished (0: no limit).
+    pub max_ticks: u64,
+}
+
+impl Default for LoopConfig {
+    fn default() -> Self {
+        LoopConfig {
+            period_ns: TICK_NS,
+            spin_ns: 0,
+            rt: RtRequest::default(),
+            max_ticks: 0,
+        }
+    }
+}
+
+/// Counters of what the loop could not pass on.
+#[derive(Debug, Default)]
+pub struct LoopCounters {
+    /// Samples dropped because a tick found more than [`DRAIN_SAMPLES`].
+    pub samples_dropped: Counter,
+    /// Events dropped because a tick found more than [`DRAIN_EVENTS`].
+    pub events_dropped: Counter,
+    /// Commands not sent because the arm's ring was full.
+    pub commands_dropped: Counter,
+    /// Records not kept because the telemetry ring was full.
+    pub telemetry_dropped: Counter,
+}
+
+/// What the control thread returns.
+pub struct LoopResult {
+    /// The rings, handed back so that the caller can drain what arrives after the loop.
+    pub rings: LoopRings,
+    pub controller: Controller,
+    pub outcome: Outcome,
+    pub stats: LoopStats,
+    pub sample_age: LatencyHistogram,
+    pub command_to_wire: LatencyHistogram,
+    pub grant: RtGrant,
+}
+
+/// Bytes of stack touched before the loop starts, so that it never page-faults on growth.
+const PREFAULT_STACK: usize = 256 * 1024;
+
+/// Starts the control thread. It applies `cfg.rt` to itself (refusals are in the returned
+/// grant, not errors), then ticks until the pour finishes, `cfg.max_ticks` pass, or `abort` is
+/// set twice over (the first `interrupt` only asks the pour to rotate back).
+pub fn spawn_control_thread(
+    controller: Controller,
+    rings: LoopRings,
+    cfg: LoopConfig,
+    interrupt: Arc<AtomicBool>,
+    counters: Arc<LoopCounters>,
+) -> Result<JoinHandle<LoopResult>, robocap_rt::SetupError> {
+    cfg.rt.validate()?;
+    std::thread::Builder::new()
+        .name("robocap-control".into())
+        .stack_size(PREFAULT_STACK * 2)
+        .spawn(move || {
+            let grant = robocap_rt::apply(&cfg.rt).expect("validated before spawning");
+            robocap_rt::prefault_stack(PREFAULT_STACK);
+            run_loop(controller, rings, cfg, &interrupt, &counters, grant)
+        })
+        .map_err(|source| robocap_rt::SetupError::Spawn {
+            name: "robocap-control",
+            source,
+        })
+}
+
+/// Takes up to `N` items off a ring into `buf`, dropping (and counting) the oldest beyond.
+fn drain<T: Copy, const N: usize>(
+    ring: &mut rtrb::Consumer<T>,
+    buf: &mut heapless::Vec<T, N>,
+    dropped: &Counter,
+) {
+    buf.clear();
+    let available = ring.slots();
+    if available > N {
+        if let Ok(chunk) = ring.read_chunk(available - N) {
+            dropped.add(chunk.len() as u64);
+            chunk.commit_all();
+        }
+    }
+    while let Ok(item) = ring.pop() {
+        if buf.push(item).is_err() {
+            dropped.add(1);
+        }
+    }
+}
+
+/// The loop itself, on the calling thread.
+pub fn run_loop(
+    mut controller: Controller,
+    mut rings: LoopRings,
+    cfg: LoopConfig,
+    interrupt: &AtomicBool,
+    counters: &LoopCounters,
+    grant: RtGrant,
+) -> LoopResult {
+    let mut stats = LoopStats::new();
+    let mut sample_age = LatencyHistogram::new();
+    let mut command_to_wire = LatencyHistogram::new();
+    let mut jaws: [heapless::Vec<JawSample, DRAIN_SAMPLES>; 2] = Default::default();
+    let mut events: heapless::Vec<ArmEvent, DRAIN_EVENTS> = heapless::Vec::new();
+    let mut periodic = Periodic::new(cfg.period_ns, cfg.spin_ns);
+    loop {
+        let wake = periodic.wait();
+        stats.record_wake(&wake);
+        let start = now_ns();
+        for (ring, buf) in rings.jaws.iter_mut().zip(jaws.iter_mut()) {
+            drain(ring, buf, &counters.samples_dropped);
+        }
+        drain(&mut rings.arm_events, &mut events, &counters.events_dropped);
+        for s in jaws.iter().flat_map(|j| j.iter()) {
+            sample_age.record(start.saturating_sub(s.received_ns));
+        }
+        for e in &events {
+            if let ArmEvent::Sent {
+                issued_ns,
+                written_ns,
+                ..
+            } = *e
+            {
+                command_to_wire.record(written_ns.saturating_sub(issued_ns));
+            }
+        }
+        let out = controller.tick(&TickInputs {
+            now_ns: start,
+            jaws: [&jaws[0], &jaws[1]],
+            arm: &events,
+            interrupt: interrupt.load(Ordering::Relaxed),
+        });
+        if let Some(command) = out.command {
+            if rings.commands.push(command).is_err() {
+                counters.commands_dropped.add(1);
+            }
+            stats.record_sample_to_command(now_ns().saturating_sub(start));
+        }
+        if rings.telemetry.push(out.record).is_err() {
+            counters.telemetry_dropped.add(1);
+        }
+        stats.record_compute(now_ns().saturating_sub(start));
+        if controller.is_finished() || (cfg.max_ticks > 0 && stats.ticks() >= cfg.max_ticks) {
+            break;
+        }
+    }
+    let outcome = controller.outcome();
+    LoopResult {
+        rings,
+        controller,
+        outcome,
+        stats,
+        sample_age,
+        command_to_wire,
+        grant,
+    }
+}
