@@ -10,15 +10,20 @@ use robocap::rng::Rng;
 use robocap::train::pwp::{split, train_pwp, EpochLog, PwpTrainConfig, PwpTrainJob};
 use std::path::{Path, PathBuf};
 
+#[path = "robocap-train/owe.rs"]
+mod owe;
+
 #[derive(Parser)]
 #[command(
     name = "robocap-train",
     version,
     about = "Train robocap's models offline from recorded trials",
     long_about = "Train robocap's models offline from recorded trials (robocap-dataset/1).\n\n\
-Each command writes a safetensors weight file with a JSON model card beside it (same stem, \
+`pwp` writes a safetensors weight file with a JSON model card beside it (same stem, \
 .json) holding the architecture, substances, normalization, the training trials and a hash of \
-them, the seed and the metrics. The pour controller and `robocap eval-pwp` load these files."
+them, the seed and the metrics. The pour controller and `robocap eval-pwp` load these files. \
+`owe` writes the per-substance overpour calibrations (owe-<substance>.toml) the controller's \
+stop rule reads."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -41,6 +46,9 @@ robocap-train pwp --dataset ../shared/data/robocap-pours-2023 --out models/pwp.s
 robocap-train pwp --dataset lab-pours --substance honey --init models/pwp.safetensors --out models/pwp-honey.safetensors"
     )]
     Pwp(PwpArgs),
+    /// Fit each substance's overpour (OWE) polynomial to recorded pours.
+    #[command(long_about = owe::LONG_ABOUT)]
+    Owe(owe::OweArgs),
 }
 
 #[derive(Args)]
@@ -277,5 +285,6 @@ fn main() -> Result<()> {
         .init();
     match Cli::parse().command {
         Command::Pwp(args) => run_pwp(args),
+        Command::Owe(args) => owe::run(args),
     }
 }

@@ -9,6 +9,8 @@
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+#[path = "robocap/collect_owe.rs"]
+mod collect_owe;
 #[path = "robocap/common.rs"]
 mod common;
 #[path = "robocap/eval_pwp.rs"]
@@ -55,6 +57,8 @@ enum Command {
     Rig(Box<rig::RigArgs>),
     #[command(about = sim::ABOUT, long_about = sim::LONG_ABOUT)]
     Sim(sim::SimArgs),
+    #[command(name = "collect-owe", about = collect_owe::ABOUT, long_about = collect_owe::LONG_ABOUT)]
+    CollectOwe(collect_owe::CollectOweArgs),
 }
 
 fn main() -> ExitCode {
@@ -65,6 +69,7 @@ fn main() -> ExitCode {
         Command::EvalPwp(args) => eval_pwp::run(args),
         Command::Rig(args) => rig::run(*args),
         Command::Sim(args) => sim::run(args),
+        Command::CollectOwe(args) => collect_owe::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

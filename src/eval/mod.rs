@@ -7,10 +7,12 @@
 //!   on each model's own training trials, and the whole evaluation with its JSON report.
 //! - [`figure`]: the per-trial plot (measured weight, shifted estimate, stop levels).
 //! - [`table`]: the plain-text summary table.
+//! - [`owe_collect`]: uncorrected pours on the virtual rig for an overpour fit.
 
 pub mod crossval;
 pub mod figure;
 pub mod fit;
+pub mod owe_collect;
 pub mod pwp;
 pub mod table;
 

@@ -1,0 +1,260 @@
+//! The overpour (OWE) fit: the fit itself on synthetic pours, the collection of uncorrected
+//! pours on the virtual rig, and `robocap-train owe` on what was collected.
+
+use robocap::control::owe::load_for;
+use robocap::dataset::{Capacitance, Dataset, Trial, TrialMeta};
+use robocap::eval::owe_collect::{collect_owe, OweCollectConfig};
+use robocap::pwp::PwpModel;
+use robocap::sim::Substance;
+use robocap::train::owe::{fit_owe, OweFitError};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+/// A pour that rotated back at estimate `x` and ended at `final_g` on the scale.
+fn pour(id: &str, substance: &str, x: f64, final_g: Option<f64>, outcome: &str) -> Trial {
+    let mut meta = TrialMeta::new(substance, "pp");
+    meta.final_g = final_g;
+    meta.extra.insert("estimate_at_stop_g".into(), json!(x));
+    meta.extra.insert("stop_weight_g".into(), json!(x));
+    meta.extra.insert("outcome".into(), json!(outcome));
+    Trial {
+        id: id.into(),
+        meta,
+        capacitance: Capacitance::new(vec![0.0], vec![[100.0; 10]]),
+        weight: None,
+        arm: None,
+    }
+}
+
+#[test]
+fn fit_recovers_a_known_quadratic_and_reports_skips() {
+    let truth = [4.0, 0.3, -0.002];
+    let over = |x: f64| truth[0] + truth[1] * x + truth[2] * x * x;
+    let mut trials = Vec::new();
+    for (i, x) in (30..=110).step_by(10).enumerate() {
+        let x = f64::from(x) + 0.3 * i as f64;
+        trials.push(pour(
+            &format!("w{i}"),
+            "water",
+            x,
+            Some(x + over(x)),
+            "done",
+        ));
+    }
+    // Another substance (ignored), an aborted pour, one without final_g, one without the
+    // estimate, one whose rotate-back came before the stop weight: skipped, with reasons.
+    trials.push(pour("r0", "rice", 50.0, Some(10.0), "done"));
+    trials.push(pour("bad-aborted", "water", 60.0, Some(0.0), "aborted"));
+    trials.push(pour("bad-final", "water", 60.0, None, "done"));
+    let mut no_x = pour("bad-x", "water", 60.0, Some(80.0), "done");
+    no_x.meta.extra.remove("estimate_at_stop_g");
+    trials.push(no_x);
+    let mut early = pour("bad-early", "water", 60.0, Some(70.0), "done");
+    early.meta.extra.insert("stop_weight_g".into(), json!(90.0));
+    trials.push(early);
+
+    let refs: Vec<&Trial> = trials.iter().collect();
+    let fit = fit_owe(&refs, "water", "synthetic").unwrap();
+    let c = &fit.calibration;
+    for (got, want) in [c.c0, c.c1, c.c2].into_iter().zip(truth) {
+        assert!((got - want).abs() < 1e-9, "{c:?}");
+    }
+    assert_eq!(fit.stats.n, 9);
+    assert!(
+        fit.stats.rmse_g < 1e-9 && fit.stats.loo_rmse_g < 1e-9,
+        "{:?}",
+        fit.stats
+    );
+    let [lo, hi] = c.fit_range_g.unwrap();
+    assert_eq!((lo, hi), (30.0, 110.0 + 0.3 * 8.0));
+    let skipped: Vec<&str> = fit.skipped.iter().map(|s| s.id.as_str()).collect();
+    assert_eq!(skipped, ["bad-aborted", "bad-final", "bad-x", "bad-early"]);
+    let reasons: Vec<&str> = fit.skipped.iter().map(|s| s.reason.as_str()).collect();
+    assert!(reasons[0].contains("aborted"), "{reasons:?}");
+    assert!(reasons[1].contains("final_g"), "{reasons:?}");
+    assert!(reasons[2].contains("estimate_at_stop_g"), "{reasons:?}");
+    assert!(
+        reasons[3].contains("short of the stop weight"),
+        "{reasons:?}"
+    );
+
+    // The statistics travel in the calibration's [fit] table.
+    let t = c.extra["fit"].as_table().unwrap();
+    assert_eq!(t["pours"].as_integer(), Some(9));
+    assert_eq!(t["skipped"].as_integer(), Some(4));
+    assert_eq!(t["dataset"].as_str(), Some("synthetic"));
+    assert!(t.contains_key("loo_rmse_g") && t.contains_key("rmse_g"));
+    assert!(c.source.contains("synthetic"));
+}
+
+#[test]
+fn noise_shows_in_the_leave_one_out_error() {
+    // Alternating +-1 g around a line: in-sample rmse below 1 g, leave-one-out above it.
+    let trials: Vec<Trial> = (0..12)
+        .map(|i| {
+            let x = 30.0 + 7.0 * f64::from(i);
+            let y = 5.0 + 0.1 * x + if i % 2 == 0 { 1.0 } else { -1.0 };
+            pour(&format!("p{i}"), "oil", x, Some(x + y), "done")
+        })
+        .collect();
+    let refs: Vec<&Trial> = trials.iter().collect();
+    let s = fit_owe(&refs, "oil", "noisy").unwrap().stats;
+    assert!(s.rmse_g > 0.5 && s.rmse_g <= 1.0, "{s:?}");
+    assert!(s.loo_rmse_g > s.rmse_g, "{s:?}");
+    assert!(s.max_abs_residual_g >= s.rmse_g && s.loo_max_abs_residual_g >= s.loo_rmse_g);
+}
+
+#[test]
+fn too_few_pours_is_a_clear_error() {
+    let trials = [
+        pour("a", "vinegar", 40.0, Some(50.0), "done"),
+        pour("b", "vinegar", 60.0, Some(72.0), "done"),
+        pour("c", "vinegar", 80.0, Some(10.0), "aborted"),
+    ];
+    let refs: Vec<&Trial> = trials.iter().collect();
+    let e = fit_owe(&refs, "vinegar", "data/lab").unwrap_err();
+    assert!(matches!(e, OweFitError::TooFew { usable: 2, .. }), "{e:?}");
+    let msg = e.to_string();
+    for part in [
+        "data/lab",
+        "vinegar",
+        "2 usable",
+        "at least 3",
+        "c: outcome",
+    ] {
+        assert!(msg.contains(part), "`{part}` not in: {msg}");
+    }
+    let msg = fit_owe(&refs, "honey", "data/lab").unwrap_err().to_string();
+    assert!(
+        msg.contains("honey") && msg.contains("no pour of it"),
+        "{msg}"
+    );
+}
+
+/// Four uncorrected water pours on the virtual rig (stops 40 and 70 g, two repeats), plus one
+/// appended, collected once for the tests below.
+fn collected() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("owe_fit");
+        let _ = std::fs::remove_dir_all(&dir);
+        let model =
+            PwpModel::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("models/pwp.safetensors"))
+                .unwrap();
+        let cfg = OweCollectConfig::new(vec![Substance::Water], vec![40.0, 70.0], 2, 7);
+        let mut seen = Vec::new();
+        let n = collect_owe(&model, &cfg, &dir, false, |i, p| {
+            seen.push((i, p.id.clone()))
+        })
+        .unwrap();
+        assert_eq!(n, 4);
+        let ids: Vec<&str> = seen.iter().map(|(_, id)| id.as_str()).collect();
+        assert_eq!(
+            ids,
+            [
+                "owe-water-s040-r1",
+                "owe-water-s040-r2",
+                "owe-water-s070-r1",
+                "owe-water-s070-r2"
+            ]
+        );
+        assert_eq!(seen.last().unwrap().0, 3);
+        // A second collection into the same folder needs --append ...
+        assert!(collect_owe(&model, &cfg, &dir, false, |_, _| {}).is_err());
+        // ... and continues the repeat numbers.
+        let one = OweCollectConfig::new(vec![Substance::Water], vec![40.0], 1, 7);
+        let mut appended = Vec::new();
+        collect_owe(&model, &one, &dir, true, |_, p| appended.push(p.id.clone())).unwrap();
+        assert_eq!(appended, ["owe-water-s040-r3"]);
+        dir
+    })
+}
+
+#[test]
+fn collected_pours_form_a_dataset_with_the_fit_inputs() {
+    let ds = Dataset::load(collected()).unwrap();
+    assert_eq!(ds.trials.len(), 5);
+    let mut seeds = Vec::new();
+    for t in &ds.trials {
+        let m = &t.meta;
+        assert_eq!(m.substance, "water");
+        assert_eq!(m.extra["outcome"], "done", "{}", t.id);
+        let x = m.extra["estimate_at_stop_g"].as_f64().unwrap();
+        let stop = m.extra["stop_weight_g"].as_f64().unwrap();
+        assert!(x >= stop && x < stop + 3.0, "{}: x {x}, stop {stop}", t.id);
+        let final_g = m.final_g.unwrap();
+        let true_g = m.extra["true_g"].as_f64().unwrap();
+        // The scale ends near the truth; neither is the estimate.
+        assert!(
+            (final_g - true_g).abs() < 5.0,
+            "{}: {final_g} vs {true_g}",
+            t.id
+        );
+        assert!(final_g > 0.0 && final_g < 150.0);
+        assert!(t.weight.is_some() && !t.capacitance.t_s.is_empty());
+        seeds.push(m.extra["owe_collect"]["world_seed"].as_u64().unwrap());
+    }
+    seeds.sort_unstable();
+    seeds.dedup();
+    assert_eq!(seeds.len(), 5, "every pour has its own simulator seed");
+    assert_eq!(ds.info.extra["generator"]["command"], "robocap collect-owe");
+}
+
+#[test]
+fn robocap_train_owe_writes_a_loadable_calibration() {
+    let data = collected();
+    let out = data.with_file_name(format!(
+        "{}-cal",
+        data.file_name().unwrap().to_string_lossy()
+    ));
+    let _ = std::fs::remove_dir_all(&out);
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_robocap-train"))
+        .args(["owe", "--dataset"])
+        .arg(data)
+        .arg("--out-dir")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    assert!(
+        stdout.contains("loo_rmse") && stdout.contains("water"),
+        "{stdout}"
+    );
+    let cal = load_for(&out, "water").unwrap();
+    assert_eq!(cal.extra["fit"]["pours"].as_integer(), Some(5));
+    let [lo, hi] = cal.fit_range_g.unwrap();
+    assert!(lo >= 40.0 && hi < 73.0, "{lo}..{hi}");
+    // The polynomial follows the pours it was fitted on.
+    for t in &Dataset::load(data).unwrap().trials {
+        let x = t.meta.extra["estimate_at_stop_g"].as_f64().unwrap();
+        let y = t.meta.final_g.unwrap() - x;
+        assert!(
+            (cal.overpour_g(x) - y).abs() < 5.0,
+            "{}: {y} vs {cal:?}",
+            t.id
+        );
+    }
+    assert!(out.join("owe-water.png").exists());
+
+    // A substance the dataset lacks: a clear error, and no file.
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_robocap-train"))
+        .args(["owe", "--substance", "rice", "--dataset"])
+        .arg(data)
+        .arg("--out-dir")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success());
+    assert!(
+        stderr.contains("rice") && stderr.contains("at least 3"),
+        "{stderr}"
+    );
+    assert!(!out.join("owe-rice.toml").exists());
+}
