@@ -15,6 +15,8 @@ mod collect_owe;
 mod common;
 #[path = "robocap/eval_pwp.rs"]
 mod eval_pwp;
+#[path = "robocap/pour.rs"]
+mod pour;
 #[path = "robocap/predict.rs"]
 mod predict;
 #[path = "robocap/rig.rs"]
@@ -59,6 +61,8 @@ enum Command {
     Sim(sim::SimArgs),
     #[command(name = "collect-owe", about = collect_owe::ABOUT, long_about = collect_owe::LONG_ABOUT)]
     CollectOwe(collect_owe::CollectOweArgs),
+    #[command(about = pour::ABOUT, long_about = pour::LONG_ABOUT)]
+    Pour(pour::PourArgs),
 }
 
 fn main() -> ExitCode {
@@ -70,6 +74,7 @@ fn main() -> ExitCode {
         Command::Rig(args) => rig::run(*args),
         Command::Sim(args) => sim::run(args),
         Command::CollectOwe(args) => collect_owe::run(args),
+        Command::Pour(args) => pour::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -10,6 +10,7 @@
 //! - [`lockstep`]: the tick driven by the simulator in virtual time.
 
 pub mod config;
+pub mod deploy;
 pub mod fault;
 pub mod frames;
 pub mod lockstep;
@@ -17,6 +18,7 @@ pub mod owe;
 pub mod phase;
 pub mod realtime;
 pub mod record;
+pub mod session;
 pub mod tick;
 
 pub use config::ControlConfig;

@@ -1,0 +1,217 @@
+//! `robocap pour`: one pour of a requested weight, on the lab's arm or on the virtual rig.
+
+use anyhow::{Context, Result};
+use clap::Args;
+use robocap::control::deploy::load_setup;
+use robocap::control::session::{run_pour, virtual_rig_setup, PourJob, PourReport};
+use robocap::rig::{Rig, RigConfig, WorldSettings};
+use robocap_rt::{write_table, RtRequest};
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+pub const ABOUT: &str =
+    "Pour a requested weight: on the lab's arm (--config) or on the virtual rig";
+
+pub const LONG_ABOUT: &str = "\
+Pour a requested weight of a substance. The control thread runs every 10 ms on its own core:
+it aligns both Teensys' samples into 10-electrode frames, runs the Poured Weight Predictor on
+the last 0.1 s, adds a tenth of the window's grams to the estimate, and rotates back once the
+estimate reaches the stop weight that the substance's overpour polynomial gives for the target
+(calibration/owe-<substance>.toml). Any fault (a jaw silent for 50 ms, implausible counts, an
+arm error or stall, a non-finite model output, Ctrl-C) rotates back or stops the arm and says
+why. Every velocity command carries a 0.1 s duration, so a stalled robocap stops the arm.
+
+Without --config it starts the virtual rig in-process (pty Teensys, pty scale, the simulated
+xArm 7 on loopback TCP) and pours through the very same serial and TCP code, with the
+simulator's calibration (calibration/sim). With --config robocap.toml it uses the lab's
+devices; see docs/deployment.md for the file, udev names, real-time limits and cabling.
+
+It prints the target, the estimate at rotate-back, the scale's settled weight (and on the
+simulator the true weight), the error, and the loop's latency percentiles, and writes the pour
+as a trial of a robocap-dataset/1 dataset (--out, default runs/) with a plot and a JSON report
+under <out>/reports/.
+
+Examples:
+  robocap pour --target 100 --substance water
+  robocap pour --target 60 --substance rice --seed 4 --out /tmp/pours
+  robocap pour --target 100 --substance water --config robocap.toml
+  robocap pour --target 80 --substance oil --rig-config faults.toml   # virtual rig with faults";
+
+#[derive(Debug, Args)]
+pub struct PourArgs {
+    /// Grams to pour.
+    #[arg(long, value_name = "G")]
+    pub target: f64,
+    /// What is in the container (a substance the PWP knows and calibration/ has a file for).
+    #[arg(long, value_name = "S")]
+    pub substance: String,
+    /// The lab's robocap.toml (devices, real-time settings, model, calibration). Without it the
+    /// pour runs on the virtual rig.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Where trials and reports go (default: the config's [output] dir, or runs/).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Trial id (default pour-<substance>-<unix seconds>).
+    #[arg(long)]
+    pub id: Option<String>,
+    /// Grams in the container (recorded; on the virtual rig, its fill).
+    #[arg(long, value_name = "G")]
+    pub fill: Option<f64>,
+    /// Virtual rig: the simulator's seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Virtual rig: a rig TOML (faults, world), as `robocap rig --config` takes.
+    #[arg(long, value_name = "FILE")]
+    pub rig_config: Option<PathBuf>,
+    /// Virtual rig: pin the control thread to this core (default: the last core).
+    #[arg(long)]
+    pub core: Option<usize>,
+    /// Virtual rig: SCHED_FIFO priority of the control thread (0: none).
+    #[arg(long, default_value_t = 80)]
+    pub priority: i32,
+}
+
+pub fn run(args: PourArgs) -> Result<()> {
+    anyhow::ensure!(
+        args.target.is_finite() && args.target > 0.0,
+        "--target must be a positive number of grams, got {}",
+        args.target
+    );
+    let interrupt = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, interrupt.clone()).context("installing Ctrl-C")?;
+    }
+    let job = PourJob {
+        target_g: args.target,
+        substance: args.substance.clone(),
+        fill_g: args.fill,
+        id: args.id.clone(),
+    };
+    let report = match &args.config {
+        Some(path) => {
+            let mut setup = load_setup(path)?;
+            if let Some(out) = &args.out {
+                setup.out_dir = out.clone();
+            }
+            println!(
+                "robocap pour: {} g of {} on the arm at {}",
+                args.target, args.substance, setup.devices.arm.command_addr
+            );
+            run_pour(&setup, &job, interrupt, None)?
+        }
+        None => pour_on_virtual_rig(&args, &job, interrupt)?,
+    };
+    print_report(&report);
+    Ok(())
+}
+
+fn pour_on_virtual_rig(
+    args: &PourArgs,
+    job: &PourJob,
+    interrupt: Arc<AtomicBool>,
+) -> Result<PourReport> {
+    let mut cfg = match &args.rig_config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            RigConfig::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
+        }
+        None => RigConfig::default(),
+    };
+    cfg.seed = args.seed;
+    cfg.world = WorldSettings {
+        substance: Some(args.substance.clone()),
+        fill_g: args.fill.or(cfg.world.fill_g),
+        seed: Some(args.seed),
+        ..cfg.world
+    };
+    let rig = Rig::start(cfg).context("starting the virtual rig")?;
+    // The shipped model and calibration: here, or where robocap was built from.
+    let here = std::env::current_dir()?;
+    let project = if here.join("models/pwp.safetensors").exists() {
+        here
+    } else {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+    };
+    let mut setup = virtual_rig_setup(&rig, &project, args.out.clone().unwrap_or("runs".into()));
+    let last_core = core_affinity::get_core_ids().and_then(|ids| ids.last().map(|c| c.id));
+    setup.realtime.rt = RtRequest {
+        core: args.core.or(last_core),
+        priority: (args.priority > 0).then_some(args.priority),
+        lock_memory: true,
+    };
+    println!(
+        "robocap pour: {} g of {} on the virtual rig (teensy {} and {}, arm {})",
+        args.target,
+        args.substance,
+        rig.teensy_path(0).display(),
+        rig.teensy_path(1).display(),
+        rig.command_addr()
+    );
+    let truth = || {
+        let t = rig.truth();
+        t.poured_g + t.in_flight_g
+    };
+    let report = run_pour(&setup, job, interrupt, Some(&truth));
+    rig.stop().context("stopping the virtual rig")?;
+    report
+}
+
+fn print_report(r: &PourReport) {
+    println!(
+        "  stop weight {:.1} g{}",
+        r.stop_weight_g,
+        if r.stop_extrapolated {
+            " (outside the calibration's fitted range)"
+        } else {
+            ""
+        }
+    );
+    for t in &r.transitions {
+        println!("  {t}");
+    }
+    let g = |v: Option<f64>| v.map_or("-".to_owned(), |v| format!("{v:.1} g"));
+    println!(
+        "  target {:.1} g | estimate at stop {} | scale {} | true {}",
+        r.target_g,
+        g(r.estimate_at_stop_g),
+        g(r.measured_g),
+        g(r.true_g)
+    );
+    if let Some(m) = r.measured_g {
+        println!("  error {:+.1} g (scale - target)", m - r.target_g);
+    }
+    if let Some(t) = r.true_g {
+        println!("  error {:+.1} g (true - target)", t - r.target_g);
+    }
+    match &r.fault {
+        Some(f) => println!("  outcome: {} ({f})", r.outcome),
+        None => println!("  outcome: {}", r.outcome),
+    }
+    let mut table = String::new();
+    let _ = write_table(
+        &mut table,
+        &[
+            ("wake-up lateness", &r.latency.wake_lateness),
+            ("tick compute", &r.latency.compute),
+            ("sample-to-command", &r.latency.sample_to_command),
+            ("sample age", &r.sample_age),
+            ("command-to-wire", &r.command_to_wire),
+        ],
+    );
+    println!(
+        "  loop: {} ticks, {} overruns, {} periods skipped",
+        r.latency.ticks, r.latency.overruns, r.latency.skipped_periods
+    );
+    for line in table.lines() {
+        println!("  {line}");
+    }
+    for line in r.realtime.to_string().lines() {
+        println!("  {line}");
+    }
+    println!("  trial  {}", r.trial_dir.display());
+    println!("  plot   {}", r.plot.display());
+    println!("  report {}", r.report.display());
+}

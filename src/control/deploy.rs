@@ -1,0 +1,257 @@
+//! `robocap.toml`: where a lab's devices are and how the loop runs on its PC.
+//!
+//! ```toml
+//! [devices]
+//! teensy0 = "/dev/robocap-teensy0"   # jaw 0, e0-e4 (udev names, docs/deployment.md)
+//! teensy1 = "/dev/robocap-teensy1"   # jaw 1, e5-e9
+//! teensy_format = "binary"           # or "text"
+//! scale = "/dev/robocap-scale"       # optional: ground truth for the record
+//! arm = "192.168.1.185"              # ports 502 and 30003; or "host:port"
+//! arm_report_port = 30003            # optional
+//! arm_io_timeout_ms = 200            # optional
+//!
+//! [realtime]
+//! core = 3                           # the isolated core
+//! priority = 80                      # SCHED_FIFO 1-99
+//! lock_memory = true                 # mlockall
+//! spin_us = 0                        # busy-wait before each deadline
+//!
+//! [model]
+//! pwp = "models/pwp.safetensors"
+//! calibration = "calibration"        # owe-<substance>.toml
+//! container = "pp"
+//!
+//! [output]
+//! dir = "runs"
+//!
+//! [control]                          # any field of ControlConfig
+//! forward_deg_s = 9.0
+//! ```
+//!
+//! Relative paths are taken from the file's folder. Unknown keys are errors that name the key,
+//! so a typo never silently falls back to a default.
+
+use super::config::ControlConfig;
+use super::realtime::LoopConfig;
+use super::session::{Devices, PourSetup};
+use crate::io::arm::ArmLinkConfig;
+use crate::io::teensy_reader::TeensyFormat;
+use anyhow::{anyhow, bail, Context, Result};
+use robocap_rt::RtRequest;
+use serde::Deserialize;
+use std::net::{SocketAddr, ToSocketAddrs};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// The xArm's command port.
+pub const ARM_COMMAND_PORT: u16 = 502;
+/// The xArm's real-time report port.
+pub const ARM_REPORT_PORT: u16 = 30003;
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct File {
+    devices: DevicesSection,
+    #[serde(default)]
+    realtime: RealtimeSection,
+    #[serde(default)]
+    model: ModelSection,
+    #[serde(default)]
+    output: OutputSection,
+    #[serde(default)]
+    control: ControlConfig,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DevicesSection {
+    teensy0: PathBuf,
+    teensy1: PathBuf,
+    #[serde(default)]
+    teensy_format: TeensyFormat,
+    scale: Option<PathBuf>,
+    arm: String,
+    arm_report_port: Option<u16>,
+    arm_io_timeout_ms: Option<u64>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct RealtimeSection {
+    core: Option<usize>,
+    priority: Option<i32>,
+    lock_memory: bool,
+    spin_us: u64,
+}
+
+impl Default for RealtimeSection {
+    fn default() -> Self {
+        RealtimeSection {
+            core: None,
+            priority: Some(80),
+            lock_memory: true,
+            spin_us: 0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct ModelSection {
+    pwp: PathBuf,
+    calibration: PathBuf,
+    container: String,
+}
+
+impl Default for ModelSection {
+    fn default() -> Self {
+        ModelSection {
+            pwp: "models/pwp.safetensors".into(),
+            calibration: "calibration".into(),
+            container: "pp".into(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct OutputSection {
+    dir: PathBuf,
+}
+
+impl Default for OutputSection {
+    fn default() -> Self {
+        OutputSection { dir: "runs".into() }
+    }
+}
+
+/// `host` (default ports) or `host:port` (command port) to the two addresses.
+fn arm_addresses(arm: &str, report_port: Option<u16>) -> Result<(SocketAddr, SocketAddr)> {
+    let with_port = if !arm.starts_with('[') && arm.matches(':').count() > 1 {
+        format!("[{arm}]:{ARM_COMMAND_PORT}") // a bare IPv6 address
+    } else if arm
+        .rsplit_once(':')
+        .is_some_and(|(_, p)| p.parse::<u16>().is_ok())
+    {
+        arm.to_owned()
+    } else {
+        format!("{arm}:{ARM_COMMAND_PORT}")
+    };
+    let command = with_port
+        .to_socket_addrs()
+        .with_context(|| format!("devices.arm: cannot resolve `{arm}`"))?
+        .next()
+        .ok_or_else(|| anyhow!("devices.arm: `{arm}` resolves to no address"))?;
+    let report = SocketAddr::new(command.ip(), report_port.unwrap_or(ARM_REPORT_PORT));
+    Ok((command, report))
+}
+
+/// Reads `robocap.toml` into a pour setup; errors name the file and the key.
+pub fn load_setup(path: &Path) -> Result<PourSetup> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let file: File = toml::from_str(&text).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    file.control
+        .validate()
+        .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let base = path.parent().unwrap_or(Path::new("."));
+    let rel = |p: &Path| {
+        if p.is_absolute() {
+            p.to_owned()
+        } else {
+            base.join(p)
+        }
+    };
+    let d = &file.devices;
+    let (command, report) = arm_addresses(&d.arm, d.arm_report_port)
+        .with_context(|| format!("in {}", path.display()))?;
+    let mut arm = ArmLinkConfig::new(command, report);
+    if let Some(ms) = d.arm_io_timeout_ms {
+        if ms == 0 {
+            bail!("{}: devices.arm_io_timeout_ms must be > 0", path.display());
+        }
+        arm.io_timeout = Duration::from_millis(ms);
+    }
+    let rt = RtRequest {
+        core: file.realtime.core,
+        priority: file.realtime.priority,
+        lock_memory: file.realtime.lock_memory,
+    };
+    rt.validate()
+        .map_err(|e| anyhow!("{}: [realtime]: {e}", path.display()))?;
+    if file.realtime.spin_us * 1_000 >= super::TICK_NS {
+        bail!(
+            "{}: realtime.spin_us {} must be shorter than the 10 ms period",
+            path.display(),
+            file.realtime.spin_us
+        );
+    }
+    Ok(PourSetup {
+        devices: Devices {
+            teensy: [rel(&d.teensy0), rel(&d.teensy1)],
+            teensy_format: d.teensy_format,
+            scale: d.scale.as_deref().map(rel),
+            arm,
+        },
+        realtime: LoopConfig {
+            spin_ns: file.realtime.spin_us * 1_000,
+            rt,
+            ..LoopConfig::default()
+        },
+        model: rel(&file.model.pwp),
+        calibration_dir: rel(&file.model.calibration),
+        container: file.model.container,
+        control: file.control,
+        out_dir: rel(&file.output.dir),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_lab_file_becomes_a_setup_with_paths_from_its_folder() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("robocap.toml");
+        std::fs::write(
+            &path,
+            "[devices]\nteensy0 = \"/dev/robocap-teensy0\"\nteensy1 = \"t1\"\n\
+             arm = \"127.0.0.1\"\n[realtime]\ncore = 0\n[control]\nforward_deg_s = 6.0\n",
+        )
+        .unwrap();
+        let s = load_setup(&path).unwrap();
+        assert_eq!(s.devices.teensy[0], PathBuf::from("/dev/robocap-teensy0"));
+        assert_eq!(s.devices.teensy[1], dir.path().join("t1"));
+        assert_eq!(s.devices.arm.command_addr.port(), 502);
+        assert_eq!(s.devices.arm.report_addr.port(), 30003);
+        assert_eq!(s.realtime.rt.core, Some(0));
+        assert_eq!(s.realtime.rt.priority, Some(80));
+        assert_eq!(s.control.forward_deg_s, 6.0);
+        assert_eq!(s.model, dir.path().join("models/pwp.safetensors"));
+        assert_eq!(
+            arm_addresses("127.0.0.1:5020", Some(30030))
+                .unwrap()
+                .0
+                .port(),
+            5020
+        );
+    }
+
+    #[test]
+    fn typos_and_bad_values_name_the_file_and_key() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("robocap.toml");
+        let base = "[devices]\nteensy0 = \"a\"\nteensy1 = \"b\"\narm = \"127.0.0.1\"\n";
+        for (extra, expect) in [
+            ("[realtime]\npriorty = 80\n", "priorty"),
+            ("[realtime]\npriority = 120\n", "priority"),
+            ("[control]\nback_deg_s = -3\n", "back_deg_s"),
+            ("[realtime]\nspin_us = 20000\n", "spin_us"),
+        ] {
+            std::fs::write(&path, format!("{base}{extra}")).unwrap();
+            let e = format!("{:#}", load_setup(&path).unwrap_err());
+            assert!(e.contains("robocap.toml") && e.contains(expect), "{e}");
+        }
+    }
+}

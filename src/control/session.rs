@@ -1,0 +1,452 @@
+//! One live pour, end to end: the I/O threads, the control thread, the recorder, and what is
+//! kept afterwards (a trial in the dataset layout, a plot, the latencies).
+//!
+//! ```text
+//!  teensy reader ×2 ─ rtrb ─┐                          ┌─ rtrb ─▶ arm link (command + report threads) ─ TCP
+//!                           ├─▶ control thread (pinned) ┤
+//!  arm link events ─ rtrb ──┘                          └─ rtrb ─▶ recorder ◀─ rtrb ─ scale reader
+//! ```
+//!
+//! [`run_pour`] sets the arm up (motion enable, mode 4, state 0) on the calling thread, starts
+//! everything, waits for the pour to finish, and stops everything in the reverse order. The
+//! same code runs against the lab's devices and against the virtual rig: only the paths and
+//! addresses in [`Devices`] differ.
+
+use super::config::ControlConfig;
+use super::owe::{self, StopPlan};
+use super::realtime::{spawn_control_thread, LoopConfig, LoopCounters, LoopResult, LoopRings};
+use super::record::{PourFacts, PourLog};
+use super::tick::{Controller, Outcome, TickRecord};
+use crate::dataset::{DatasetInfo, DatasetWriter, TrialKind};
+use crate::io::arm::{spawn_arm_link, ArmLinkConfig, ArmLinkReport, XarmClient};
+use crate::io::scale_reader::{spawn_scale_reader, ScaleReaderConfig, ScaleReaderReport};
+use crate::io::teensy_reader::{
+    spawn_teensy_reader, TeensyFormat, TeensyReaderConfig, TeensyReaderReport,
+};
+use crate::io::{ArmCommand, ArmEvent, JawSample, ScaleSample};
+use crate::pwp::{PwpModel, PwpPredictor};
+use anyhow::{anyhow, Context, Result};
+use robocap_rt::{now_ns, Percentiles, RtGrant, StatsSummary};
+use serde::Serialize;
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Where the devices are.
+#[derive(Debug, Clone)]
+pub struct Devices {
+    /// Jaw 0's and jaw 1's Teensy.
+    pub teensy: [PathBuf; 2],
+    pub teensy_format: TeensyFormat,
+    /// The scale under the receiver (ground truth for the record, never for the stop).
+    pub scale: Option<PathBuf>,
+    /// The arm's command and report ports, and the link's timing.
+    pub arm: ArmLinkConfig,
+}
+
+/// Everything a pour needs besides its target.
+#[derive(Debug, Clone)]
+pub struct PourSetup {
+    pub devices: Devices,
+    /// Period, spin, core, priority, mlockall.
+    pub realtime: LoopConfig,
+    /// The PWP's weights (the card beside them).
+    pub model: PathBuf,
+    /// Folder of `owe-<substance>.toml`.
+    pub calibration_dir: PathBuf,
+    /// The container being poured from (kept in the trial).
+    pub container: String,
+    pub control: ControlConfig,
+    /// Where trials, plots and latency reports go (a robocap-dataset/1 pour dataset).
+    pub out_dir: PathBuf,
+}
+
+/// One pour to make.
+#[derive(Debug, Clone)]
+pub struct PourJob {
+    pub target_g: f64,
+    pub substance: String,
+    /// Grams in the container, if known (kept in the trial).
+    pub fill_g: Option<f64>,
+    /// Trial id; `None`: `pour-<substance>-<unix seconds>`.
+    pub id: Option<String>,
+}
+
+/// What a pour did.
+#[derive(Debug, Clone, Serialize)]
+pub struct PourReport {
+    pub id: String,
+    pub substance: String,
+    pub target_g: f64,
+    pub stop_weight_g: f64,
+    pub stop_extrapolated: bool,
+    pub outcome: String,
+    pub fault: Option<String>,
+    pub transitions: Vec<String>,
+    pub estimate_at_stop_g: Option<f64>,
+    /// The scale's settled reading, g.
+    pub measured_g: Option<f64>,
+    /// On the simulator: the true grams poured.
+    pub true_g: Option<f64>,
+    pub latency: StatsSummary,
+    pub sample_age: Percentiles,
+    pub command_to_wire: Percentiles,
+    pub realtime: RtGrant,
+    pub teensy: Vec<TeensyReaderReport>,
+    pub scale: Option<ScaleReaderReport>,
+    pub arm: ArmLinkReport,
+    pub loop_drops: serde_json::Value,
+    pub trial_dir: PathBuf,
+    pub plot: PathBuf,
+    pub report: PathBuf,
+    #[serde(skip)]
+    pub plan: Option<StopPlan>,
+    #[serde(skip)]
+    pub outcome_detail: Option<Outcome>,
+}
+
+/// Ring capacities: a few seconds of each stream, so a slow consumer is absorbed, not felt.
+const JAW_RING: usize = 256;
+const SCALE_RING: usize = 256;
+const COMMAND_RING: usize = 64;
+const EVENT_RING: usize = 1024;
+const TELEMETRY_RING: usize = 8192;
+/// How often the recorder empties its rings.
+const RECORDER_EVERY: Duration = Duration::from_millis(20);
+/// After the loop, how long arm events are still listened to (an error code polled just after
+/// an unexpected stop).
+const AFTER_LOOP_LISTEN: Duration = Duration::from_millis(250);
+
+/// Builds the controller: model, substance row, calibration, stop plan.
+pub fn build_controller(setup: &PourSetup, job: &PourJob) -> Result<(Controller, StopPlan)> {
+    let model = PwpModel::load(&setup.model)
+        .with_context(|| format!("loading the PWP {}", setup.model.display()))?;
+    let row = model.card.substance_row(&job.substance).ok_or_else(|| {
+        anyhow!(
+            "the PWP {} knows no substance `{}` (it knows: {})",
+            setup.model.display(),
+            job.substance,
+            model.card.substances.join(", ")
+        )
+    })?;
+    let cal = owe::load_for(&setup.calibration_dir, &job.substance)?;
+    let plan = cal.plan(job.target_g)?;
+    let controller = Controller::new(
+        setup.control.clone(),
+        plan,
+        PwpPredictor::new(model, 1),
+        row,
+    )
+    .map_err(|e| anyhow!("{e}"))?;
+    Ok((controller, plan))
+}
+
+/// The recorder thread: empties the telemetry and scale rings into a [`PourLog`] until
+/// `stop`, placing scale readings on the ticks' clock.
+fn spawn_recorder(
+    mut telemetry: rtrb::Consumer<TickRecord>,
+    mut scale: Option<rtrb::Consumer<ScaleSample>>,
+    stop: Arc<AtomicBool>,
+    expected_s: f64,
+) -> std::io::Result<std::thread::JoinHandle<PourLog>> {
+    std::thread::Builder::new()
+        .name("robocap-recorder".into())
+        .spawn(move || {
+            let mut log = PourLog::with_capacity_s(expected_s);
+            // Scale readings wait here until the first tick fixes the clock's origin.
+            let mut early: Vec<ScaleSample> = Vec::new();
+            let mut origin_ns: Option<u64> = None;
+            loop {
+                let last_round = stop.load(Ordering::Acquire);
+                while let Ok(r) = telemetry.pop() {
+                    origin_ns.get_or_insert(r.at_ns - (r.t_s * 1e9) as u64);
+                    log.ticks.push(r);
+                }
+                if let Some(ring) = scale.as_mut() {
+                    while let Ok(s) = ring.pop() {
+                        early.push(s);
+                    }
+                }
+                if let Some(t0) = origin_ns {
+                    for s in early.drain(..) {
+                        let t = (s.received_ns as f64 - t0 as f64) * 1e-9;
+                        log.scale.push((t, s.grams));
+                    }
+                }
+                if last_round {
+                    return log;
+                }
+                std::thread::sleep(RECORDER_EVERY);
+            }
+        })
+}
+
+/// A fresh trial id.
+fn default_id(substance: &str) -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    format!("pour-{substance}-{secs}")
+}
+
+/// Runs one pour; see the module documentation. `truth` (the simulator's) gives the true
+/// grams poured at the end. `interrupt` set (Ctrl-C) makes the pour rotate back and abort.
+pub fn run_pour(
+    setup: &PourSetup,
+    job: &PourJob,
+    interrupt: Arc<AtomicBool>,
+    truth: Option<&dyn Fn() -> f64>,
+) -> Result<PourReport> {
+    let (controller, plan) = build_controller(setup, job)?;
+    let id = job.id.clone().unwrap_or_else(|| default_id(&job.substance));
+    let mut writer = open_dataset(&setup.out_dir)?;
+    if writer.contains(&id) {
+        anyhow::bail!(
+            "{} already holds a trial `{id}`; choose another id",
+            setup.out_dir.display()
+        );
+    }
+
+    // The arm first: if it cannot be made ready, nothing else starts.
+    let arm_cfg = setup.devices.arm;
+    let mut client = XarmClient::connect(arm_cfg.command_addr, arm_cfg.io_timeout)?;
+    client.prepare_for_velocity()?;
+
+    let (cmd_tx, cmd_rx) = rtrb::RingBuffer::<ArmCommand>::new(COMMAND_RING);
+    let (ev_tx, ev_rx) = rtrb::RingBuffer::<ArmEvent>::new(EVENT_RING);
+    let (tel_tx, tel_rx) = rtrb::RingBuffer::<TickRecord>::new(TELEMETRY_RING);
+    let io_stop = Arc::new(AtomicBool::new(false));
+    let arm_stop = Arc::new(AtomicBool::new(false));
+    let recorder_stop = Arc::new(AtomicBool::new(false));
+
+    let arm = spawn_arm_link(arm_cfg, client, cmd_rx, ev_tx, arm_stop)?;
+    let mut jaw_rx = Vec::new();
+    let mut readers = Vec::new();
+    for (jaw, path) in setup.devices.teensy.iter().enumerate() {
+        let (tx, rx) = rtrb::RingBuffer::<JawSample>::new(JAW_RING);
+        let mut cfg = TeensyReaderConfig::new(jaw as u8, path.clone());
+        cfg.format = setup.devices.teensy_format;
+        readers.push(spawn_teensy_reader(cfg, tx, io_stop.clone())?);
+        jaw_rx.push(rx);
+    }
+    let (scale_reader, scale_rx) = match &setup.devices.scale {
+        Some(path) => {
+            let (tx, rx) = rtrb::RingBuffer::<ScaleSample>::new(SCALE_RING);
+            let reader =
+                spawn_scale_reader(ScaleReaderConfig::new(path.clone()), tx, io_stop.clone())?;
+            (Some(reader), Some(rx))
+        }
+        None => (None, None),
+    };
+    let expected_s = setup.control.pour_time_limit_s + setup.control.settle_s + 20.0;
+    let recorder = spawn_recorder(tel_rx, scale_rx, recorder_stop.clone(), expected_s)?;
+
+    let jaw1 = jaw_rx.pop().expect("two jaws");
+    let jaw0 = jaw_rx.pop().expect("two jaws");
+    let rings = LoopRings {
+        jaws: [jaw0, jaw1],
+        arm_events: ev_rx,
+        commands: cmd_tx,
+        telemetry: tel_tx,
+    };
+    let counters = Arc::new(LoopCounters::default());
+    let control = spawn_control_thread(
+        controller,
+        rings,
+        setup.realtime,
+        interrupt,
+        counters.clone(),
+    )?;
+    let joined = control.join();
+
+    // Whatever happened in the loop, stop the I/O and keep what was recorded.
+    let mut result: Option<LoopResult> = joined.ok();
+    if let Some(r) = result.as_mut() {
+        let until = now_ns() + AFTER_LOOP_LISTEN.as_nanos() as u64;
+        while now_ns() < until {
+            let mut events = Vec::new();
+            while let Ok(e) = r.rings.arm_events.pop() {
+                events.push(e);
+            }
+            r.controller.observe_arm(&events);
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        r.outcome = r.controller.outcome();
+    }
+    let arm_report = arm.stop_and_join();
+    io_stop.store(true, Ordering::Release);
+    let teensy: Vec<TeensyReaderReport> = readers.into_iter().map(|r| r.stop_and_join()).collect();
+    let scale = scale_reader.map(|r| r.stop_and_join());
+    recorder_stop.store(true, Ordering::Release);
+    let log = recorder
+        .join()
+        .map_err(|_| anyhow!("the recorder thread panicked"))?;
+    let true_g = truth.map(|f| f());
+
+    let Some(result) = result else {
+        // The control thread panicked: keep the record, then say so. The arm stops by itself
+        // (every command carries a short duration) and the link sent a zero velocity.
+        let dir = write_partial(&mut writer, &log, &id, job, setup, true_g)?;
+        anyhow::bail!(
+            "the control thread panicked; the arm was stopped and the trial kept in {}",
+            dir.display()
+        );
+    };
+
+    let outcome = result.outcome;
+    let measured_g = log.settled_scale_g();
+    let summary = result.stats.summary();
+    let mut extra = serde_json::Map::new();
+    extra.insert("model".into(), json!(setup.model.display().to_string()));
+    extra.insert(
+        "calibration".into(),
+        json!(
+            owe::calibration_path(&setup.calibration_dir, &job.substance)
+                .display()
+                .to_string()
+        ),
+    );
+    extra.insert("latency".into(), serde_json::to_value(&summary)?);
+    let facts = PourFacts {
+        substance: job.substance.clone(),
+        container: setup.container.clone(),
+        fill_g: job.fill_g,
+        outcome,
+        measured_g,
+        true_g,
+        extra,
+    };
+    let trial = log.to_trial(&id, &facts);
+    writer.write_trial(&trial)?;
+    let trial_dir = writer.root().join("trials").join(&id);
+    let reports = writer.root().join("reports");
+    std::fs::create_dir_all(&reports).with_context(|| format!("creating {}", reports.display()))?;
+    let plot = reports.join(format!("{id}.png"));
+    let title = format!(
+        "{}: {} g of {} ({})",
+        id,
+        plan.target_g,
+        job.substance,
+        outcome.phase.name()
+    );
+    log.save_plot(&plot, &title, &outcome)?;
+
+    let report = PourReport {
+        id: id.clone(),
+        substance: job.substance.clone(),
+        target_g: plan.target_g,
+        stop_weight_g: plan.stop_weight_g,
+        stop_extrapolated: plan.extrapolated,
+        outcome: outcome.phase.name().into(),
+        fault: outcome.fault.map(|f| f.to_string()),
+        transitions: result
+            .controller
+            .transitions()
+            .iter()
+            .map(|t| t.to_string())
+            .collect(),
+        estimate_at_stop_g: outcome.estimate_at_stop_g,
+        measured_g,
+        true_g,
+        latency: summary,
+        sample_age: result.sample_age.percentiles(),
+        command_to_wire: result.command_to_wire.percentiles(),
+        realtime: result.grant.clone(),
+        teensy,
+        scale,
+        arm: arm_report,
+        loop_drops: json!({
+            "samples": counters.samples_dropped.get(),
+            "events": counters.events_dropped.get(),
+            "commands": counters.commands_dropped.get(),
+            "telemetry": counters.telemetry_dropped.get(),
+        }),
+        trial_dir,
+        plot,
+        report: reports.join(format!("{id}.json")),
+        plan: Some(plan),
+        outcome_detail: Some(outcome),
+    };
+    std::fs::write(&report.report, serde_json::to_string_pretty(&report)?)
+        .with_context(|| format!("writing {}", report.report.display()))?;
+    Ok(report)
+}
+
+/// Opens (or creates) the pour dataset the trials go to.
+fn open_dataset(dir: &Path) -> Result<DatasetWriter> {
+    if dir.join("dataset.json").exists() {
+        Ok(DatasetWriter::open_existing(dir)?)
+    } else {
+        Ok(DatasetWriter::create(
+            dir,
+            &DatasetInfo::new(TrialKind::Pour),
+        )?)
+    }
+}
+
+/// Keeps what was recorded when the loop did not return normally.
+fn write_partial(
+    writer: &mut DatasetWriter,
+    log: &PourLog,
+    id: &str,
+    job: &PourJob,
+    setup: &PourSetup,
+    true_g: Option<f64>,
+) -> Result<PathBuf> {
+    let last = log.ticks.last();
+    let outcome = Outcome {
+        phase: last.map_or(super::Phase::Ready, |r| r.phase),
+        fault: None,
+        plan: StopPlan {
+            target_g: job.target_g,
+            stop_weight_g: last.map_or(f64::NAN, |r| r.stop_weight_g),
+            expected_overpour_g: f64::NAN,
+            extrapolated: false,
+        },
+        estimate_at_stop_g: None,
+        stop_s: None,
+        final_estimate_g: last.map_or(0.0, |r| r.estimate_g),
+        arm_error: 0,
+        ticks: log.ticks.len() as u64,
+        jaw_missed: [0; 2],
+        jaw_held: [0; 2],
+    };
+    let mut extra = serde_json::Map::new();
+    extra.insert("control_thread".into(), json!("panicked"));
+    let facts = PourFacts {
+        substance: job.substance.clone(),
+        container: setup.container.clone(),
+        fill_g: job.fill_g,
+        outcome,
+        measured_g: log.settled_scale_g(),
+        true_g,
+        extra,
+    };
+    writer.write_trial(&log.to_trial(id, &facts))?;
+    Ok(writer.root().join("trials").join(id))
+}
+
+/// A setup against a running virtual rig: its pty Teensys and scale, its TCP arm, the
+/// simulator's overpour calibration (`<project>/calibration/sim`) and the shipped PWP.
+pub fn virtual_rig_setup(
+    rig: &crate::rig::RigHandle,
+    project_dir: &Path,
+    out_dir: PathBuf,
+) -> PourSetup {
+    PourSetup {
+        devices: Devices {
+            teensy: [rig.teensy_path(0).to_owned(), rig.teensy_path(1).to_owned()],
+            teensy_format: TeensyFormat::Binary,
+            scale: Some(rig.scale_path().to_owned()),
+            arm: ArmLinkConfig::new(rig.command_addr(), rig.report_addr()),
+        },
+        realtime: LoopConfig::default(),
+        model: project_dir.join("models/pwp.safetensors"),
+        calibration_dir: project_dir.join("calibration/sim"),
+        container: "pp".into(),
+        control: ControlConfig::default(),
+        out_dir,
+    }
+}
