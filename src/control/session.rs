@@ -308,7 +308,7 @@ pub fn run_pour(
                 .to_string()
         ),
     );
-    extra.insert("latency".into(), serde_json::to_value(&summary)?);
+    extra.insert("latency".into(), serde_json::to_value(summary)?);
     let facts = PourFacts {
         substance: job.substance.clone(),
         container: setup.container.clone(),
