@@ -58,10 +58,10 @@ fn ten_thousand_ticks_with_the_real_pwp_allocate_nothing() {
     let records = Arc::new(AtomicU64::new(0));
     let forward = Arc::new(AtomicU64::new(0));
 
-    // Sensors and arm reports at the loop's rate, pushed like the reader and arm threads do.
+    // Sensors at the loop's rate, pushed like the reader threads do.
     let feeder = {
         let stop = stop.clone();
-        let (mut jaws, mut events) = ([jaw0_tx, jaw1_tx], event_tx);
+        let mut jaws = [jaw0_tx, jaw1_tx];
         std::thread::spawn(move || {
             let mut periodic = Periodic::new(PERIOD_NS, 0);
             let mut k = 0u64;
@@ -80,21 +80,32 @@ fn ten_thousand_ticks_with_the_real_pwp_allocate_nothing() {
                         missed_before: 0,
                     });
                 }
+            }
+        })
+    };
+    // The arm thread (acknowledging commands, reporting) and the recorder.
+    let sink = {
+        let (stop, records, forward) = (stop.clone(), records.clone(), forward.clone());
+        let mut events = event_tx;
+        std::thread::spawn(move || {
+            while !stop.load(Ordering::Relaxed) {
+                let now = now_ns();
+                while let Ok(c) = command_rx.pop() {
+                    if let ArmCommand::Wrist { issued_ns, .. } = c {
+                        let _ = events.push(ArmEvent::Sent {
+                            register: 81,
+                            issued_ns,
+                            written_ns: now,
+                            status: 0,
+                        });
+                    }
+                }
                 let _ = events.push(ArmEvent::Report {
                     received_ns: now,
                     state: 1,
                     mode: 4,
                     joint7_rad: 0.0,
                 });
-            }
-        })
-    };
-    // The arm thread's and the recorder's ends of the rings.
-    let sink = {
-        let (stop, records, forward) = (stop.clone(), records.clone(), forward.clone());
-        std::thread::spawn(move || {
-            while !stop.load(Ordering::Relaxed) {
-                while command_rx.pop().is_ok() {}
                 while let Ok(r) = telemetry_rx.pop() {
                     records.fetch_add(1, Ordering::Relaxed);
                     if r.phase == Phase::Forward && r.pwp.is_some() {

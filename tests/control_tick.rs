@@ -162,6 +162,8 @@ struct Feed {
     joint7: f32,
     velocity: f32,
     counts: [u16; 10],
+    /// Last tick's velocity command, acknowledged with the next tick's events.
+    unacked: Option<u64>,
 }
 
 impl Feed {
@@ -171,6 +173,7 @@ impl Feed {
             joint7: 0.0,
             velocity: 0.0,
             counts: [600, 760, 790, 630, 860, 680, 700, 720, 560, 680],
+            unacked: None,
         }
     }
 
@@ -204,6 +207,14 @@ impl Feed {
             mode: 4,
             joint7_rad: self.joint7,
         }];
+        if let Some(issued_ns) = self.unacked.take() {
+            arm.push(ArmEvent::Sent {
+                register: 81,
+                issued_ns,
+                written_ns: issued_ns + 50_000,
+                status: 0,
+            });
+        }
         let mut interrupt = false;
         edit(&mut jaws, &mut arm, &mut interrupt);
         let out = c.tick(&TickInputs {
@@ -213,7 +224,14 @@ impl Feed {
             interrupt,
         });
         match out.command {
-            Some(ArmCommand::Wrist { velocity_rad_s, .. }) => self.velocity = velocity_rad_s,
+            Some(ArmCommand::Wrist {
+                velocity_rad_s,
+                issued_ns,
+                ..
+            }) => {
+                self.velocity = velocity_rad_s;
+                self.unacked = Some(issued_ns);
+            }
             Some(ArmCommand::Stop { .. }) => self.velocity = 0.0,
             _ => {}
         }
@@ -316,7 +334,12 @@ fn implausible_counts_abort_the_pour() {
 fn arm_faults_stop_the_arm_at_once() {
     type Edit = fn(&mut Vec<ArmEvent>, u64);
     type Expected = fn(Fault) -> bool;
-    let cases: [(&str, Edit, Expected); 5] = [
+    let cases: [(&str, Edit, Expected); 6] = [
+        (
+            "stalled",
+            |a, _| a.retain(|e| !matches!(e, ArmEvent::Sent { .. })),
+            |f| matches!(f, Fault::ArmStalled { unacknowledged_ms } if (250.0..=270.0).contains(&unacknowledged_ms)),
+        ),
         (
             "error",
             |a, now| {

@@ -28,6 +28,9 @@ pub struct ControlConfig {
     pub jaw_timeout_s: f64,
     /// An arm that reports nothing for this long is a fault, s.
     pub arm_timeout_s: f64,
+    /// While moving, an arm that acknowledges no command issued in this long is stalled, s
+    /// (it stops by itself once the last command's duration runs out).
+    pub arm_ack_timeout_s: f64,
     /// Counts outside `[min, max]` are a fault (65535 is touchRead's overflow).
     pub counts_min: u16,
     pub counts_max: u16,
@@ -51,6 +54,7 @@ impl Default for ControlConfig {
             start_timeout_s: 3.0,
             jaw_timeout_s: 0.05,
             arm_timeout_s: 0.1,
+            arm_ack_timeout_s: 0.25,
             counts_min: 1,
             counts_max: 65_000,
             stuck_s: 1.5,
@@ -72,6 +76,7 @@ impl ControlConfig {
             ("start_timeout_s", self.start_timeout_s),
             ("jaw_timeout_s", self.jaw_timeout_s),
             ("arm_timeout_s", self.arm_timeout_s),
+            ("arm_ack_timeout_s", self.arm_ack_timeout_s),
             ("stuck_s", self.stuck_s),
             ("abort_back_limit_s", self.abort_back_limit_s),
         ];

@@ -21,6 +21,8 @@ pub enum Fault {
     ArmState { state: u8 },
     /// No report from the arm for longer than `arm_timeout_s`.
     ArmSilent { silent_ms: f64 },
+    /// No command issued in the last `arm_ack_timeout_s` was acknowledged.
+    ArmStalled { unacknowledged_ms: f64 },
     /// A connection to the arm dropped.
     ArmDisconnected { command_port: bool },
     /// The arm refused a command (reply status byte).
@@ -45,6 +47,7 @@ impl Fault {
             Fault::ArmError { .. }
                 | Fault::ArmState { .. }
                 | Fault::ArmSilent { .. }
+                | Fault::ArmStalled { .. }
                 | Fault::ArmDisconnected { .. }
                 | Fault::CommandRejected { .. }
         )
@@ -59,6 +62,7 @@ impl Fault {
             Fault::ArmError { .. } => "arm_error",
             Fault::ArmState { .. } => "arm_state",
             Fault::ArmSilent { .. } => "arm_silent",
+            Fault::ArmStalled { .. } => "arm_stalled",
             Fault::ArmDisconnected { .. } => "arm_disconnected",
             Fault::CommandRejected { .. } => "command_rejected",
             Fault::ModelNotFinite => "model_not_finite",
@@ -100,6 +104,10 @@ impl fmt::Display for Fault {
             Fault::ArmSilent { silent_ms } => {
                 write!(f, "no report from the arm for {silent_ms:.0} ms")
             }
+            Fault::ArmStalled { unacknowledged_ms } => write!(
+                f,
+                "the arm acknowledged no command for {unacknowledged_ms:.0} ms (stalled)"
+            ),
             Fault::ArmDisconnected { command_port } => write!(
                 f,
                 "the arm's {} connection dropped",

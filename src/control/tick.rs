@@ -89,6 +89,8 @@ struct ArmView {
     error: u8,
     disconnected: Option<bool>,
     rejected: Option<(u8, u8)>,
+    /// Issue time of the newest acknowledged velocity command.
+    last_ack_issued_ns: Option<u64>,
 }
 
 impl ArmView {
@@ -108,8 +110,17 @@ impl ArmView {
                 }
                 ArmEvent::ErrWarn { error, .. } => self.error = error,
                 ArmEvent::Sent {
-                    register, status, ..
+                    register,
+                    status,
+                    issued_ns,
+                    ..
                 } => {
+                    if register == reg::VC_SET_JOINTV {
+                        self.last_ack_issued_ns = Some(
+                            self.last_ack_issued_ns
+                                .map_or(issued_ns, |t| t.max(issued_ns)),
+                        );
+                    }
                     // Warnings (0x20) are not refusals; error, not-ready and invalid are.
                     let s = Status(status);
                     if register == reg::VC_SET_JOINTV && (s.error() || s.not_ready() || s.invalid())
@@ -172,6 +183,8 @@ pub struct Controller {
     input: [f32; WINDOW_SAMPLES * ELECTRODES],
     phase: Phase,
     phase_since_ns: u64,
+    /// When the wrist was first commanded (the pour began).
+    moving_since_ns: Option<u64>,
     first_ns: Option<u64>,
     start_joint7_rad: f32,
     estimate_g: f64,
@@ -219,6 +232,7 @@ impl Controller {
             input: [0.0; WINDOW_SAMPLES * ELECTRODES],
             phase: Phase::Ready,
             phase_since_ns: 0,
+            moving_since_ns: None,
             first_ns: None,
             start_joint7_rad: 0.0,
             estimate_g: 0.0,
@@ -380,6 +394,15 @@ impl Controller {
             if arm_ms > self.cfg.arm_timeout_s * 1e3 {
                 return Some(Fault::ArmSilent { silent_ms: arm_ms });
             }
+            if let Some(since) = self.moving_since_ns.filter(|_| self.phase.is_moving()) {
+                let reference = self.arm.last_ack_issued_ns.map_or(since, |t| t.max(since));
+                let ms = now.saturating_sub(reference) as f64 * 1e-6;
+                if ms > self.cfg.arm_ack_timeout_s * 1e3 {
+                    return Some(Fault::ArmStalled {
+                        unacknowledged_ms: ms,
+                    });
+                }
+            }
             if self.phase.is_moving() && !matches!(self.arm.state, state::MOVING | state::SLEEPING)
             {
                 return Some(Fault::ArmState {
@@ -506,6 +529,7 @@ impl Controller {
             }
             if next == Phase::Forward {
                 self.estimate_g = 0.0;
+                self.moving_since_ns = Some(now);
             }
             let t = Transition {
                 t_s,

@@ -139,6 +139,8 @@ pub struct SerialFaults {
     pub corrupt_p: f64,
     /// Windows during which the device is unplugged (pty closed, symlink gone).
     pub vanish: Vec<Window>,
+    /// Windows during which every byte it sends is random (a wrong baud rate, a noisy cable).
+    pub garbage: Vec<Window>,
 }
 
 /// Electrode faults (indices e0-e9: e0-e4 the first jaw's Teensy, e5-e9 the second's).
@@ -179,6 +181,8 @@ pub struct ArmFaults {
     pub stall_p: f64,
     /// How long a stall holds the reply, milliseconds (xArm users report about 190 ms).
     pub stall_ms: f64,
+    /// Stalls happen only from this rig time on, seconds.
+    pub stall_from_s: f64,
     /// Controller error raised once joint motion has lasted `error_after_motion_s`
     /// (31: collision caused abnormal current). The arm stops, state 4, until cleaned.
     pub error_code: Option<u8>,
@@ -196,6 +200,7 @@ impl Default for ArmFaults {
             reply_jitter_ms: 0.0,
             stall_p: 0.0,
             stall_ms: 190.0,
+            stall_from_s: 0.0,
             error_code: None,
             error_after_motion_s: 0.5,
             drop_after_s: None,
@@ -242,6 +247,7 @@ impl RigConfig {
                 return Err(format!("faults.{name}: drop_p + corrupt_p exceeds 1"));
             }
             windows(&format!("faults.{name}.vanish"), &f.vanish)?;
+            windows(&format!("faults.{name}.garbage"), &f.garbage)?;
         }
         let s = &self.faults.scale;
         prob("faults.scale.drop_p", s.drop_p)?;
@@ -271,6 +277,7 @@ impl RigConfig {
             ("reply_delay_ms", a.reply_delay_ms),
             ("reply_jitter_ms", a.reply_jitter_ms),
             ("stall_ms", a.stall_ms),
+            ("stall_from_s", a.stall_from_s),
             ("error_after_motion_s", a.error_after_motion_s),
         ] {
             if !(v.is_finite() && v >= 0.0) {

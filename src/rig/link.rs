@@ -209,12 +209,14 @@ impl std::fmt::Debug for Hex<'_> {
 // ByteFaults
 
 /// Drops each byte with probability `drop_p` and otherwise corrupts it (XOR with a uniformly
-/// drawn non-zero byte) with probability `corrupt_p`.
+/// drawn non-zero byte) with probability `corrupt_p`; inside a garbage window every byte is
+/// replaced by a random one (a wrong baud rate, a noisy cable).
 pub struct ByteFaults<L> {
     inner: L,
     rng: Rng,
     drop_p: f64,
     corrupt_p: f64,
+    garbage: Vec<Window>,
     buf: Vec<u8>,
     stats: Arc<LinkStats>,
 }
@@ -235,14 +237,29 @@ impl<L: Link> ByteFaults<L> {
             rng,
             drop_p,
             corrupt_p,
+            garbage: Vec::new(),
             buf: Vec::with_capacity(64),
             stats,
         }
+    }
+
+    /// Sends random bytes instead of the real ones during `windows`.
+    pub fn with_garbage(mut self, windows: Vec<Window>) -> Self {
+        self.garbage = windows;
+        self
     }
 }
 
 impl<L: Link> Link for ByteFaults<L> {
     fn send(&mut self, t_s: f64, bytes: &[u8]) -> io::Result<()> {
+        if self.garbage.iter().any(|w| w.contains(t_s)) {
+            self.buf.clear();
+            for _ in bytes {
+                self.buf.push(self.rng.below(256) as u8);
+            }
+            add(&self.stats.corrupted_bytes, bytes.len() as u64);
+            return self.inner.send(t_s, &self.buf);
+        }
         if self.drop_p == 0.0 && self.corrupt_p == 0.0 {
             return self.inner.send(t_s, bytes);
         }
@@ -376,6 +393,8 @@ pub struct DelaySchedule {
     pub jitter: Duration,
     pub stall_p: f64,
     pub stall: Duration,
+    /// Stalls happen only from this rig time on, s (so a test can let set-up pass first).
+    pub stall_from_s: f64,
 }
 
 impl DelaySchedule {
@@ -386,10 +405,11 @@ impl DelaySchedule {
             && (self.stall_p == 0.0 || self.stall.is_zero())
     }
 
-    /// The next hold-back time and whether it is a stall.
-    pub fn draw(&self, rng: &mut Rng) -> (Duration, bool) {
+    /// The next hold-back time at rig time `t_s` and whether it is a stall.
+    pub fn draw(&self, rng: &mut Rng, t_s: f64) -> (Duration, bool) {
         let mut d = self.fixed + self.jitter.mul_f64(rng.uniform_f64());
-        let stalled = self.stall_p > 0.0 && rng.uniform_f64() < self.stall_p;
+        let stalled =
+            self.stall_p > 0.0 && rng.uniform_f64() < self.stall_p && t_s >= self.stall_from_s;
         if stalled {
             d += self.stall;
         }
@@ -421,7 +441,7 @@ impl<L: Link> Delay<L> {
 impl<L: Link> Link for Delay<L> {
     fn send(&mut self, t_s: f64, bytes: &[u8]) -> io::Result<()> {
         if !self.schedule.is_none() {
-            let (d, stalled) = self.schedule.draw(&mut self.rng);
+            let (d, stalled) = self.schedule.draw(&mut self.rng, t_s);
             add(&self.stats.delayed_units, 1);
             add(&self.stats.delay_us, d.as_micros() as u64);
             if stalled {
@@ -657,11 +677,12 @@ mod tests {
             jitter: Duration::from_millis(2),
             stall_p: 0.25,
             stall: Duration::from_millis(190),
+            stall_from_s: 0.0,
         };
         let mut rng = Rng::seed_from_u64(3);
         let mut stalls = 0;
         for _ in 0..4000 {
-            let (d, stalled) = sched.draw(&mut rng);
+            let (d, stalled) = sched.draw(&mut rng, 0.0);
             let base = if stalled { 195 } else { 5 };
             assert!(d >= Duration::from_millis(base) && d <= Duration::from_millis(base + 2));
             stalls += stalled as u32;

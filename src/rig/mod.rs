@@ -214,10 +214,10 @@ fn serial_chain(
     name: &'static str,
     pty: PtyLink,
     rng: Rng,
-    faults: (f64, f64, &[Window]),
+    faults: (f64, f64, &[Window], &[Window]),
     stats: &Arc<LinkStats>,
 ) -> Tracer<ByteFaults<Vanishing<PtyLink>>> {
-    let (drop_p, corrupt_p, vanish) = faults;
+    let (drop_p, corrupt_p, vanish, garbage) = faults;
     Tracer::new(
         ByteFaults::new(
             Vanishing::new(pty, vanish.to_vec(), stats.clone()),
@@ -225,7 +225,8 @@ fn serial_chain(
             drop_p,
             corrupt_p,
             stats.clone(),
-        ),
+        )
+        .with_garbage(garbage.to_vec()),
         name,
         stats.clone(),
     )
@@ -319,14 +320,24 @@ impl Rig {
                 "teensy0",
                 pty0,
                 fork(stream::TEENSY_BYTES[0]),
-                (f.teensy0.drop_p, f.teensy0.corrupt_p, &f.teensy0.vanish),
+                (
+                    f.teensy0.drop_p,
+                    f.teensy0.corrupt_p,
+                    &f.teensy0.vanish,
+                    &f.teensy0.garbage,
+                ),
                 &stats[0],
             ),
             serial_chain(
                 "teensy1",
                 pty1,
                 fork(stream::TEENSY_BYTES[1]),
-                (f.teensy1.drop_p, f.teensy1.corrupt_p, &f.teensy1.vanish),
+                (
+                    f.teensy1.drop_p,
+                    f.teensy1.corrupt_p,
+                    &f.teensy1.vanish,
+                    &f.teensy1.garbage,
+                ),
                 &stats[1],
             ),
         ];
@@ -334,7 +345,7 @@ impl Rig {
             "scale",
             pty_scale,
             fork(stream::SCALE_BYTES),
-            (f.scale.drop_p, f.scale.corrupt_p, &f.scale.vanish),
+            (f.scale.drop_p, f.scale.corrupt_p, &f.scale.vanish, &[]),
             &stats[2],
         );
 

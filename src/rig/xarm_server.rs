@@ -132,6 +132,7 @@ fn command_conn(stream: TcpStream, n: u64, ctx: Arc<ServerCtx>) {
         jitter: Duration::from_secs_f64(a.reply_jitter_ms * 1e-3),
         stall_p: a.stall_p,
         stall: Duration::from_secs_f64(a.stall_ms * 1e-3),
+        stall_from_s: a.stall_from_s,
     };
     let stats = &ctx.command_stats;
     let mut link = Tracer::new(

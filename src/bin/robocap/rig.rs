@@ -114,6 +114,9 @@ pub struct RigArgs {
     /// How long a stall lasts, ms [default: 190].
     #[arg(long, value_name = "MS", help_heading = "Faults")]
     pub arm_stall_ms: Option<f64>,
+    /// Stalls only from this rig time on, s [default: 0].
+    #[arg(long, value_name = "S", help_heading = "Faults")]
+    pub arm_stall_from_s: Option<f64>,
     /// Controller error code raised mid-motion (e.g. 31); the arm stops until cleaned.
     #[arg(long, value_name = "CODE", help_heading = "Faults")]
     pub arm_error: Option<u8>,
@@ -237,6 +240,7 @@ pub fn build_config(args: &RigArgs) -> Result<RigConfig> {
     set!(args.arm_jitter_ms, f.arm.reply_jitter_ms);
     set!(args.arm_stall_p, f.arm.stall_p);
     set!(args.arm_stall_ms, f.arm.stall_ms);
+    set!(args.arm_stall_from_s, f.arm.stall_from_s);
     if let Some(code) = args.arm_error {
         f.arm.error_code = Some(code);
     }

@@ -1,0 +1,208 @@
+//! Whole pours on the virtual rig through the real I/O code (pty Teensys and scale, the xArm
+//! protocol on loopback TCP, the pinned loop): a pour that lands near its target, and every
+//! injected fault ending in a safe stop with the right reason and the trial kept.
+
+use robocap::control::session::{run_pour, virtual_rig_setup, PourJob, PourReport};
+use robocap::dataset::Trial;
+use robocap::rig::{Rig, RigConfig, RigHandle, Window, WorldSettings};
+use std::path::Path;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+struct Poured {
+    report: PourReport,
+    trial: Trial,
+    /// The rig's truth after the pour: wrist angle (deg) and velocity (rad/s), arm state.
+    wrist_deg: f64,
+    wrist_velocity: f64,
+    _out: tempfile::TempDir,
+}
+
+fn pour(mut cfg: RigConfig, substance: &str, target_g: f64, seed: u64) -> Poured {
+    cfg.seed = seed;
+    cfg.world = WorldSettings {
+        substance: Some(substance.into()),
+        seed: Some(seed),
+        ..cfg.world
+    };
+    let rig: RigHandle = Rig::start(cfg).expect("rig starts");
+    let out = tempfile::tempdir().unwrap();
+    let setup = virtual_rig_setup(
+        &rig,
+        Path::new(env!("CARGO_MANIFEST_DIR")),
+        out.path().join("runs"),
+    );
+    let job = PourJob {
+        target_g,
+        substance: substance.into(),
+        fill_g: Some(150.0),
+        id: Some(format!("test-{substance}-{seed}")),
+    };
+    let truth = || {
+        let t = rig.truth();
+        t.poured_g + t.in_flight_g
+    };
+    let report = run_pour(&setup, &job, Arc::new(AtomicBool::new(false)), Some(&truth))
+        .unwrap_or_else(|e| panic!("pour: {e:#}"));
+    // Let the arm's last command run out before reading where it stopped.
+    std::thread::sleep(std::time::Duration::from_millis(150));
+    let t = rig.truth();
+    rig.stop().unwrap();
+    let trial =
+        Trial::load(&report.trial_dir).expect("the trial is a valid robocap-dataset/1 trial");
+    Poured {
+        report,
+        trial,
+        wrist_deg: t.wrist_angle_rad.to_degrees(),
+        wrist_velocity: t.wrist_velocity_rad_s,
+        _out: out,
+    }
+}
+
+/// The recorded trial says how it ended, and holds the ticks up to that point.
+fn assert_recorded(p: &Poured, outcome: &str, fault_kind: Option<&str>) {
+    let meta = &p.trial.meta;
+    assert_eq!(meta.extra["outcome"], outcome, "{:?}", meta.extra);
+    match fault_kind {
+        Some(kind) => assert_eq!(meta.extra["fault"]["kind"], kind, "{:?}", meta.extra),
+        None => assert!(!meta.extra.contains_key("fault")),
+    }
+    let ticks = p.report.latency.ticks as usize;
+    let rows = p.trial.capacitance.len();
+    assert!(
+        rows > 50 && rows + 20 >= ticks,
+        "{rows} rows for {ticks} ticks"
+    );
+    let transitions = meta.extra["transitions"].as_array().unwrap();
+    assert!(transitions.len() >= 2, "{transitions:?}");
+    assert!(
+        p.trial.weight.as_ref().is_some_and(|w| w.len() > 10),
+        "scale recorded"
+    );
+    assert!(
+        p.trial.arm.as_ref().is_some_and(|a| a.len() > 50),
+        "tilt recorded"
+    );
+    assert!(p.report.plot.exists() && p.report.report.exists());
+}
+
+/// A fault's pour: aborted with the fault, the wrist not moving at the end.
+fn assert_safe_stop(p: &Poured, kind: &str) {
+    assert_eq!(p.report.outcome, "aborted", "{:?}", p.report.transitions);
+    assert_recorded(p, "aborted", Some(kind));
+    assert_eq!(p.wrist_velocity, 0.0, "the arm is not moving");
+}
+
+#[test]
+fn water_lands_within_a_few_grams_of_the_target() {
+    let p = pour(RigConfig::default(), "water", 100.0, 5);
+    assert_eq!(p.report.outcome, "done", "{:?}", p.report.transitions);
+    assert_recorded(&p, "done", None);
+    let measured = p.report.measured_g.unwrap();
+    let true_g = p.report.true_g.unwrap();
+    assert!((measured - 100.0).abs() <= 6.0, "scale {measured} g");
+    assert!((true_g - 100.0).abs() <= 6.0, "true {true_g} g");
+    assert!(p.wrist_deg.abs() <= 1.5, "back upright: {}", p.wrist_deg);
+    // The loop kept its rate and lost nothing on the way.
+    assert_eq!(p.report.loop_drops["telemetry"], 0);
+    assert_eq!(p.report.loop_drops["commands"], 0);
+    assert!(p.report.latency.sample_to_command.count > 500);
+    assert!(p.report.teensy.iter().all(|t| t.counts.frames > 500));
+}
+
+#[test]
+fn a_teensy_unplugged_mid_pour_rotates_back_and_says_which() {
+    let mut cfg = RigConfig::default();
+    cfg.faults.teensy_mut(1).vanish = vec![Window {
+        at_s: 4.0,
+        for_s: 60.0,
+    }];
+    let p = pour(cfg, "water", 100.0, 1);
+    assert_safe_stop(&p, "jaw_silent");
+    assert!(
+        p.report.fault.as_ref().unwrap().contains("jaw 1"),
+        "{:?}",
+        p.report.fault
+    );
+    assert!(p.wrist_deg.abs() <= 1.5, "rotated back: {}", p.wrist_deg);
+    assert!(p.report.teensy[1].counts.read_errors >= 1);
+}
+
+#[test]
+fn garbage_on_a_teensy_line_silences_the_jaw_and_aborts() {
+    let mut cfg = RigConfig::default();
+    cfg.faults.teensy_mut(0).garbage = vec![Window {
+        at_s: 4.0,
+        for_s: 60.0,
+    }];
+    let p = pour(cfg, "water", 100.0, 2);
+    assert_safe_stop(&p, "jaw_silent");
+    assert!(
+        p.report.fault.as_ref().unwrap().contains("jaw 0"),
+        "{:?}",
+        p.report.fault
+    );
+    assert!(p.wrist_deg.abs() <= 1.5, "rotated back: {}", p.wrist_deg);
+    assert!(p.report.teensy[0].counts.bytes_dropped > 100);
+}
+
+#[test]
+fn a_stuck_electrode_aborts_the_pour() {
+    let mut cfg = RigConfig::default();
+    cfg.faults.electrodes.stuck = vec![3];
+    cfg.faults.electrodes.from_s = 2.0;
+    let p = pour(cfg, "water", 100.0, 3);
+    assert_safe_stop(&p, "electrode_stuck");
+    assert!(
+        p.report.fault.as_ref().unwrap().contains("e3"),
+        "{:?}",
+        p.report.fault
+    );
+    assert!(p.wrist_deg.abs() <= 1.5, "rotated back: {}", p.wrist_deg);
+}
+
+#[test]
+fn a_stalled_arm_is_stopped() {
+    let mut cfg = RigConfig::default();
+    cfg.faults.arm.stall_p = 1.0;
+    cfg.faults.arm.stall_ms = 400.0;
+    cfg.faults.arm.stall_from_s = 3.0;
+    let p = pour(cfg, "water", 100.0, 4);
+    assert_safe_stop(&p, "arm_stalled");
+    assert!(
+        p.report.arm.counts.timeouts >= 1,
+        "{:?}",
+        p.report.arm.counts
+    );
+}
+
+#[test]
+fn an_arm_error_stops_the_arm_and_reports_its_code() {
+    let mut cfg = RigConfig::default();
+    cfg.faults.arm.error_code = Some(31);
+    cfg.faults.arm.error_after_motion_s = 2.0;
+    let p = pour(cfg, "water", 100.0, 6);
+    assert_eq!(p.report.outcome, "aborted");
+    let kind = p.trial.meta.extra["fault"]["kind"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    assert!(kind == "arm_error" || kind == "arm_state", "{kind}");
+    assert_safe_stop(&p, &kind);
+    let detail = p.report.outcome_detail.unwrap();
+    assert_eq!(detail.arm_error, 31, "the code reaches the outcome");
+    assert!(
+        p.wrist_deg > 5.0,
+        "stopped where it was, not rotated: {}",
+        p.wrist_deg
+    );
+}
+
+#[test]
+fn a_dropped_arm_connection_stops_the_pour() {
+    let mut cfg = RigConfig::default();
+    cfg.faults.arm.drop_after_s = Some(3.0);
+    let p = pour(cfg, "water", 100.0, 7);
+    assert_safe_stop(&p, "arm_disconnected");
+    assert!(p.report.arm.counts.disconnects >= 1);
+}
