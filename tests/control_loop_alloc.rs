@@ -128,6 +128,7 @@ fn ten_thousand_ticks_with_the_real_pwp_allocate_nothing() {
         spin_ns: 0,
         rt: RtRequest::default(),
         max_ticks: WARM_UP + TICKS,
+        ..LoopConfig::default()
     };
     let counters = Arc::new(LoopCounters::default());
     let control = spawn_control_thread(

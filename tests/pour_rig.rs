@@ -37,6 +37,7 @@ fn pour(mut cfg: RigConfig, substance: &str, target_g: f64, seed: u64) -> Poured
         substance: substance.into(),
         fill_g: Some(150.0),
         id: Some(format!("test-{substance}-{seed}")),
+        stop_at_estimate_g: None,
     };
     let truth = || {
         let t = rig.truth();

@@ -26,12 +26,14 @@
 
 pub mod baseline;
 pub mod clock;
+pub mod denormal;
 pub mod periodic;
 pub mod setup;
 pub mod stats;
 
 pub use baseline::{spawn_baseline, spawn_busy_load, BaselineResult};
 pub use clock::{now_ns, sleep_until_ns};
+pub use denormal::flush_denormals;
 pub use periodic::{Periodic, Wake};
 pub use setup::{apply, prefault_stack, Outcome, RtGrant, RtRequest, RtThrottle, SetupError};
 pub use stats::{write_table, LatencyHistogram, LoopStats, Percentiles, StatsSummary};

@@ -9,6 +9,8 @@
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+#[path = "robocap/bench_loop.rs"]
+mod bench_loop;
 #[path = "robocap/collect_owe.rs"]
 mod collect_owe;
 #[path = "robocap/common.rs"]
@@ -63,6 +65,8 @@ enum Command {
     CollectOwe(collect_owe::CollectOweArgs),
     #[command(about = pour::ABOUT, long_about = pour::LONG_ABOUT)]
     Pour(pour::PourArgs),
+    #[command(name = "bench-loop", about = bench_loop::ABOUT, long_about = bench_loop::LONG_ABOUT)]
+    BenchLoop(bench_loop::BenchLoopArgs),
 }
 
 fn main() -> ExitCode {
@@ -75,6 +79,7 @@ fn main() -> ExitCode {
         Command::Sim(args) => sim::run(args),
         Command::CollectOwe(args) => collect_owe::run(args),
         Command::Pour(args) => pour::run(args),
+        Command::BenchLoop(args) => bench_loop::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -45,6 +45,13 @@ pub struct LoopConfig {
     pub period_ns: u64,
     /// Busy-wait this long before each deadline, ns (0: sleep only).
     pub spin_ns: u64,
+    /// Wake this long before the spin to pull the PWP's weights into the cache, ns (0: never).
+    /// A forward on cold weights takes 3-4 times a hot one.
+    pub warm_ns: u64,
+    /// Shift the tick grid once, while waiting to pour, so that each deadline falls this long
+    /// after the later jaw's sample arrives, ns (`None`: keep the grid where it started).
+    /// Samples are then at most about this old when drained, instead of up to a period.
+    pub phase_lock_ns: Option<u64>,
     /// Core, SCHED_FIFO priority, mlockall.
     pub rt: RtRequest,
     /// Stop after this many ticks even if the pour is not finished (0: no limit).
@@ -56,6 +63,8 @@ impl Default for LoopConfig {
         LoopConfig {
             period_ns: TICK_NS,
             spin_ns: 0,
+            warm_ns: 400_000,
+            phase_lock_ns: Some(2_000_000),
             rt: RtRequest::default(),
             max_ticks: 0,
         }
@@ -107,6 +116,8 @@ pub fn spawn_control_thread(
         .spawn(move || {
             let grant = robocap_rt::apply(&cfg.rt).expect("validated before spawning");
             robocap_rt::prefault_stack(PREFAULT_STACK);
+            // Subnormal weights and activations would cost a slow path per multiply.
+            robocap_rt::flush_denormals();
             run_loop(controller, rings, cfg, &interrupt, &counters, grant)
         })
         .map_err(|source| robocap_rt::SetupError::Spawn {
@@ -136,6 +147,55 @@ fn drain<T: Copy, const N: usize>(
     }
 }
 
+/// Ticks with both jaws delivering before the grid is shifted (arrivals settle first).
+const PHASE_LOCK_AFTER: u32 = 20;
+
+/// The one-time shift of the tick grid onto the sensors' phase.
+struct PhaseLock {
+    margin_ns: Option<u64>,
+    seen: u32,
+    done: bool,
+}
+
+impl PhaseLock {
+    fn new(margin_ns: Option<u64>) -> PhaseLock {
+        PhaseLock {
+            margin_ns,
+            seen: 0,
+            done: margin_ns.is_none(),
+        }
+    }
+
+    /// After a tick at `now`: the next deadline of the shifted grid, once, when due.
+    fn offer(
+        &mut self,
+        jaws: &[heapless::Vec<JawSample, DRAIN_SAMPLES>; 2],
+        now: u64,
+        period: u64,
+        lead: u64,
+    ) -> Option<u64> {
+        if self.done || jaws.iter().any(|j| j.is_empty()) {
+            return None;
+        }
+        self.seen += 1;
+        if self.seen < PHASE_LOCK_AFTER {
+            return None;
+        }
+        self.done = true;
+        let later = jaws
+            .iter()
+            .filter_map(|j| j.last().map(|s| s.received_ns))
+            .max()?;
+        // The later jaw's next samples arrive at later + k * period; deadlines go `margin`
+        // after them, the first one far enough ahead to be woken for (`lead` + a period).
+        let mut next = later + self.margin_ns.unwrap_or(0);
+        while next < now + lead + period {
+            next += period;
+        }
+        Some(next)
+    }
+}
+
 /// The loop itself, on the calling thread.
 pub fn run_loop(
     mut controller: Controller,
@@ -150,11 +210,26 @@ pub fn run_loop(
     let mut command_to_wire = LatencyHistogram::new();
     let mut jaws: [heapless::Vec<JawSample, DRAIN_SAMPLES>; 2] = Default::default();
     let mut events: heapless::Vec<ArmEvent, DRAIN_EVENTS> = heapless::Vec::new();
-    let mut periodic = Periodic::new(cfg.period_ns, cfg.spin_ns);
+    // The grid wakes `lead` before each deadline: warm the weights, then spin to it.
+    let lead = cfg.warm_ns + cfg.spin_ns;
+    let mut periodic = Periodic::new(cfg.period_ns, 0);
+    let mut phase = PhaseLock::new(cfg.phase_lock_ns);
     loop {
-        let wake = periodic.wait();
-        stats.record_wake(&wake);
+        let early = periodic.wait();
+        let deadline = early.deadline_ns + lead;
+        if cfg.warm_ns > 0 {
+            controller.warm();
+        }
+        while now_ns() < deadline {
+            std::hint::spin_loop();
+        }
         let start = now_ns();
+        stats.record_wake(&robocap_rt::Wake {
+            deadline_ns: deadline,
+            woke_ns: start,
+            lateness_ns: start - deadline,
+            ..early
+        });
         for (ring, buf) in rings.jaws.iter_mut().zip(jaws.iter_mut()) {
             drain(ring, buf, &counters.samples_dropped);
         }
@@ -188,6 +263,11 @@ pub fn run_loop(
             counters.telemetry_dropped.add(1);
         }
         stats.record_compute(now_ns().saturating_sub(start));
+        if controller.phase() == super::Phase::Ready {
+            if let Some(next) = phase.offer(&jaws, start, cfg.period_ns, lead) {
+                periodic = Periodic::starting_at(next - lead, cfg.period_ns, 0);
+            }
+        }
         if controller.is_finished() || (cfg.max_ticks > 0 && stats.ticks() >= cfg.max_ticks) {
             break;
         }

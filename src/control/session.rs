@@ -26,7 +26,7 @@ use crate::io::teensy_reader::{
 use crate::io::{ArmCommand, ArmEvent, JawSample, ScaleSample};
 use crate::pwp::{PwpModel, PwpPredictor};
 use anyhow::{anyhow, Context, Result};
-use robocap_rt::{now_ns, Percentiles, RtGrant, StatsSummary};
+use robocap_rt::{now_ns, LatencyHistogram, Percentiles, RtGrant, StatsSummary};
 use serde::Serialize;
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -72,6 +72,9 @@ pub struct PourJob {
     pub fill_g: Option<f64>,
     /// Trial id; `None`: `pour-<substance>-<unix seconds>`.
     pub id: Option<String>,
+    /// Rotate back at this estimate instead of the calibration's stop weight (uncorrected
+    /// pours for an overpour fit, benchmarks).
+    pub stop_at_estimate_g: Option<f64>,
 }
 
 /// What a pour did.
@@ -102,9 +105,21 @@ pub struct PourReport {
     pub plot: PathBuf,
     pub report: PathBuf,
     #[serde(skip)]
+    pub histograms: Option<LoopHistograms>,
+    #[serde(skip)]
     pub plan: Option<StopPlan>,
     #[serde(skip)]
     pub outcome_detail: Option<Outcome>,
+}
+
+/// The loop's latency histograms themselves (for plots).
+#[derive(Debug, Clone)]
+pub struct LoopHistograms {
+    pub lateness: LatencyHistogram,
+    pub compute: LatencyHistogram,
+    pub sample_to_command: LatencyHistogram,
+    pub sample_age: LatencyHistogram,
+    pub command_to_wire: LatencyHistogram,
 }
 
 /// Ring capacities: a few seconds of each stream, so a slow consumer is absorbed, not felt.
@@ -131,8 +146,14 @@ pub fn build_controller(setup: &PourSetup, job: &PourJob) -> Result<(Controller,
             model.card.substances.join(", ")
         )
     })?;
-    let cal = owe::load_for(&setup.calibration_dir, &job.substance)?;
-    let plan = cal.plan(job.target_g)?;
+    let plan = match job.stop_at_estimate_g {
+        Some(x) => {
+            let mut plan = owe::OweCalibration::new(&job.substance, [0.0; 3]).plan(x)?;
+            plan.target_g = job.target_g;
+            plan
+        }
+        None => owe::load_for(&setup.calibration_dir, &job.substance)?.plan(job.target_g)?,
+    };
     let controller = Controller::new(
         setup.control.clone(),
         plan,
@@ -366,6 +387,13 @@ pub fn run_pour(
         trial_dir,
         plot,
         report: reports.join(format!("{id}.json")),
+        histograms: Some(LoopHistograms {
+            lateness: result.stats.lateness().clone(),
+            compute: result.stats.compute().clone(),
+            sample_to_command: result.stats.sample_to_command().clone(),
+            sample_age: result.sample_age.clone(),
+            command_to_wire: result.command_to_wire.clone(),
+        }),
         plan: Some(plan),
         outcome_detail: Some(outcome),
     };

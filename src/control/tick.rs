@@ -281,6 +281,11 @@ impl Controller {
         }
     }
 
+    /// Pulls the PWP's weights into the cache ahead of a tick (see [`PwpPredictor::warm`]).
+    pub fn warm(&self) -> f32 {
+        self.predictor.warm()
+    }
+
     /// Takes arm events without ticking: after the pour ends, so that an error code polled
     /// just after an unexpected stop still reaches the outcome.
     pub fn observe_arm(&mut self, events: &[ArmEvent]) {

@@ -51,6 +51,20 @@ impl PwpPredictor {
         }
     }
 
+    /// Reads every cache line of the weights once, so that a forward soon after finds them in
+    /// the core's cache instead of memory (the control loop calls it just before its
+    /// deadline: a cold forward takes 3-4 times a hot one). Returns a value that depends on
+    /// every line read, so the reads cannot be optimized away.
+    pub fn warm(&self) -> f32 {
+        /// f32s per 64-byte cache line.
+        const LINE: usize = 16;
+        let mut sum = 0.0f32;
+        for chunk in self.model.mlp.params().chunks(LINE) {
+            sum += chunk[0];
+        }
+        std::hint::black_box(sum)
+    }
+
     /// The model.
     pub fn model(&self) -> &PwpModel {
         &self.model

@@ -88,6 +88,7 @@ pub fn run(args: PourArgs) -> Result<()> {
         substance: args.substance.clone(),
         fill_g: args.fill,
         id: args.id.clone(),
+        stop_at_estimate_g: None,
     };
     let report = match &args.config {
         Some(path) => {
