@@ -108,6 +108,10 @@ fn water_lands_within_a_few_grams_of_the_target() {
     assert_eq!(p.report.loop_drops["telemetry"], 0);
     assert_eq!(p.report.loop_drops["commands"], 0);
     assert!(p.report.latency.sample_to_command.count > 500);
+    // The tick grid was shifted onto the sensors' phase: samples are drained about 2 ms after
+    // they arrive, not up to a period later.
+    let age = p.report.sample_age.p50_us;
+    assert!(age < 4_000.0, "median sample age {age} us");
     assert!(p.report.teensy.iter().all(|t| t.counts.frames > 500));
 }
 

@@ -1,0 +1,193 @@
+//! `robocap pour` and `robocap bench-loop` as a lab runs them: processes on the virtual rig,
+//! their printed summary, the files they leave, and Ctrl-C mid-pour.
+
+use robocap::dataset::{Dataset, Trial};
+use std::io::Read;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn robocap() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_robocap"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"));
+    c
+}
+
+#[test]
+fn pour_prints_the_result_and_keeps_the_trial_plot_and_report() {
+    let out = tempfile::tempdir().unwrap();
+    let o = robocap()
+        .args([
+            "pour",
+            "--target",
+            "60",
+            "--substance",
+            "water",
+            "--seed",
+            "2",
+        ])
+        .args(["--priority", "0", "--id", "cli-water", "--out"])
+        .arg(out.path())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    for needle in [
+        "on the virtual rig",
+        "stop weight",
+        "ready -> forward",
+        "forward -> back: estimate",
+        "settling -> done",
+        "target 60.0 g",
+        "error ",
+        "outcome: done",
+        "wake-up lateness",
+        "sample-to-command",
+    ] {
+        assert!(stdout.contains(needle), "missing {needle:?} in:\n{stdout}");
+    }
+    let dataset = Dataset::load(out.path()).expect("the out dir is a pour dataset");
+    assert_eq!(dataset.trials.len(), 1);
+    assert_eq!(dataset.trials[0].id, "cli-water");
+    assert!(out.path().join("reports/cli-water.png").exists());
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.path().join("reports/cli-water.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(report["outcome"], "done");
+    let measured = report["measured_g"].as_f64().unwrap();
+    assert!((measured - 60.0).abs() < 10.0, "{measured}");
+
+    // The same id again is refused, and nothing is overwritten.
+    let again = robocap()
+        .args([
+            "pour",
+            "--target",
+            "60",
+            "--substance",
+            "water",
+            "--priority",
+            "0",
+        ])
+        .args(["--id", "cli-water", "--out"])
+        .arg(out.path())
+        .output()
+        .unwrap();
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("already holds a trial `cli-water`"));
+}
+
+#[test]
+fn a_bad_substance_or_target_is_refused_with_what_is_known() {
+    let out = tempfile::tempdir().unwrap();
+    let o = robocap()
+        .args([
+            "pour",
+            "--target",
+            "50",
+            "--substance",
+            "honey",
+            "--priority",
+            "0",
+            "--out",
+        ])
+        .arg(out.path())
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("honey") && err.contains("water"), "{err}");
+    let o = robocap()
+        .args(["pour", "--target", "-5", "--substance", "water"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--target"));
+}
+
+#[test]
+fn ctrl_c_mid_pour_rotates_back_and_keeps_the_trial() {
+    let out = tempfile::tempdir().unwrap();
+    let mut child = robocap()
+        .args([
+            "pour",
+            "--target",
+            "100",
+            "--substance",
+            "rice",
+            "--priority",
+            "0",
+        ])
+        .args(["--id", "cli-interrupted", "--out"])
+        .arg(out.path())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(4));
+    // SAFETY: sending a signal to our own child process.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(start.elapsed() < Duration::from_secs(30), "did not finish");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let mut stdout = String::new();
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut stdout)
+        .unwrap();
+    assert!(status.success(), "{stdout}");
+    assert!(
+        stdout.contains("forward -> aborting: fault: interrupted by the operator"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("outcome: aborted"), "{stdout}");
+    let trial = Trial::load(&out.path().join("trials/cli-interrupted")).unwrap();
+    assert_eq!(trial.meta.extra["fault"]["kind"], "interrupted");
+    assert!(
+        trial.capacitance.len() > 300,
+        "{} rows",
+        trial.capacitance.len()
+    );
+}
+
+#[test]
+fn bench_loop_compares_the_loop_with_its_baseline() {
+    let out = tempfile::tempdir().unwrap();
+    let o = robocap()
+        .args(["bench-loop", "--seconds", "3", "--priority", "0", "--out"])
+        .arg(out.path())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    for needle in [
+        "baseline lateness",
+        "loop lateness",
+        "lateness ratio loop/baseline: p99",
+        "sample-to-command p99.9",
+    ] {
+        assert!(stdout.contains(needle), "missing {needle:?} in:\n{stdout}");
+    }
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.path().join("bench-loop.json")).unwrap())
+            .unwrap();
+    let ticks = doc["loop"]["ticks"].as_u64().unwrap();
+    assert!((290..=300).contains(&ticks), "{ticks} ticks in 3 s");
+    assert!(doc["baseline_lateness"]["count"].as_u64().unwrap() > 250);
+    assert!(doc["ratio_p999"].as_f64().unwrap().is_finite());
+    assert!(out.path().join("bench-loop.png").exists());
+}
