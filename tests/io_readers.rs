@@ -178,7 +178,7 @@ fn a_vanished_teensy_is_reopened_and_frames_resume() {
     assert!(rig.time_s() < 0.5, "spawned before the window");
     let stats = reader.stats().clone();
     assert!(
-        wait_until(Duration::from_secs(3), || stats.reopens.get() >= 1),
+        wait_until(Duration::from_secs(3), || stats.port.reopens.get() >= 1),
         "reopened: {:?}",
         stats.counts()
     );
@@ -416,6 +416,7 @@ fn stop_ends_a_reader_within_100_ms_reading_or_waiting_to_reopen() {
     drop(master);
     let stats = reader.stats().clone();
     assert!(wait_until(Duration::from_millis(500), || stats
+        .port
         .read_errors
         .get()
         == 1));
@@ -472,7 +473,7 @@ fn a_vanished_scale_is_reopened_and_greets_again() {
     let reader = spawn_scale_reader(sc, p, stop).unwrap();
     let stats = reader.stats().clone();
     assert!(
-        wait_until(Duration::from_secs(3), || stats.reopens.get() == 1
+        wait_until(Duration::from_secs(3), || stats.port.reopens.get() == 1
             && stats.banners.get() == 2
             && stats.readings.get() >= 6),
         "{:?}",

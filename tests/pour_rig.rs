@@ -49,8 +49,8 @@ fn pour(mut cfg: RigConfig, substance: &str, target_g: f64, seed: u64) -> Poured
     std::thread::sleep(std::time::Duration::from_millis(150));
     let t = rig.truth();
     rig.stop().unwrap();
-    let trial =
-        Trial::load(&report.trial_dir).expect("the trial is a valid robocap-dataset/1 trial");
+    let trial = Trial::load(report.trial_dir.as_ref().expect("a trial was kept"))
+        .expect("the trial is a valid robocap-dataset/1 trial");
     Poured {
         report,
         trial,
@@ -84,7 +84,7 @@ fn assert_recorded(p: &Poured, outcome: &str, fault_kind: Option<&str>) {
         p.trial.arm.as_ref().is_some_and(|a| a.len() > 50),
         "tilt recorded"
     );
-    assert!(p.report.plot.exists() && p.report.report.exists());
+    assert!(p.report.plot.as_ref().unwrap().exists() && p.report.report.exists());
 }
 
 /// A fault's pour: aborted with the fault, the wrist not moving at the end.
@@ -210,4 +210,40 @@ fn a_dropped_arm_connection_stops_the_pour() {
     let p = pour(cfg, "water", 100.0, 7);
     assert_safe_stop(&p, "arm_disconnected");
     assert!(p.report.arm.counts.disconnects >= 1);
+}
+
+#[test]
+fn a_teensy_that_sends_nothing_usable_never_starts_the_pour() {
+    let mut cfg = RigConfig::default();
+    cfg.faults.teensy_mut(0).garbage = vec![Window {
+        at_s: 0.0,
+        for_s: 60.0,
+    }];
+    cfg.seed = 8;
+    let rig = Rig::start(cfg).unwrap();
+    let out = tempfile::tempdir().unwrap();
+    let setup = virtual_rig_setup(
+        &rig,
+        Path::new(env!("CARGO_MANIFEST_DIR")),
+        out.path().into(),
+    );
+    let job = PourJob {
+        target_g: 50.0,
+        substance: "water".into(),
+        fill_g: None,
+        id: Some("never-started".into()),
+        stop_at_estimate_g: None,
+    };
+    let report = run_pour(&setup, &job, Arc::new(AtomicBool::new(false)), None).unwrap();
+    let t = rig.truth();
+    rig.stop().unwrap();
+    assert_eq!(report.outcome, "aborted");
+    let fault = report.fault.unwrap();
+    assert!(
+        fault.contains("not ready") && fault.contains("jaw 0"),
+        "{fault}"
+    );
+    assert!(report.trial_dir.is_none(), "no frame, no trial");
+    assert!(report.report.exists(), "the report is kept");
+    assert_eq!(t.wrist_angle_rad, 0.0, "the wrist never moved");
 }

@@ -163,19 +163,19 @@ impl fmt::Display for RtGrant {
 /// A request that cannot succeed on this machine whatever the permissions.
 #[derive(Debug, thiserror::Error)]
 pub enum SetupError {
-    /// The core id is not among those this thread may run on.
+    /// The core id is not an online CPU.
     #[error(
-        "core {requested} does not exist for this thread; available core ids: {}",
+        "core {requested} is not an online CPU of this machine; online core ids: {}",
         list(available)
     )]
     NoSuchCore {
         /// The id asked for.
         requested: usize,
-        /// The ids this thread may run on (its affinity mask).
+        /// The machine's online CPUs.
         available: Vec<usize>,
     },
-    /// The list of cores could not be read (`sched_getaffinity` failed).
-    #[error("cannot list the cores this thread may run on (sched_getaffinity failed)")]
+    /// The list of cores could not be read.
+    #[error("cannot list this machine's CPUs (/sys/devices/system/cpu/online, sched_getaffinity)")]
     NoCoreList,
     /// The priority is outside what `SCHED_FIFO` accepts.
     #[error("SCHED_FIFO priority {requested} is outside {min}..={max}")]
@@ -205,16 +205,15 @@ fn list(ids: &[usize]) -> String {
 }
 
 impl RtRequest {
-    /// Checks what no permission can fix: the core id exists for this thread (its affinity
-    /// mask, inherited from the thread that spawned it) and the priority is in the
-    /// `SCHED_FIFO` range.
+    /// Checks what no permission can fix: the core id is an online CPU of the machine and
+    /// the priority is in the `SCHED_FIFO` range.
+    ///
+    /// Online, not merely in this thread's affinity mask: a core isolated with `isolcpus=` is
+    /// in no process's default mask, and it is exactly the core a lab dedicates to the loop
+    /// (pinning to it works; a cpuset that forbids it is reported by [`apply`] as refused).
     pub fn validate(&self) -> Result<(), SetupError> {
         if let Some(requested) = self.core {
-            let available: Vec<usize> = core_affinity::get_core_ids()
-                .ok_or(SetupError::NoCoreList)?
-                .into_iter()
-                .map(|c| c.id)
-                .collect();
+            let available = online_cpus().ok_or(SetupError::NoCoreList)?;
             if !available.contains(&requested) {
                 return Err(SetupError::NoSuchCore {
                     requested,
@@ -290,6 +289,27 @@ pub(crate) fn apply_validated(request: &RtRequest) -> RtGrant {
         lock_memory,
         rt_throttle,
     }
+}
+
+/// The machine's online CPUs, from `/sys/devices/system/cpu/online` (`0-3`, `0,2-5`); falls
+/// back to this thread's affinity mask where that file is missing.
+fn online_cpus() -> Option<Vec<usize>> {
+    match std::fs::read_to_string("/sys/devices/system/cpu/online") {
+        Ok(text) => parse_cpu_list(text.trim()),
+        Err(_) => core_affinity::get_core_ids().map(|ids| ids.into_iter().map(|c| c.id).collect()),
+    }
+}
+
+/// Parses the kernel's CPU list format: comma-separated ids and `a-b` ranges.
+fn parse_cpu_list(text: &str) -> Option<Vec<usize>> {
+    let mut ids = Vec::new();
+    for part in text.split(',').filter(|p| !p.is_empty()) {
+        match part.split_once('-') {
+            Some((a, b)) => ids.extend(a.trim().parse::<usize>().ok()?..=b.trim().parse().ok()?),
+            None => ids.push(part.trim().parse().ok()?),
+        }
+    }
+    Some(ids)
 }
 
 fn pin(id: usize) -> Outcome {
@@ -524,6 +544,40 @@ fn touch_stack(chunks: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_kernels_cpu_lists_parse() {
+        assert_eq!(parse_cpu_list("0-3"), Some(vec![0, 1, 2, 3]));
+        assert_eq!(parse_cpu_list("0,2-4,7"), Some(vec![0, 2, 3, 4, 7]));
+        assert_eq!(parse_cpu_list("0"), Some(vec![0]));
+        assert_eq!(parse_cpu_list("x"), None);
+    }
+
+    #[test]
+    fn an_online_core_outside_the_affinity_mask_is_accepted() {
+        // As under isolcpus: this thread may not run on the last core, yet pinning to it is
+        // a valid request.
+        let online = online_cpus().unwrap();
+        let last = *online.last().unwrap();
+        if online.len() < 2 {
+            return;
+        }
+        std::thread::spawn(move || {
+            assert!(core_affinity::set_for_current(core_affinity::CoreId {
+                id: 0
+            }));
+            let req = RtRequest {
+                core: Some(last),
+                priority: None,
+                lock_memory: false,
+            };
+            req.validate().unwrap();
+            let grant = apply(&req).unwrap();
+            assert_eq!(grant.core, Outcome::Granted);
+        })
+        .join()
+        .unwrap();
+    }
 
     fn refused_grant() -> RtGrant {
         RtGrant {

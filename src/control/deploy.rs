@@ -6,6 +6,7 @@
 //! teensy1 = "/dev/robocap-teensy1"   # jaw 1, e5-e9
 //! teensy_format = "binary"           # or "text"
 //! scale = "/dev/robocap-scale"       # optional: ground truth for the record
+//! scale_baud = 57600                 # optional: the HX711 sketch's; a balance's setting
 //! arm = "192.168.1.185"              # ports 502 and 30003; or "host:port"
 //! arm_report_port = 30003            # optional
 //! arm_io_timeout_ms = 200            # optional
@@ -70,6 +71,7 @@ struct DevicesSection {
     #[serde(default)]
     teensy_format: TeensyFormat,
     scale: Option<PathBuf>,
+    scale_baud: Option<u32>,
     arm: String,
     arm_report_port: Option<u16>,
     arm_io_timeout_ms: Option<u64>,
@@ -191,6 +193,7 @@ pub fn load_setup(path: &Path) -> Result<PourSetup> {
             teensy: [rel(&d.teensy0), rel(&d.teensy1)],
             teensy_format: d.teensy_format,
             scale: d.scale.as_deref().map(rel),
+            scale_baud: d.scale_baud.unwrap_or(crate::proto::scale::HX711_BAUD),
             arm,
         },
         realtime: LoopConfig {

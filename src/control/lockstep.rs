@@ -66,7 +66,12 @@ pub fn prepared_arm(faults: &ArmFaults) -> ArmModel {
 }
 
 /// Pours with `controller` on `world` until the controller finishes or `cfg.max_s` passes.
+///
+/// Sets flush-to-zero on the calling thread, as the control thread does, so that both make
+/// bit-identical PWP predictions (and it is 2x faster on the shipped model's subnormal
+/// weights).
 pub fn run(mut controller: Controller, world: World, cfg: &LockstepConfig) -> LockstepPour {
+    robocap_rt::flush_denormals();
     let mut plant = Plant::new(world, prepared_arm(&cfg.arm_faults));
     let mut log = PourLog::with_capacity_s(cfg.max_s.min(120.0));
     let mut pending: VecDeque<ArmCommand> = VecDeque::new();

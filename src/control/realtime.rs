@@ -100,8 +100,9 @@ pub struct LoopResult {
 const PREFAULT_STACK: usize = 256 * 1024;
 
 /// Starts the control thread. It applies `cfg.rt` to itself (refusals are in the returned
-/// grant, not errors), then ticks until the pour finishes, `cfg.max_ticks` pass, or `abort` is
-/// set twice over (the first `interrupt` only asks the pour to rotate back).
+/// grant, not errors), then ticks until the pour finishes or `cfg.max_ticks` pass. Setting
+/// `interrupt` makes the pour rotate back and abort (the tick's `Fault::Interrupted`); it
+/// never leaves the arm tilted.
 pub fn spawn_control_thread(
     controller: Controller,
     rings: LoopRings,

@@ -66,6 +66,11 @@ impl PourLog {
         Some(last[last.len() / 2])
     }
 
+    /// Whether any tick carried a frame (a trial needs capacitance).
+    pub fn has_frames(&self) -> bool {
+        self.framed().next().is_some()
+    }
+
     /// The ticks that carry a frame (both jaws had spoken).
     fn framed(&self) -> impl Iterator<Item = &TickRecord> {
         self.ticks.iter().filter(|r| r.newest_sample_ns != 0)

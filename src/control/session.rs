@@ -42,6 +42,8 @@ pub struct Devices {
     pub teensy_format: TeensyFormat,
     /// The scale under the receiver (ground truth for the record, never for the stop).
     pub scale: Option<PathBuf>,
+    /// Its baud rate (the HX711 sketch: 57600; a lab balance: its setting).
+    pub scale_baud: u32,
     /// The arm's command and report ports, and the link's timing.
     pub arm: ArmLinkConfig,
 }
@@ -101,8 +103,9 @@ pub struct PourReport {
     pub scale: Option<ScaleReaderReport>,
     pub arm: ArmLinkReport,
     pub loop_drops: serde_json::Value,
-    pub trial_dir: PathBuf,
-    pub plot: PathBuf,
+    /// The trial and its plot; `None` when not one frame was recorded (nothing to keep).
+    pub trial_dir: Option<PathBuf>,
+    pub plot: Option<PathBuf>,
     pub report: PathBuf,
     #[serde(skip)]
     pub histograms: Option<LoopHistograms>,
@@ -339,20 +342,24 @@ pub fn run_pour(
         true_g,
         extra,
     };
-    let trial = log.to_trial(&id, &facts);
-    writer.write_trial(&trial)?;
-    let trial_dir = writer.root().join("trials").join(&id);
     let reports = writer.root().join("reports");
     std::fs::create_dir_all(&reports).with_context(|| format!("creating {}", reports.display()))?;
-    let plot = reports.join(format!("{id}.png"));
-    let title = format!(
-        "{}: {} g of {} ({})",
-        id,
-        plan.target_g,
-        job.substance,
-        outcome.phase.name()
-    );
-    log.save_plot(&plot, &title, &outcome)?;
+    let (trial_dir, plot) = if log.has_frames() {
+        writer.write_trial(&log.to_trial(&id, &facts))?;
+        let plot = reports.join(format!("{id}.png"));
+        let title = format!(
+            "{}: {} g of {} ({})",
+            id,
+            plan.target_g,
+            job.substance,
+            outcome.phase.name()
+        );
+        log.save_plot(&plot, &title, &outcome)?;
+        (Some(writer.root().join("trials").join(&id)), Some(plot))
+    } else {
+        // Not one frame from both jaws: a trial needs capacitance, so only the report is kept.
+        (None, None)
+    };
 
     let report = PourReport {
         id: id.clone(),
@@ -452,6 +459,10 @@ fn write_partial(
         true_g,
         extra,
     };
+    anyhow::ensure!(
+        log.has_frames(),
+        "not one frame was recorded, so there is no trial to keep"
+    );
     writer.write_trial(&log.to_trial(id, &facts))?;
     Ok(writer.root().join("trials").join(id))
 }
@@ -468,6 +479,7 @@ pub fn virtual_rig_setup(
             teensy: [rig.teensy_path(0).to_owned(), rig.teensy_path(1).to_owned()],
             teensy_format: TeensyFormat::Binary,
             scale: Some(rig.scale_path().to_owned()),
+            scale_baud: crate::proto::scale::HX711_BAUD,
             arm: ArmLinkConfig::new(rig.command_addr(), rig.report_addr()),
         },
         realtime: LoopConfig::default(),

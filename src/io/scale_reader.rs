@@ -67,19 +67,14 @@ pub struct ScaleReaderStats {
     pub bytes_dropped: Counter,
     /// Readings dropped because the ring was full.
     pub ring_full: Counter,
-    /// Times the device failed or vanished under a read.
-    pub read_errors: Counter,
-    /// Attempts to reopen it that failed.
-    pub open_failures: Counter,
-    /// Times it was reopened.
-    pub reopens: Counter,
-    connected: AtomicBool,
+    /// Read errors, reopen attempts and reopens of the port.
+    pub port: serial::PortHealth,
 }
 
 impl ScaleReaderStats {
     /// Whether the port is open now.
     pub fn connected(&self) -> bool {
-        self.connected.load(Ordering::Relaxed)
+        self.port.connected()
     }
 
     /// The counters now.
@@ -92,9 +87,9 @@ impl ScaleReaderStats {
             bad_lines: self.bad_lines.get(),
             bytes_dropped: self.bytes_dropped.get(),
             ring_full: self.ring_full.get(),
-            read_errors: self.read_errors.get(),
-            open_failures: self.open_failures.get(),
-            reopens: self.reopens.get(),
+            read_errors: self.port.read_errors.get(),
+            open_failures: self.port.open_failures.get(),
+            reopens: self.port.reopens.get(),
         }
     }
 }
@@ -148,7 +143,7 @@ pub fn spawn_scale_reader(
 ) -> io::Result<ScaleReader> {
     let port = serial::open(ROLE, &cfg.path, cfg.baud, READ_TIMEOUT)?;
     let stats = Arc::new(ScaleReaderStats::default());
-    stats.connected.store(true, Ordering::Relaxed);
+    stats.port.set_connected(true);
     let halt = Arc::new(AtomicBool::new(false));
     let thread = {
         let (cfg, stats, halt) = (cfg.clone(), stats.clone(), halt.clone());
@@ -208,7 +203,6 @@ fn run(
     let mut decoder = ScaleLineDecoder::new();
     let mut published_dropped = 0u64;
     let mut buf = [0u8; 256];
-    let mut failing = false;
     serial::supervise(
         port,
         || serial::open(ROLE, &cfg.path, cfg.baud, READ_TIMEOUT),
@@ -251,33 +245,17 @@ fn run(
                     published_dropped = dropped;
                 }
             }
-            PortEvent::Lost(e) => {
-                stats.read_errors.add(1);
-                stats.connected.store(false, Ordering::Relaxed);
-                tracing::warn!(
-                    "{ROLE} {}: {e}; reopening every {:?}",
-                    cfg.path.display(),
-                    cfg.reopen_every
-                );
-            }
-            PortEvent::OpenFailed(e) => {
-                stats.open_failures.add(1);
-                if !failing {
-                    tracing::debug!("{e}");
-                    failing = true;
-                }
+            PortEvent::Lost(_) | PortEvent::OpenFailed(_) => {
+                stats.port.note(&ROLE, &cfg.path, cfg.reopen_every, &event)
             }
             PortEvent::Reopened => {
-                stats.reopens.add(1);
-                stats.connected.store(true, Ordering::Relaxed);
-                failing = false;
+                stats.port.note(&ROLE, &cfg.path, cfg.reopen_every, &event);
                 // The decoder has no reset: drop the partial line and start afresh.
                 stats.bytes_dropped.add(decoder.pending() as u64);
                 decoder = ScaleLineDecoder::new();
                 published_dropped = 0;
-                tracing::info!("{ROLE} {}: reopened", cfg.path.display());
             }
         },
     );
-    stats.connected.store(false, Ordering::Relaxed);
+    stats.port.set_connected(false);
 }

@@ -153,6 +153,61 @@ pub enum PortEvent<'a> {
     Reopened,
 }
 
+/// What happened to a port under its reader, counted the same way by every reader.
+#[derive(Debug, Default)]
+pub struct PortHealth {
+    /// Times the device failed or vanished under a read.
+    pub read_errors: crate::io::Counter,
+    /// Attempts to reopen it that failed.
+    pub open_failures: crate::io::Counter,
+    /// Times it was reopened.
+    pub reopens: crate::io::Counter,
+    connected: std::sync::atomic::AtomicBool,
+    /// Inside a run of failed reopens (logged once per run).
+    failing: std::sync::atomic::AtomicBool,
+}
+
+impl PortHealth {
+    /// Whether the port is open now.
+    pub fn connected(&self) -> bool {
+        self.connected.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// Marks the port open or closed.
+    pub fn set_connected(&self, open: bool) {
+        self.connected
+            .store(open, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// Counts and logs a lost port, a failed reopen or a reopen (bytes are the reader's).
+    pub fn note(&self, role: &str, path: &Path, reopen_every: Duration, event: &PortEvent<'_>) {
+        use std::sync::atomic::Ordering::Relaxed;
+        match event {
+            PortEvent::Bytes(_) => {}
+            PortEvent::Lost(e) => {
+                self.read_errors.add(1);
+                self.set_connected(false);
+                tracing::warn!(
+                    "{role} {}: {e}; reopening every {reopen_every:?}",
+                    path.display()
+                );
+            }
+            PortEvent::OpenFailed(e) => {
+                self.open_failures.add(1);
+                if !self.failing.swap(true, Relaxed) {
+                    tracing::debug!("{e}");
+                }
+            }
+            PortEvent::Reopened => {
+                self.reopens.add(1);
+                self.set_connected(true);
+                self.failing.store(false, Relaxed);
+                tracing::info!("{role} {}: reopened", path.display());
+            }
+        }
+    }
+}
+
 /// The loop of a reader thread: reads `port` into `buf` until `stop()` says so, handing every
 /// chunk to `on`; when the device is lost, closes it and calls `reopen` every `reopen_every`
 /// until it gives a port again. `stop` is asked before every read and every reopen attempt, so

@@ -116,12 +116,8 @@ pub struct TeensyReaderStats {
     pub frames: Counter,
     /// Samples dropped because the ring was full.
     pub ring_full: Counter,
-    /// Times the device failed or vanished under a read.
-    pub read_errors: Counter,
-    /// Attempts to reopen it that failed.
-    pub open_failures: Counter,
-    /// Times it was reopened.
-    pub reopens: Counter,
+    /// Read errors, reopen attempts and reopens of the port.
+    pub port: serial::PortHealth,
     /// Bytes that ended in no sample (binary: garbage, rejected candidates, partial frames;
     /// text: rejected lines).
     pub bytes_dropped: Counter,
@@ -140,13 +136,12 @@ pub struct TeensyReaderStats {
     pub lines_rejected: Counter,
     /// Text: samples whose `seq` does not follow the previous one.
     pub seq_gaps: Counter,
-    connected: AtomicBool,
 }
 
 impl TeensyReaderStats {
     /// Whether the port is open now.
     pub fn connected(&self) -> bool {
-        self.connected.load(Ordering::Relaxed)
+        self.port.connected()
     }
 
     /// The counters now.
@@ -154,9 +149,9 @@ impl TeensyReaderStats {
         TeensyCounts {
             frames: self.frames.get(),
             ring_full: self.ring_full.get(),
-            read_errors: self.read_errors.get(),
-            open_failures: self.open_failures.get(),
-            reopens: self.reopens.get(),
+            read_errors: self.port.read_errors.get(),
+            open_failures: self.port.open_failures.get(),
+            reopens: self.port.reopens.get(),
             bytes_dropped: self.bytes_dropped.get(),
             resyncs: self.resyncs.get(),
             candidates_rejected: self.candidates_rejected.get(),
@@ -226,7 +221,7 @@ pub fn spawn_teensy_reader(
     let role = cfg.role();
     let port = serial::open(&role, &cfg.path, TEENSY_BAUD, READ_TIMEOUT)?;
     let stats = Arc::new(TeensyReaderStats::default());
-    stats.connected.store(true, Ordering::Relaxed);
+    stats.port.set_connected(true);
     let halt = Arc::new(AtomicBool::new(false));
     let thread = {
         let (cfg, stats, halt) = (cfg.clone(), stats.clone(), halt.clone());
@@ -288,7 +283,6 @@ fn run(
 ) {
     let mut decoder = Decoder::new(cfg.format);
     let mut buf = [0u8; 256];
-    let mut failing = false;
     serial::supervise(
         port,
         || serial::open(&role, &cfg.path, TEENSY_BAUD, READ_TIMEOUT),
@@ -306,33 +300,17 @@ fn run(
                 });
                 decoder.publish(stats);
             }
-            PortEvent::Lost(e) => {
-                stats.read_errors.add(1);
-                stats.connected.store(false, Ordering::Relaxed);
-                tracing::warn!(
-                    "{role} {}: {e}; reopening every {:?}",
-                    cfg.path.display(),
-                    cfg.reopen_every
-                );
-            }
-            PortEvent::OpenFailed(e) => {
-                stats.open_failures.add(1);
-                if !failing {
-                    tracing::debug!("{e}");
-                    failing = true;
-                }
+            PortEvent::Lost(_) | PortEvent::OpenFailed(_) => {
+                stats.port.note(&role, &cfg.path, cfg.reopen_every, &event)
             }
             PortEvent::Reopened => {
-                stats.reopens.add(1);
-                stats.connected.store(true, Ordering::Relaxed);
-                failing = false;
+                stats.port.note(&role, &cfg.path, cfg.reopen_every, &event);
                 decoder.reset(stats);
-                tracing::info!("{role} {}: reopened", cfg.path.display());
             }
         },
     );
     decoder.publish(stats);
-    stats.connected.store(false, Ordering::Relaxed);
+    stats.port.set_connected(false);
 }
 
 /// Adds to `counter` what `now` has beyond what was published (`published`), and remembers it.

@@ -3,41 +3,9 @@
 
 use std::time::Duration;
 
-/// Monotonic time in nanoseconds (CLOCK_MONOTONIC, the clock `std::time::Instant` uses on
-/// Linux).
-pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec for the duration of the call.
-    let r = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    debug_assert_eq!(r, 0);
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
-/// Sleeps until the monotonic clock reads `deadline_ns` (returns at once if it already has).
-pub fn sleep_until_ns(deadline_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
-    };
-    loop {
-        // SAFETY: `ts` is a valid timespec; the remaining-time pointer may be null with
-        // TIMER_ABSTIME.
-        let r = unsafe {
-            libc::clock_nanosleep(
-                libc::CLOCK_MONOTONIC,
-                libc::TIMER_ABSTIME,
-                &ts,
-                std::ptr::null_mut(),
-            )
-        };
-        if r != libc::EINTR {
-            return;
-        }
-    }
-}
+/// The loop's monotonic clock and absolute sleep: one definition for the controller and the
+/// rig.
+pub use robocap_rt::clock::{now_ns as monotonic_ns, sleep_until_ns};
 
 /// The rig's clock: seconds since the rig started, shared by every thread.
 #[derive(Debug, Clone, Copy)]

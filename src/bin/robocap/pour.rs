@@ -212,7 +212,12 @@ fn print_report(r: &PourReport) {
     for line in r.realtime.to_string().lines() {
         println!("  {line}");
     }
-    println!("  trial  {}", r.trial_dir.display());
-    println!("  plot   {}", r.plot.display());
+    match (&r.trial_dir, &r.plot) {
+        (Some(trial), Some(plot)) => {
+            println!("  trial  {}", trial.display());
+            println!("  plot   {}", plot.display());
+        }
+        _ => println!("  no frame from both jaws was recorded: no trial written"),
+    }
     println!("  report {}", r.report.display());
 }
