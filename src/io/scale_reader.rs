@@ -246,10 +246,10 @@ fn run(
                 }
             }
             PortEvent::Lost(_) | PortEvent::OpenFailed(_) => {
-                stats.port.note(&ROLE, &cfg.path, cfg.reopen_every, &event)
+                stats.port.note(ROLE, &cfg.path, cfg.reopen_every, &event)
             }
             PortEvent::Reopened => {
-                stats.port.note(&ROLE, &cfg.path, cfg.reopen_every, &event);
+                stats.port.note(ROLE, &cfg.path, cfg.reopen_every, &event);
                 // The decoder has no reset: drop the partial line and start afresh.
                 stats.bytes_dropped.add(decoder.pending() as u64);
                 decoder = ScaleLineDecoder::new();
