@@ -77,14 +77,16 @@ pub fn spawn_baseline(
         .map_err(|source| SetupError::Spawn { name, source })
 }
 
-/// Starts a thread that keeps a core busy with arithmetic (at normal priority, pinned to
-/// `core` if given) until `stop` is set; joining returns the number of iterations, which
-/// shows how much of the core it actually got.
+/// Starts a thread that keeps a core busy with arithmetic (pinned to `core` if given, at
+/// `nice` niceness: 0 competes evenly with other ordinary threads, 19 takes only the cycles
+/// they leave) until `stop` is set; joining returns the number of iterations, which shows how
+/// much of the core it actually got.
 ///
 /// # Errors
 /// A `core` that does not exist, or a failure to start the thread.
 pub fn spawn_busy_load(
     core: Option<usize>,
+    nice: i32,
     stop: Arc<AtomicBool>,
 ) -> Result<JoinHandle<u64>, SetupError> {
     let request = RtRequest {
@@ -97,6 +99,13 @@ pub fn spawn_busy_load(
         .name(name.to_string())
         .spawn(move || {
             let _grant = apply_validated(&request);
+            // SAFETY: gettid takes no arguments; setpriority on one thread id (Linux applies
+            // PRIO_PROCESS with a tid to that thread only) with a niceness; a refusal (raising
+            // priority without privilege) leaves the thread as it was.
+            unsafe {
+                let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+                libc::setpriority(libc::PRIO_PROCESS, tid, nice.clamp(-20, 19));
+            }
             let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
             let mut iterations = 0u64;
             while !stop.load(Ordering::Relaxed) {

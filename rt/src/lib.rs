@@ -35,5 +35,7 @@ pub use baseline::{spawn_baseline, spawn_busy_load, BaselineResult};
 pub use clock::{now_ns, sleep_until_ns};
 pub use denormal::flush_denormals;
 pub use periodic::{Periodic, Wake};
-pub use setup::{apply, prefault_stack, Outcome, RtGrant, RtRequest, RtThrottle, SetupError};
+pub use setup::{
+    apply, keep_off_core, prefault_stack, Outcome, RtGrant, RtRequest, RtThrottle, SetupError,
+};
 pub use stats::{write_table, LatencyHistogram, LoopStats, Percentiles, StatsSummary};

@@ -312,6 +312,29 @@ fn parse_cpu_list(text: &str) -> Option<Vec<usize>> {
     Some(ids)
 }
 
+/// Restricts the calling thread (and every thread it spawns afterwards) to the online CPUs
+/// other than `core`, so that the control loop's core is left to the control thread: what
+/// `isolcpus=` does for a whole machine, done for one process. Returns whether the mask was
+/// set (false on a one-core machine, an unknown core, or a refusal).
+pub fn keep_off_core(core: usize) -> bool {
+    let Some(online) = online_cpus() else {
+        return false;
+    };
+    if !online.contains(&core) || online.len() < 2 {
+        return false;
+    }
+    let others: Vec<usize> = online.into_iter().filter(|&c| c != core).collect();
+    // SAFETY: `set` is a plain bitmask on the stack, filled with CPU_SET for ids below
+    // CPU_SETSIZE and passed with its size; pid 0 is the calling thread.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        for &c in others.iter().filter(|&&c| c < libc::CPU_SETSIZE as usize) {
+            libc::CPU_SET(c, &mut set);
+        }
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
+    }
+}
+
 fn pin(id: usize) -> Outcome {
     if core_affinity::set_for_current(core_affinity::CoreId { id }) {
         Outcome::Granted
@@ -544,6 +567,32 @@ fn touch_stack(chunks: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn keeping_off_a_core_leaves_it_out_of_the_mask_of_later_threads() {
+        let online = online_cpus().unwrap();
+        if online.len() < 2 {
+            return;
+        }
+        let core = *online.last().unwrap();
+        std::thread::spawn(move || {
+            assert!(keep_off_core(core));
+            let child = std::thread::spawn(|| {
+                core_affinity::get_core_ids()
+                    .unwrap()
+                    .into_iter()
+                    .map(|c| c.id)
+                    .collect::<Vec<_>>()
+            })
+            .join()
+            .unwrap();
+            assert!(!child.contains(&core), "{child:?}");
+            assert!(!child.is_empty());
+        })
+        .join()
+        .unwrap();
+        assert!(!keep_off_core(usize::MAX), "a core that is not online");
+    }
 
     #[test]
     fn the_kernels_cpu_lists_parse() {

@@ -45,7 +45,7 @@ fn the_baseline_records_one_lateness_per_tick_until_stopped() {
 #[test]
 fn the_busy_load_runs_until_stopped() {
     let stop = Arc::new(AtomicBool::new(false));
-    let handle = spawn_busy_load(None, stop.clone()).unwrap();
+    let handle = spawn_busy_load(None, 0, stop.clone()).unwrap();
     std::thread::sleep(Duration::from_millis(20));
     stop.store(true, Ordering::Relaxed);
     assert!(handle.join().unwrap() > 0);
@@ -65,7 +65,7 @@ fn an_invalid_core_is_refused_before_any_thread_starts() {
     .unwrap_err();
     assert!(matches!(err, SetupError::NoSuchCore { .. }), "{err}");
     assert!(matches!(
-        spawn_busy_load(Some(9999), stop).unwrap_err(),
+        spawn_busy_load(Some(9999), 0, stop).unwrap_err(),
         SetupError::NoSuchCore { .. }
     ));
 }

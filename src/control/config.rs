@@ -22,6 +22,9 @@ pub struct ControlConfig {
     pub command_duration_s: f64,
     /// Rotate-back is complete within this angle of the start, deg.
     pub back_tolerance_deg: f64,
+    /// Shortest wait before pouring, s: the sensors settle, and the real-time runner locks its
+    /// tick grid onto the sensors' phase meanwhile.
+    pub ready_min_s: f64,
     /// Longest wait for both jaws, a full window and an arm report before pouring, s.
     pub start_timeout_s: f64,
     /// A jaw that delivers no frame for this long is a fault, s.
@@ -51,6 +54,7 @@ impl Default for ControlConfig {
             settle_s: 3.0,
             command_duration_s: 0.1,
             back_tolerance_deg: 1.0,
+            ready_min_s: 0.5,
             start_timeout_s: 3.0,
             jaw_timeout_s: 0.05,
             arm_timeout_s: 0.1,
@@ -84,6 +88,15 @@ impl ControlConfig {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("control.{name} must be a positive number, got {v}"));
             }
+        }
+        if !(self.ready_min_s.is_finite()
+            && self.ready_min_s >= 0.0
+            && self.ready_min_s < self.start_timeout_s)
+        {
+            return Err(format!(
+                "control.ready_min_s must be >= 0 and below start_timeout_s ({}), got {}",
+                self.start_timeout_s, self.ready_min_s
+            ));
         }
         if !(self.settle_s.is_finite() && self.settle_s >= 0.0) {
             return Err(format!(

@@ -148,13 +148,17 @@ fn drain<T: Copy, const N: usize>(
     }
 }
 
-/// Ticks with both jaws delivering before the grid is shifted (arrivals settle first).
-const PHASE_LOCK_AFTER: u32 = 20;
+/// Ticks with both jaws delivering whose arrival times decide the shift (0.3 s, within the
+/// controller's `ready_min_s`).
+const PHASE_LOCK_TICKS: usize = 30;
 
 /// The one-time shift of the tick grid onto the sensors' phase.
 struct PhaseLock {
     margin_ns: Option<u64>,
-    seen: u32,
+    /// The first arrival seen: offsets are taken from it, modulo the period.
+    reference_ns: Option<u64>,
+    offsets: [i64; PHASE_LOCK_TICKS],
+    seen: usize,
     done: bool,
 }
 
@@ -162,12 +166,18 @@ impl PhaseLock {
     fn new(margin_ns: Option<u64>) -> PhaseLock {
         PhaseLock {
             margin_ns,
+            reference_ns: None,
+            offsets: [0; PHASE_LOCK_TICKS],
             seen: 0,
             done: margin_ns.is_none(),
         }
     }
 
     /// After a tick at `now`: the next deadline of the shifted grid, once, when due.
+    ///
+    /// Each tick's later-jaw arrival is taken relative to the first, modulo the period (into
+    /// `(-P/2, P/2]`); the grid goes `margin` after the 90th percentile of those offsets, so
+    /// that a late arrival or two (a burst on the sensors' side) does not place it wrongly.
     fn offer(
         &mut self,
         jaws: &[heapless::Vec<JawSample, DRAIN_SAMPLES>; 2],
@@ -178,22 +188,29 @@ impl PhaseLock {
         if self.done || jaws.iter().any(|j| j.is_empty()) {
             return None;
         }
-        self.seen += 1;
-        if self.seen < PHASE_LOCK_AFTER {
-            return None;
-        }
-        self.done = true;
         let later = jaws
             .iter()
             .filter_map(|j| j.last().map(|s| s.received_ns))
             .max()?;
-        // The later jaw's next samples arrive at later + k * period; deadlines go `margin`
-        // after them, the first one far enough ahead to be woken for (`lead` + a period).
-        let mut next = later + self.margin_ns.unwrap_or(0);
-        while next < now + lead + period {
-            next += period;
+        let reference = *self.reference_ns.get_or_insert(later);
+        let p = period as i64;
+        let mut offset = (later as i64 - reference as i64).rem_euclid(p);
+        if offset > p / 2 {
+            offset -= p;
         }
-        Some(next)
+        self.offsets[self.seen] = offset;
+        self.seen += 1;
+        if self.seen < PHASE_LOCK_TICKS {
+            return None;
+        }
+        self.done = true;
+        self.offsets.sort_unstable();
+        let p90 = self.offsets[PHASE_LOCK_TICKS * 9 / 10];
+        let phase = reference as i64 + p90 + self.margin_ns.unwrap_or(0) as i64;
+        // The first deadline on the new grid far enough ahead to be woken for.
+        let earliest = (now + lead + period) as i64;
+        let periods = (earliest - phase).div_euclid(p) + 1;
+        Some((phase + periods * p) as u64)
     }
 }
 

@@ -466,7 +466,11 @@ impl Controller {
             (Phase::Ready, None) => {
                 let jaws_ready = [0, 1].map(|j| frame.is_some_and(|f| f.fresh[j]));
                 let arm_ready = self.arm.last_report_ns.is_some() && self.arm.ready();
-                if jaws_ready == [true, true] && arm_ready && self.window.is_full() {
+                if jaws_ready == [true, true]
+                    && arm_ready
+                    && self.window.is_full()
+                    && in_phase_s >= self.cfg.ready_min_s
+                {
                     self.start_joint7_rad = self.arm.joint7_rad;
                     (Phase::Forward, Reason::Ready)
                 } else if in_phase_s > self.cfg.start_timeout_s {

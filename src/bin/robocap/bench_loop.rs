@@ -28,7 +28,8 @@ It prints both wake-up lateness histograms, the ratio of the loop's lateness to 
 at p99 and p99.9 (goal: the loop adds under 10% at p99.9), the tick's compute time, and the
 sample-to-command latency (from draining the newest sample to the command being in the arm's
 ring; goal: p99.9 under 200 us), plus each sample's age when drained and the arm thread's
-command-to-wire time. --load adds a busy thread on the baseline's core.
+command-to-wire time. --load adds a busy thread on the baseline's core (the rig's and the I/O
+threads share that core: the control core is kept for the control thread).
 
 Latency on a shared machine is noisy: compare the loop with the baseline of the same run, not
 with another run's numbers. Writes <out>/bench-loop.json and <out>/bench-loop.png.
@@ -58,6 +59,11 @@ pub struct BenchLoopArgs {
     /// A busy thread on the baseline's core, for the whole run.
     #[arg(long)]
     pub load: bool,
+    /// Niceness of the busy thread: 19 (default) takes every cycle the rig and the I/O threads
+    /// leave; 0 competes with them evenly, and can starve the simulated Teensys into a
+    /// jaw-silent abort (which is then the controller doing its job).
+    #[arg(long, default_value_t = 19, allow_hyphen_values = true)]
+    pub load_nice: i32,
     /// Where the report and plot go.
     #[arg(long, default_value = "target/bench-loop")]
     pub out: PathBuf,
@@ -77,6 +83,11 @@ pub fn run(args: BenchLoopArgs) -> Result<()> {
     let baseline_core = args.baseline_core.or(cores.first().copied());
     let priority = (args.priority > 0).then_some(args.priority);
 
+    // Every thread started from here on (the rig's, the readers', the arm link's) stays off
+    // the control thread's core, as `isolcpus` would keep a lab PC's other work off it.
+    if let Some(c) = core {
+        robocap_rt::keep_off_core(c);
+    }
     let rig = Rig::start(RigConfig {
         world: WorldSettings {
             substance: Some("water".into()),
@@ -113,7 +124,11 @@ pub fn run(args: BenchLoopArgs) -> Result<()> {
 
     let stop = Arc::new(AtomicBool::new(false));
     let load = if args.load {
-        Some(spawn_busy_load(baseline_core, stop.clone())?)
+        Some(spawn_busy_load(
+            baseline_core,
+            args.load_nice,
+            stop.clone(),
+        )?)
     } else {
         None
     };
@@ -135,7 +150,9 @@ pub fn run(args: BenchLoopArgs) -> Result<()> {
         }
     );
     let interrupt = Arc::new(AtomicBool::new(false));
+    let steal_before = steal_ms();
     let report = run_pour(&setup, &job, interrupt, None);
+    let steal_after = steal_ms();
     stop.store(true, Ordering::Relaxed);
     let baseline = baseline
         .join()
@@ -176,6 +193,18 @@ pub fn run(args: BenchLoopArgs) -> Result<()> {
         "sample-to-command p99.9: {:.1} us  (goal: under 200 us)",
         lat.sample_to_command.p999_us
     );
+    if let (Some(a), Some(b)) = (&steal_before, &steal_after) {
+        let per_cpu: Vec<String> = a
+            .iter()
+            .zip(b)
+            .enumerate()
+            .map(|(cpu, (a, b))| format!("cpu{cpu} {} ms", b.saturating_sub(*a)))
+            .collect();
+        println!(
+            "time the hypervisor took from the CPUs during the run (steal): {}",
+            per_cpu.join(", ")
+        );
+    }
     println!("control thread:");
     for line in report.realtime.to_string().lines() {
         println!("  {line}");
@@ -203,6 +232,9 @@ pub fn run(args: BenchLoopArgs) -> Result<()> {
         "control_grant": report.realtime,
         "baseline_grant": baseline.grant,
         "pour_report": report.report,
+        "steal_ms": steal_before.zip(steal_after).map(|(a, b)| {
+            a.iter().zip(&b).map(|(a, b)| b.saturating_sub(*a)).collect::<Vec<u64>>()
+        }),
     });
     std::fs::write(&json_path, serde_json::to_string_pretty(&doc)?)
         .with_context(|| format!("writing {}", json_path.display()))?;
@@ -214,6 +246,24 @@ pub fn run(args: BenchLoopArgs) -> Result<()> {
     latency_plots(&baseline.lateness, h, &png)?;
     println!("report {}\nplot   {}", json_path.display(), png.display());
     Ok(())
+}
+
+/// Per-CPU steal time so far (the hypervisor running something else on our vCPU), ms, from
+/// `/proc/stat`; `None` where it cannot be read.
+fn steal_ms() -> Option<Vec<u64>> {
+    let text = std::fs::read_to_string("/proc/stat").ok()?;
+    // USER_HZ is 100 on every Linux ABI robocap runs on: one tick is 10 ms.
+    let ms_per_tick = 1000 / 100;
+    text.lines()
+        .filter(|l| l.starts_with("cpu") && l.as_bytes().get(3).is_some_and(u8::is_ascii_digit))
+        .map(|l| {
+            l.split_whitespace()
+                .nth(8)?
+                .parse::<u64>()
+                .ok()
+                .map(|t| t * ms_per_tick)
+        })
+        .collect()
 }
 
 /// Log-2 buckets of a histogram as plot points (bucket upper bound in us, ticks).

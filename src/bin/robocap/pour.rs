@@ -128,6 +128,13 @@ fn pour_on_virtual_rig(
         seed: Some(args.seed),
         ..cfg.world
     };
+    let last_core = core_affinity::get_core_ids().and_then(|ids| ids.last().map(|c| c.id));
+    let control_core = args.core.or(last_core);
+    // The rig's and the I/O threads stay off the control thread's core (as `isolcpus` keeps a
+    // lab PC's other work off it).
+    if let Some(c) = control_core {
+        robocap_rt::keep_off_core(c);
+    }
     let rig = Rig::start(cfg).context("starting the virtual rig")?;
     // The shipped model and calibration: here, or where robocap was built from.
     let here = std::env::current_dir()?;
@@ -137,9 +144,8 @@ fn pour_on_virtual_rig(
         PathBuf::from(env!("CARGO_MANIFEST_DIR"))
     };
     let mut setup = virtual_rig_setup(&rig, &project, args.out.clone().unwrap_or("runs".into()));
-    let last_core = core_affinity::get_core_ids().and_then(|ids| ids.last().map(|c| c.id));
     setup.realtime.rt = RtRequest {
-        core: args.core.or(last_core),
+        core: control_core,
         priority: (args.priority > 0).then_some(args.priority),
         lock_memory: true,
     };
