@@ -26,6 +26,13 @@
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// How far beyond its fitted range of estimates a polynomial is still used, as a share of the
+/// range's width (at least [`MIN_NEAR_G`]): near the range a quadratic fit is still a fair
+/// interpolation; far beyond it its curvature is anyone's guess.
+const NEAR_SHARE: f64 = 0.25;
+/// The least extrapolation allowed, grams.
+const MIN_NEAR_G: f64 = 5.0;
+
 /// The stop weight may exceed the target by this factor at most (an estimate that runs far
 /// ahead of the flow); beyond, the polynomial is not trusted.
 const MAX_STOP_OVER_TARGET: f64 = 2.0;
@@ -48,6 +55,20 @@ pub enum OweError {
         path: PathBuf,
         field: &'static str,
         message: String,
+    },
+    #[error(
+        "a {target_g} g target of `{substance}` needs a stop weight of {stop_g:.1} g, outside what \
+         its overpour polynomial was fitted on ({lo:.1}-{hi:.1} g, usable to {min:.1}-{max:.1} g); \
+         collect pours that stop there and refit (robocap collect-owe, robocap-train owe)"
+    )]
+    OutsideFitRange {
+        substance: String,
+        target_g: f64,
+        stop_g: f64,
+        lo: f64,
+        hi: f64,
+        min: f64,
+        max: f64,
     },
     #[error("no overpour calibration for `{substance}` (looked for {looked})")]
     Missing { substance: String, looked: String },
@@ -94,7 +115,8 @@ pub struct StopPlan {
     pub stop_weight_g: f64,
     /// What the polynomial expects to follow, grams.
     pub expected_overpour_g: f64,
-    /// Whether the stop weight lies outside the estimates the polynomial was fitted on.
+    /// Whether the stop weight lies outside the estimates the polynomial was fitted on (but
+    /// near enough to be used; farther is refused).
     pub extrapolated: bool,
 }
 
@@ -167,6 +189,21 @@ impl OweCalibration {
         let extrapolated = self
             .fit_range_g
             .is_some_and(|[lo, hi]| stop < lo - 1e-9 || stop > hi + 1e-9);
+        if let Some([lo, hi]) = self.fit_range_g {
+            let near = (NEAR_SHARE * (hi - lo)).max(MIN_NEAR_G);
+            let (min, max) = ((lo - near).max(0.0), hi + near);
+            if stop < min - 1e-9 || stop > max + 1e-9 {
+                return Err(OweError::OutsideFitRange {
+                    substance: self.substance.clone(),
+                    target_g,
+                    stop_g: stop,
+                    lo,
+                    hi,
+                    min,
+                    max,
+                });
+            }
+        }
         Ok(StopPlan {
             target_g,
             stop_weight_g: stop,
@@ -275,15 +312,16 @@ mod tests {
     #[test]
     fn the_stop_weight_plus_its_overpour_is_the_target() {
         let cal = authors_water();
-        for target in [40.0, 75.0, 100.0, 140.0] {
+        for target in [40.0, 75.0, 100.0, 125.0] {
             let plan = cal.plan(target).unwrap();
             let total = plan.stop_weight_g + cal.overpour_g(plan.stop_weight_g);
             assert!((total - target).abs() < 1e-9, "{target}: {plan:?}");
             assert!((0.0..=2.0 * target).contains(&plan.stop_weight_g));
         }
-        // Water at 100 g: the authors' rig rotated back at about 70 g.
+        // Water at 100 g: the authors' rig rotated back at 73.2 g (the other root, 485 g, is
+        // out of range).
         let x = cal.plan(100.0).unwrap().stop_weight_g;
-        assert!((x - 70.0).abs() < 1.0, "{x}");
+        assert!((x - 73.2).abs() < 0.1, "{x}");
     }
 
     #[test]
@@ -292,8 +330,16 @@ mod tests {
         let plain = cal.plan(100.0).unwrap().stop_weight_g;
         cal.extra_margin_g = 3.1;
         assert!((cal.plan(100.0).unwrap().stop_weight_g - (plain - 3.1)).abs() < 1e-9);
-        assert!(cal.plan(20.0).unwrap().extrapolated);
+        // 30 g: stop weight ~17 g, below the fitted 30-100 g but within 30 - 17.5 g: used.
+        let near = cal.plan(30.0).unwrap();
+        assert!(near.extrapolated && near.stop_weight_g < 30.0, "{near:?}");
         assert!(!cal.plan(100.0).unwrap().extrapolated);
+        // 200 g needs a stop weight far past 100 + 17.5 g: refused, saying what to do.
+        let e = cal.plan(200.0).unwrap_err().to_string();
+        assert!(e.contains("outside") && e.contains("refit"), "{e}");
+        // A polynomial without a recorded range is used anywhere it has a root.
+        cal.fit_range_g = None;
+        assert!(cal.plan(200.0).is_ok());
     }
 
     #[test]
