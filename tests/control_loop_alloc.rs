@@ -43,6 +43,8 @@ fn ten_thousand_ticks_with_the_real_pwp_allocate_nothing() {
     // A stop weight and limits the synthetic pour never reaches: every tick runs the PWP.
     let plan = OweCalibration::new("water", [0.0; 3]).plan(1e6).unwrap();
     let cfg = ControlConfig {
+        // Pour at once: at this 1 ms period the usual 0.5 s wait would be 500 ticks.
+        ready_min_s: 0.0,
         pour_time_limit_s: 1e4,
         max_angle_deg: 180.0,
         ..ControlConfig::default()
