@@ -456,7 +456,8 @@ fn a_model_that_outputs_nan_is_a_fault_not_a_zero() {
     )
     .unwrap();
     let mut f = Feed::new();
-    for _ in 0..30 {
+    // Past the 0.5 s ready wait: the model runs from the first forward tick.
+    for _ in 0..80 {
         f.tick(&mut c, |_, _, _| {});
     }
     assert_eq!(c.outcome().fault, Some(Fault::ModelNotFinite));

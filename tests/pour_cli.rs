@@ -3,6 +3,7 @@
 
 use robocap::dataset::{Dataset, Trial};
 use std::io::Read;
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -190,4 +191,62 @@ fn bench_loop_compares_the_loop_with_its_baseline() {
     assert!(doc["baseline_lateness"]["count"].as_u64().unwrap() > 250);
     assert!(doc["ratio_p999"].as_f64().unwrap().is_finite());
     assert!(out.path().join("bench-loop.png").exists());
+}
+
+#[test]
+fn collect_owe_pours_live_through_a_robocap_toml() {
+    use robocap::rig::{Rig, RigConfig};
+    let rig = Rig::start(RigConfig::default()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("robocap.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[devices]\nteensy0 = {:?}\nteensy1 = {:?}\nscale = {:?}\narm = \"{}\"\n\
+             arm_report_port = {}\n[model]\npwp = {:?}\ncalibration = {:?}\n",
+            rig.teensy_path(0),
+            rig.teensy_path(1),
+            rig.scale_path(),
+            rig.command_addr(),
+            rig.report_addr().port(),
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("models/pwp.safetensors"),
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("calibration/sim"),
+        ),
+    )
+    .unwrap();
+    let out = dir.path().join("owe");
+    let o = robocap()
+        .args([
+            "collect-owe",
+            "--substance",
+            "water",
+            "--stops",
+            "40",
+            "--repeats",
+            "1",
+        ])
+        .args(["--no-prompt", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    rig.stop().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(stdout.contains("owe-water-s040-r1: done"), "{stdout}");
+    let trial = Trial::load(&out.join("trials/owe-water-s040-r1")).unwrap();
+    let x = trial.meta.extra["estimate_at_stop_g"].as_f64().unwrap();
+    assert!(
+        (40.0..42.0).contains(&x),
+        "rotated back at the uncorrected stop: {x}"
+    );
+    assert!(
+        trial.meta.final_g.is_some(),
+        "the scale's settled weight is the fit's y"
+    );
 }

@@ -43,6 +43,10 @@ pub struct OweCollectConfig {
     /// The world every pour starts from (container, fill, day, scale); its substance, seed and
     /// iteration are set per pour.
     pub world: WorldConfig,
+    /// When set, each pour's fill is drawn uniformly from this range, g (from the pour's own
+    /// seed), instead of `world.fill_g`: a lab's cups are never filled exactly alike, and a
+    /// fit on one fill level misjudges the others.
+    pub fill_range_g: Option<(f64, f64)>,
     /// The controller's settings (the fit holds for their `back_deg_s` only).
     pub control: ControlConfig,
     /// The lockstep runner's settings.
@@ -59,6 +63,7 @@ impl OweCollectConfig {
             repeats,
             seed,
             world: WorldConfig::default(),
+            fill_range_g: None,
             control: ControlConfig::default(),
             lockstep: LockstepConfig::default(),
         }
@@ -207,10 +212,16 @@ pub fn pour_once(
     )
     .map_err(|e| anyhow::anyhow!("controller: {e}"))?;
     let seed = world_seed(cfg.seed, substance, stop_g, repeat);
+    let fill_g = match cfg.fill_range_g {
+        // A draw of its own from the pour's seed, so the fill does not shift the world's.
+        Some((lo, hi)) => lo + (hi - lo) * crate::rng::Rng::seed_from_u64(seed ^ 0xF111).uniform_f64(),
+        None => cfg.world.fill_g,
+    };
     let world_cfg = WorldConfig {
         substance,
         seed,
         iteration: repeat,
+        fill_g,
         ..cfg.world.clone()
     };
     let world =

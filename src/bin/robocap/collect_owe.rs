@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 pub const ABOUT: &str =
-    "Pour on the virtual rig without overpour correction, to fit its overpour polynomials";
+    "Pour without overpour correction (virtual rig, or the lab's arm with --config) to fit overpour";
 
 pub const LONG_ABOUT: &str = "\
 Pour on the virtual rig (the simulator, in virtual time, through the same control tick as the
@@ -28,8 +28,16 @@ Stop values span the estimates the controller will stop at: a 100 g target with 
 overpour stops near 70-80 g, so cover a little below the smallest and up to the largest target
 you intend to pour.
 
+The paper's protocol is the default: stops 30, 40, ..., 100 g, three pours each (24 per
+substance). With --config robocap.toml the same pours run live on the lab's arm through the
+real-time controller (docs/deployment.md), one at a time: before each, robocap says what to do
+(refill the container to --fill g, empty the receiving cup) and waits for Enter; every pour is
+kept as a trial in --out, fitted the same way.
+
 Examples:
-  robocap collect-owe --substance water --stops 30:110:10 --repeats 3 --out /tmp/owe-sim
+  robocap collect-owe --substance water --out /tmp/owe-sim
+  robocap collect-owe --substance water --stops 30:150:10 --repeats 3 --out /tmp/owe-sim
+  robocap collect-owe --substance rice --config robocap.toml --out runs/owe-rice
   robocap collect-owe --substance water,rice --stops 40,60,80 --repeats 2 --out /tmp/owe-sim --append
   robocap-train owe --dataset /tmp/owe-sim --out-dir calibration/sim";
 
@@ -40,11 +48,17 @@ pub struct CollectOweArgs {
     #[arg(long, value_delimiter = ',', value_name = "S", required = true)]
     pub substance: Vec<String>,
     /// Stop values, g: `start:end:step` (end included) or a comma-separated list.
-    #[arg(long, value_name = "G", default_value = "30:110:10", value_parser = parse_stops)]
+    #[arg(long, value_name = "G", default_value = "30:100:10", value_parser = parse_stops)]
     pub stops: Stops,
     /// Pours per substance and stop value.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 3)]
     pub repeats: u32,
+    /// Pour live on the lab's arm with this robocap.toml instead of the virtual rig.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// With --config: do not wait for Enter between pours (an automated refill station).
+    #[arg(long)]
+    pub no_prompt: bool,
     /// Output dataset folder (must not hold a dataset yet, unless --append).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
@@ -61,9 +75,10 @@ pub struct CollectOweArgs {
     /// Container.
     #[arg(long, default_value = "pp")]
     pub container: String,
-    /// Grams in the container at the start.
-    #[arg(long, default_value_t = 150.0)]
-    pub fill: f64,
+    /// Grams in the container at the start: a value, or `lo:hi` to draw each pour's fill
+    /// uniformly (virtual rig only; live pours use the lower value as the instruction).
+    #[arg(long, default_value = "150", value_parser = parse_fill)]
+    pub fill: (f64, f64),
     /// Recording day of the simulated boards.
     #[arg(long, default_value_t = 0)]
     pub day: u32,
@@ -114,7 +129,31 @@ fn parse_stops(s: &str) -> Result<Stops, String> {
     Ok(Stops(stops))
 }
 
+/// `150` or `130:170`, grams.
+fn parse_fill(s: &str) -> Result<(f64, f64), String> {
+    let num = |v: &str| -> Result<f64, String> {
+        v.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|g| g.is_finite() && *g > 0.0)
+            .ok_or_else(|| format!("`{v}` is not a positive number of grams"))
+    };
+    match s.split_once(':') {
+        Some((a, b)) => {
+            let (a, b) = (num(a)?, num(b)?);
+            if b < a {
+                return Err(format!("the fill range {s} ends below its start"));
+            }
+            Ok((a, b))
+        }
+        None => num(s).map(|g| (g, g)),
+    }
+}
+
 pub fn run(a: CollectOweArgs) -> Result<()> {
+    if let Some(config) = &a.config {
+        return run_live(&a, config);
+    }
     let substances = a
         .substance
         .iter()
@@ -131,7 +170,10 @@ pub fn run(a: CollectOweArgs) -> Result<()> {
     let model = load_model(&a.model)?;
     let mut cfg = OweCollectConfig::new(substances, a.stops.0.clone(), a.repeats, a.seed);
     cfg.world.container = container;
-    cfg.world.fill_g = a.fill;
+    cfg.world.fill_g = a.fill.0;
+    if a.fill.1 > a.fill.0 {
+        cfg.fill_range_g = Some(a.fill);
+    }
     cfg.world.day = a.day;
     if let Some(v) = a.back_speed {
         cfg.control.back_deg_s = v;
@@ -163,6 +205,68 @@ pub fn run(a: CollectOweArgs) -> Result<()> {
     println!(
         "wrote {n} pours to {}; fit them with: robocap-train owe --dataset {} --out-dir calibration/sim",
         a.out.display(),
+        a.out.display()
+    );
+    Ok(())
+}
+
+/// The same uncorrected pours on the lab's arm, through the real-time controller, one at a
+/// time with the operator resetting the cups in between.
+fn run_live(a: &CollectOweArgs, config: &std::path::Path) -> Result<()> {
+    use robocap::control::deploy::load_setup;
+    use robocap::control::session::{run_pour, PourJob};
+    use std::io::BufRead;
+    let mut setup = load_setup(config)?;
+    setup.out_dir = a.out.clone();
+    if let Some(v) = a.back_speed {
+        setup.control.back_deg_s = v;
+    }
+    let interrupt = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, interrupt.clone()).context("installing Ctrl-C")?;
+    }
+    let mut stdin = std::io::stdin().lock();
+    for substance in &a.substance {
+        for &stop in &a.stops.0 {
+            for repeat in 1..=a.repeats {
+                if interrupt.load(std::sync::atomic::Ordering::Relaxed) {
+                    bail!(
+                        "interrupted; the pours so far are kept in {}",
+                        a.out.display()
+                    );
+                }
+                let id = format!("owe-{substance}-s{:03}-r{repeat}", stop.round() as i64);
+                if !a.no_prompt {
+                    println!(
+                        "next: {id}. Fill the container with {} g of {substance}, grip it, empty \
+                         the receiving cup, then press Enter (Ctrl-C to stop).",
+                        a.fill.0
+                    );
+                    let mut line = String::new();
+                    stdin.read_line(&mut line)?;
+                }
+                let job = PourJob {
+                    target_g: stop,
+                    substance: substance.clone(),
+                    fill_g: Some(a.fill.0),
+                    id: Some(id.clone()),
+                    stop_at_estimate_g: Some(stop),
+                };
+                let r = run_pour(&setup, &job, interrupt.clone(), None)
+                    .with_context(|| format!("pour {id}"))?;
+                let g = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.1} g"));
+                println!(
+                    "{id}: {} | rotate-back at {} | scale {}{}",
+                    r.outcome,
+                    g(r.estimate_at_stop_g),
+                    g(r.measured_g),
+                    r.fault.map(|f| format!(" | {f}")).unwrap_or_default()
+                );
+            }
+        }
+    }
+    println!(
+        "fit them with: robocap-train owe --dataset {} --out-dir calibration",
         a.out.display()
     );
     Ok(())
