@@ -214,7 +214,9 @@ pub fn pour_once(
     let seed = world_seed(cfg.seed, substance, stop_g, repeat);
     let fill_g = match cfg.fill_range_g {
         // A draw of its own from the pour's seed, so the fill does not shift the world's.
-        Some((lo, hi)) => lo + (hi - lo) * crate::rng::Rng::seed_from_u64(seed ^ 0xF111).uniform_f64(),
+        Some((lo, hi)) => {
+            lo + (hi - lo) * crate::rng::Rng::seed_from_u64(seed ^ 0xF111).uniform_f64()
+        }
         None => cfg.world.fill_g,
     };
     let world_cfg = WorldConfig {
