@@ -4,6 +4,7 @@
 //! layers on faer, the Poured Weight Predictor, its trainer, prediction and evaluation, plots.
 #![forbid(unsafe_op_in_unsafe_fn)]
 
+pub mod bc;
 pub mod control;
 pub mod dataset;
 pub mod eval;

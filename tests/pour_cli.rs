@@ -7,6 +7,14 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+/// One robocap process at a time: each runs a real-time rig, and two at once on a 2-core CI
+/// machine measure the machine, not robocap.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 fn robocap() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_robocap"));
     c.current_dir(env!("CARGO_MANIFEST_DIR"));
@@ -15,6 +23,7 @@ fn robocap() -> Command {
 
 #[test]
 fn pour_prints_the_result_and_keeps_the_trial_plot_and_report() {
+    let _one = serial();
     let out = tempfile::tempdir().unwrap();
     let o = robocap()
         .args([
@@ -83,6 +92,7 @@ fn pour_prints_the_result_and_keeps_the_trial_plot_and_report() {
 
 #[test]
 fn a_bad_substance_or_target_is_refused_with_what_is_known() {
+    let _one = serial();
     let out = tempfile::tempdir().unwrap();
     let o = robocap()
         .args([
@@ -111,6 +121,7 @@ fn a_bad_substance_or_target_is_refused_with_what_is_known() {
 
 #[test]
 fn ctrl_c_mid_pour_rotates_back_and_keeps_the_trial() {
+    let _one = serial();
     let out = tempfile::tempdir().unwrap();
     let mut child = robocap()
         .args([
@@ -163,6 +174,7 @@ fn ctrl_c_mid_pour_rotates_back_and_keeps_the_trial() {
 
 #[test]
 fn bench_loop_compares_the_loop_with_its_baseline() {
+    let _one = serial();
     let out = tempfile::tempdir().unwrap();
     let o = robocap()
         .args(["bench-loop", "--seconds", "3", "--priority", "0", "--out"])
@@ -195,6 +207,7 @@ fn bench_loop_compares_the_loop_with_its_baseline() {
 
 #[test]
 fn collect_owe_pours_live_through_a_robocap_toml() {
+    let _one = serial();
     use robocap::rig::{Rig, RigConfig};
     let rig = Rig::start(RigConfig::default()).unwrap();
     let dir = tempfile::tempdir().unwrap();

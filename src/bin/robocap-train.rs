@@ -10,6 +10,8 @@ use robocap::rng::Rng;
 use robocap::train::pwp::{split, train_pwp, EpochLog, PwpTrainConfig, PwpTrainJob};
 use std::path::{Path, PathBuf};
 
+#[path = "robocap-train/bc.rs"]
+mod bc;
 #[path = "robocap-train/owe.rs"]
 mod owe;
 
@@ -23,7 +25,8 @@ mod owe;
 .json) holding the architecture, substances, normalization, the training trials and a hash of \
 them, the seed and the metrics. The pour controller and `robocap eval-pwp` load these files. \
 `owe` writes the per-substance overpour calibrations (owe-<substance>.toml) the controller's \
-stop rule reads."
+stop rule reads. `bc-demos` and `bc` make the behaviour-cloning baseline's oracle demonstrations \
+and its stop policy (models/bc.safetensors, for `robocap pour --policy bc`)."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -49,6 +52,12 @@ robocap-train pwp --dataset lab-pours --substance honey --init models/pwp.safete
     /// Fit each substance's overpour (OWE) polynomial to recorded pours.
     #[command(long_about = owe::LONG_ABOUT)]
     Owe(owe::OweArgs),
+    /// Simulate the behaviour-cloning baseline's oracle demonstrations.
+    #[command(name = "bc-demos", long_about = bc::DEMOS_LONG_ABOUT)]
+    BcDemos(bc::DemosArgs),
+    /// Train the behaviour-cloning (BC) stop policy on demonstrations.
+    #[command(long_about = bc::TRAIN_LONG_ABOUT)]
+    Bc(bc::TrainArgs),
 }
 
 #[derive(Args)]
@@ -286,5 +295,7 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Pwp(args) => run_pwp(args),
         Command::Owe(args) => owe::run(args),
+        Command::BcDemos(args) => bc::run_demos(args),
+        Command::Bc(args) => bc::run_train(args),
     }
 }

@@ -15,8 +15,12 @@ mod bench_loop;
 mod collect_owe;
 #[path = "robocap/common.rs"]
 mod common;
+#[path = "robocap/eval_pour.rs"]
+mod eval_pour;
 #[path = "robocap/eval_pwp.rs"]
 mod eval_pwp;
+#[path = "robocap/eval_replay.rs"]
+mod eval_replay;
 #[path = "robocap/pour.rs"]
 mod pour;
 #[path = "robocap/predict.rs"]
@@ -57,6 +61,10 @@ enum Command {
     Predict(predict::PredictArgs),
     #[command(name = "eval-pwp", about = eval_pwp::ABOUT, long_about = eval_pwp::LONG_ABOUT)]
     EvalPwp(eval_pwp::EvalPwpArgs),
+    #[command(name = "eval-replay", about = eval_replay::ABOUT, long_about = eval_replay::LONG_ABOUT)]
+    EvalReplay(eval_replay::EvalReplayArgs),
+    #[command(name = "eval-pour", about = eval_pour::ABOUT, long_about = eval_pour::LONG_ABOUT)]
+    EvalPour(eval_pour::EvalPourArgs),
     #[command(about = rig::ABOUT, long_about = rig::LONG_ABOUT)]
     Rig(Box<rig::RigArgs>),
     #[command(about = sim::ABOUT, long_about = sim::LONG_ABOUT)]
@@ -75,6 +83,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Predict(args) => predict::run(args),
         Command::EvalPwp(args) => eval_pwp::run(args),
+        Command::EvalReplay(args) => eval_replay::run(args),
+        Command::EvalPour(args) => eval_pour::run(args),
         Command::Rig(args) => rig::run(*args),
         Command::Sim(args) => sim::run(args),
         Command::CollectOwe(args) => collect_owe::run(args),

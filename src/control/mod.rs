@@ -25,4 +25,4 @@ pub use config::ControlConfig;
 pub use fault::Fault;
 pub use owe::{OweCalibration, StopPlan};
 pub use phase::{Phase, Reason, Transition};
-pub use tick::{Controller, Outcome, TickInputs, TickOutputs, TickRecord, TICK_NS};
+pub use tick::{Controller, Outcome, StopRule, TickInputs, TickOutputs, TickRecord, TICK_NS};

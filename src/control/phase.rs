@@ -70,6 +70,8 @@ pub enum Reason {
     Ready,
     /// The estimate reached the stop weight.
     StopWeight { estimate_g: f64, stop_weight_g: f64 },
+    /// The behaviour-cloning policy's probability of "rotate back" exceeded its threshold.
+    PolicyBack { probability: f32 },
     /// The wrist reached the largest tilt.
     MaxAngle { tilt_deg: f64 },
     /// The forward pour lasted `pour_time_limit_s`.
@@ -94,6 +96,10 @@ impl fmt::Display for Reason {
             } => write!(
                 f,
                 "estimate {estimate_g:.1} g reached the stop weight {stop_weight_g:.1} g"
+            ),
+            Reason::PolicyBack { probability } => write!(
+                f,
+                "the BC policy said rotate back (probability {probability:.3})"
             ),
             Reason::MaxAngle { tilt_deg } => {
                 write!(f, "tilt {tilt_deg:.1} deg reached the maximum")

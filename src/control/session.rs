@@ -79,10 +79,36 @@ pub struct PourJob {
     pub stop_at_estimate_g: Option<f64>,
 }
 
+/// How a pour decides to rotate back.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub enum PourPolicy {
+    /// The PWP's estimate against the stop weight of the substance's overpour calibration.
+    #[default]
+    Owe,
+    /// The behaviour-cloning baseline (`crate::bc`): this model (safetensors, card beside it)
+    /// on the current window; no PWP runs and no calibration is read.
+    Bc {
+        /// The BC weight file.
+        model: PathBuf,
+    },
+}
+
+impl PourPolicy {
+    /// `owe` or `bc`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            PourPolicy::Owe => "owe",
+            PourPolicy::Bc { .. } => "bc",
+        }
+    }
+}
+
 /// What a pour did.
 #[derive(Debug, Clone, Serialize)]
 pub struct PourReport {
     pub id: String,
+    /// The stop rule: `owe` or `bc`.
+    pub policy: String,
     pub substance: String,
     pub target_g: f64,
     pub stop_weight_g: f64,
@@ -139,6 +165,31 @@ const AFTER_LOOP_LISTEN: Duration = Duration::from_millis(250);
 
 /// Builds the controller: model, substance row, calibration, stop plan.
 pub fn build_controller(setup: &PourSetup, job: &PourJob) -> Result<(Controller, StopPlan)> {
+    build_controller_with(setup, job, &PourPolicy::Owe)
+}
+
+/// [`build_controller`] with the stop rule `policy`.
+pub fn build_controller_with(
+    setup: &PourSetup,
+    job: &PourJob,
+    policy: &PourPolicy,
+) -> Result<(Controller, StopPlan)> {
+    if let PourPolicy::Bc { model } = policy {
+        anyhow::ensure!(
+            job.stop_at_estimate_g.is_none(),
+            "a stop at a given estimate is the OWE rule's; the BC policy decides by itself"
+        );
+        let bc_model = crate::bc::BcModel::load(model)
+            .with_context(|| format!("loading the BC model {}", model.display()))?;
+        let controller = crate::bc::controller_for(
+            &bc_model,
+            &job.substance,
+            job.target_g,
+            setup.control.clone(),
+        )
+        .with_context(|| format!("the BC model {}", model.display()))?;
+        return Ok((controller, crate::bc::bc_plan(job.target_g)));
+    }
     let model = PwpModel::load(&setup.model)
         .with_context(|| format!("loading the PWP {}", setup.model.display()))?;
     let row = model.card.substance_row(&job.substance).ok_or_else(|| {
@@ -223,7 +274,18 @@ pub fn run_pour(
     interrupt: Arc<AtomicBool>,
     truth: Option<&dyn Fn() -> f64>,
 ) -> Result<PourReport> {
-    let (controller, plan) = build_controller(setup, job)?;
+    run_pour_with(setup, job, &PourPolicy::Owe, interrupt, truth)
+}
+
+/// [`run_pour`] with the stop rule `policy` (`robocap pour --policy bc`).
+pub fn run_pour_with(
+    setup: &PourSetup,
+    job: &PourJob,
+    policy: &PourPolicy,
+    interrupt: Arc<AtomicBool>,
+    truth: Option<&dyn Fn() -> f64>,
+) -> Result<PourReport> {
+    let (controller, plan) = build_controller_with(setup, job, policy)?;
     let id = job.id.clone().unwrap_or_else(|| default_id(&job.substance));
     let mut writer = open_dataset(&setup.out_dir)?;
     if writer.contains(&id) {
@@ -323,15 +385,23 @@ pub fn run_pour(
     let measured_g = log.settled_scale_g();
     let summary = result.stats.summary();
     let mut extra = serde_json::Map::new();
-    extra.insert("model".into(), json!(setup.model.display().to_string()));
-    extra.insert(
-        "calibration".into(),
-        json!(
-            owe::calibration_path(&setup.calibration_dir, &job.substance)
-                .display()
-                .to_string()
-        ),
-    );
+    extra.insert("policy".into(), json!(policy.name()));
+    match policy {
+        PourPolicy::Owe => {
+            extra.insert("model".into(), json!(setup.model.display().to_string()));
+            extra.insert(
+                "calibration".into(),
+                json!(
+                    owe::calibration_path(&setup.calibration_dir, &job.substance)
+                        .display()
+                        .to_string()
+                ),
+            );
+        }
+        PourPolicy::Bc { model } => {
+            extra.insert("model".into(), json!(model.display().to_string()));
+        }
+    }
     extra.insert("latency".into(), serde_json::to_value(summary)?);
     let facts = PourFacts {
         substance: job.substance.clone(),
@@ -363,6 +433,7 @@ pub fn run_pour(
 
     let report = PourReport {
         id: id.clone(),
+        policy: policy.name().into(),
         substance: job.substance.clone(),
         target_g: plan.target_g,
         stop_weight_g: plan.stop_weight_g,

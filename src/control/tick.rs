@@ -11,12 +11,18 @@
 //! slide the 0.1 s window, run the PWP on it and add the window's grams scaled by
 //! tick / window (0.01 s / 0.1 s, [`crate::predict::accumulate`]), then step the state machine
 //! ([`super::phase`]) and command the wrist.
+//!
+//! What ends the forward tilt is the [`StopRule`] chosen at construction: the PWP's estimate
+//! reaching the overpour plan's stop weight ([`StopRule::Owe`], [`Controller::new`]), or the
+//! behaviour-cloning baseline's probability on the current window exceeding its threshold
+//! ([`StopRule::Bc`], [`Controller::with_rule`], [`crate::bc::controller_for`]).
 
 use super::config::ControlConfig;
 use super::fault::Fault;
 use super::frames::{AlignedFrame, ElectrodeHealth, Implausible, JawAligner, SampleWindow};
 use super::owe::StopPlan;
 use super::phase::{Phase, Reason, Transition};
+use crate::bc::BcPolicy;
 use crate::dataset::ELECTRODES;
 use crate::io::{ArmCommand, ArmEvent, JawSample};
 use crate::predict::accumulate;
@@ -169,12 +175,28 @@ pub struct Outcome {
 /// Transitions kept for the outcome (a pour makes at most five).
 const LOG_CAP: usize = 8;
 
+/// What ends the forward tilt (besides the largest tilt, the time limit and faults).
+pub enum StopRule {
+    /// Rotate back once the PWP's estimate reaches the plan's stop weight (the OWE rule).
+    Owe,
+    /// Rotate back once the behaviour-cloning policy's probability on the current window, for
+    /// the plan's target, exceeds the policy's threshold (0.5). The PWP, if any, only reports.
+    Bc {
+        /// The policy, its buffers allocated.
+        policy: Box<BcPolicy>,
+        /// The substance's embedding row in the policy's model.
+        substance_row: usize,
+    },
+}
+
 /// The controller of one pour: everything the tick needs, allocated before the first tick.
 pub struct Controller {
     cfg: ControlConfig,
     plan: StopPlan,
-    predictor: PwpPredictor,
+    /// The PWP and its substance row; optional under [`StopRule::Bc`].
+    predictor: Option<PwpPredictor>,
     substance_row: usize,
+    rule: StopRule,
     aligner: JawAligner,
     window: SampleWindow,
     health: ElectrodeHealth,
@@ -204,26 +226,68 @@ impl Controller {
         predictor: PwpPredictor,
         substance_row: usize,
     ) -> Result<Controller, String> {
+        Self::with_rule(cfg, plan, Some((predictor, substance_row)), StopRule::Owe)
+    }
+
+    /// A controller that stops as `rule` says. `pwp` (the predictor and the substance's row
+    /// in it) is required by [`StopRule::Owe`]; under [`StopRule::Bc`] it is optional and only
+    /// fills the estimate in the records.
+    pub fn with_rule(
+        cfg: ControlConfig,
+        plan: StopPlan,
+        pwp: Option<(PwpPredictor, usize)>,
+        rule: StopRule,
+    ) -> Result<Controller, String> {
         cfg.validate()?;
-        let substances = predictor.model().card.substances.len();
-        if substance_row >= substances {
-            return Err(format!(
-                "substance row {substance_row} is not in the model's {substances} substances"
-            ));
+        if let Some((predictor, substance_row)) = &pwp {
+            let substances = predictor.model().card.substances.len();
+            if *substance_row >= substances {
+                return Err(format!(
+                    "substance row {substance_row} is not in the model's {substances} substances"
+                ));
+            }
+            if predictor.window_len() != WINDOW_SAMPLES * ELECTRODES {
+                return Err(format!(
+                    "the model reads windows of {} values; the controller makes {}",
+                    predictor.window_len(),
+                    WINDOW_SAMPLES * ELECTRODES
+                ));
+            }
         }
-        if predictor.window_len() != WINDOW_SAMPLES * ELECTRODES {
-            return Err(format!(
-                "the model reads windows of {} values; the controller makes {}",
-                predictor.window_len(),
-                WINDOW_SAMPLES * ELECTRODES
-            ));
+        match &rule {
+            StopRule::Owe if pwp.is_none() => {
+                return Err("the OWE stop rule needs a PWP".into());
+            }
+            StopRule::Owe => {}
+            StopRule::Bc {
+                policy,
+                substance_row,
+            } => {
+                if *substance_row >= policy.substances() {
+                    return Err(format!(
+                        "substance row {substance_row} is not in the BC model's {} substances",
+                        policy.substances()
+                    ));
+                }
+                if !(plan.target_g.is_finite() && plan.target_g > 0.0) {
+                    return Err(format!(
+                        "the BC policy needs a positive target, got {}",
+                        plan.target_g
+                    ));
+                }
+            }
         }
+        let (predictor, substance_row) = match pwp {
+            Some((p, row)) => (Some(p), row),
+            None => (None, 0),
+        };
         let stuck_samples = (cfg.stuck_s * 1e9 / TICK_NS as f64).ceil() as u32;
         Ok(Controller {
             cfg,
             plan,
             predictor,
             substance_row,
+            rule,
             aligner: JawAligner::default(),
             window: SampleWindow::default(),
             health: ElectrodeHealth::default(),
@@ -281,9 +345,13 @@ impl Controller {
         }
     }
 
-    /// Pulls the PWP's weights into the cache ahead of a tick (see [`PwpPredictor::warm`]).
+    /// Pulls the models' weights into the cache ahead of a tick (see [`PwpPredictor::warm`]).
     pub fn warm(&self) -> f32 {
-        self.predictor.warm()
+        let pwp = self.predictor.as_ref().map_or(0.0, |p| p.warm());
+        match &self.rule {
+            StopRule::Owe => pwp,
+            StopRule::Bc { policy, .. } => pwp + policy.warm(),
+        }
     }
 
     /// Takes arm events without ticking: after the pour ends, so that an error code polled
@@ -320,20 +388,44 @@ impl Controller {
         // calibration's business (the model never saw a cup rotating back).
         let mut pwp = None;
         let mut model_fault = false;
+        // The BC policy decides in Forward only: its probability if it ran this tick.
+        let mut back_probability = None;
         if self.phase.is_moving() && self.window.is_full() {
             self.window.write_to(&mut self.input);
-            let out = self.predictor.predict(&self.input, self.substance_row);
-            if !out.is_finite() {
-                model_fault = true;
-            } else if self.phase == Phase::Forward {
-                self.estimate_g =
-                    accumulate(self.estimate_g, out.dw_g, STRIDE_SAMPLES, WINDOW_SAMPLES);
+            if let Some(predictor) = self.predictor.as_mut() {
+                let out = predictor.predict(&self.input, self.substance_row);
+                if !out.is_finite() {
+                    model_fault = true;
+                } else if self.phase == Phase::Forward {
+                    self.estimate_g =
+                        accumulate(self.estimate_g, out.dw_g, STRIDE_SAMPLES, WINDOW_SAMPLES);
+                }
+                pwp = Some(out);
             }
-            pwp = Some(out);
+            if let (
+                StopRule::Bc {
+                    policy,
+                    substance_row,
+                },
+                Phase::Forward,
+            ) = (&mut self.rule, self.phase)
+            {
+                let p = policy.rotate_back_probability(
+                    &self.input,
+                    *substance_row,
+                    self.plan.target_g as f32,
+                );
+                if p.is_finite() {
+                    back_probability = Some(p);
+                } else {
+                    model_fault = true;
+                }
+            }
         }
 
         let fault = self.detect_fault(now, inputs.interrupt, implausible, model_fault);
-        let (transition, command) = self.step_phase(now, t_s, fault, frame.as_ref());
+        let (transition, command) =
+            self.step_phase(now, t_s, fault, frame.as_ref(), back_probability);
 
         let tilt_deg = if self.arm.last_report_ns.is_some() {
             f64::from(self.arm.joint7_rad - self.start_joint7_rad).to_degrees()
@@ -451,6 +543,7 @@ impl Controller {
         t_s: f64,
         fault: Option<Fault>,
         frame: Option<&AlignedFrame>,
+        back_probability: Option<f32>,
     ) -> (Option<Transition>, Option<ArmCommand>) {
         let in_phase_s = now.saturating_sub(self.phase_since_ns) as f64 * 1e-9;
         let tilt_deg = f64::from(self.arm.joint7_rad - self.start_joint7_rad).to_degrees();
@@ -484,7 +577,17 @@ impl Controller {
                 }
             }
             (Phase::Forward, None) => {
-                if self.estimate_g >= self.plan.stop_weight_g {
+                let policy_back = match &self.rule {
+                    StopRule::Bc { policy, .. } => {
+                        back_probability.filter(|p| *p > policy.threshold())
+                    }
+                    StopRule::Owe => None,
+                };
+                if let Some(probability) = policy_back {
+                    (Phase::Back, Reason::PolicyBack { probability })
+                } else if matches!(self.rule, StopRule::Owe)
+                    && self.estimate_g >= self.plan.stop_weight_g
+                {
                     (
                         Phase::Back,
                         Reason::StopWeight {

@@ -8,12 +8,16 @@
 //! - [`figure`]: the per-trial plot (measured weight, shifted estimate, stop levels).
 //! - [`table`]: the plain-text summary table.
 //! - [`owe_collect`]: uncorrected pours on the virtual rig for an overpour fit.
+//! - [`replay`]: the stop decision replayed on recorded pours (`robocap eval-replay`).
+//! - [`pour_eval`]: the paper's closed-loop pour experiment in virtual time (`robocap eval-pour`).
 
 pub mod crossval;
 pub mod figure;
 pub mod fit;
 pub mod owe_collect;
+pub mod pour_eval;
 pub mod pwp;
+pub mod replay;
 pub mod table;
 
 pub use crossval::{choose_model, evaluate_pwp, ModelChoice, PwpEvalConfig, PwpEvaluation};

@@ -3,7 +3,9 @@
 use anyhow::{Context, Result};
 use clap::Args;
 use robocap::control::deploy::load_setup;
-use robocap::control::session::{run_pour, virtual_rig_setup, PourJob, PourReport};
+use robocap::control::session::{
+    run_pour_with, virtual_rig_setup, PourJob, PourPolicy, PourReport,
+};
 use robocap::rig::{Rig, RigConfig, WorldSettings};
 use robocap_rt::{write_table, RtRequest};
 use std::path::PathBuf;
@@ -27,6 +29,11 @@ xArm 7 on loopback TCP) and pours through the very same serial and TCP code, wit
 simulator's calibration (calibration/sim). With --config robocap.toml it uses the lab's
 devices; see docs/deployment.md for the file, udev names, real-time limits and cabling.
 
+With --policy bc the paper's behaviour-cloning baseline decides instead: a network of the PWP's
+shape reads the current window, the substance and the target, and the wrist rotates back once
+its probability of 'rotate back now' exceeds 0.5 (--bc-model, default models/bc.safetensors;
+trained with robocap-train bc). No PWP runs and no overpour calibration is needed.
+
 It prints the target, the estimate at rotate-back, the scale's settled weight (and on the
 simulator the true weight), the error, and the loop's latency percentiles, and writes the pour
 as a trial of a robocap-dataset/1 dataset (--out, default runs/) with a plot and a JSON report
@@ -36,6 +43,7 @@ Examples:
   robocap pour --target 100 --substance water
   robocap pour --target 60 --substance rice --seed 4 --out /tmp/pours
   robocap pour --target 100 --substance water --config robocap.toml
+  robocap pour --target 75 --substance rice --policy bc
   robocap pour --target 80 --substance oil --rig-config faults.toml   # virtual rig with faults";
 
 #[derive(Debug, Args)]
@@ -71,6 +79,48 @@ pub struct PourArgs {
     /// Virtual rig: SCHED_FIFO priority of the control thread (0: none).
     #[arg(long, default_value_t = 80)]
     pub priority: i32,
+    /// What decides to rotate back: `owe` (the PWP's estimate against the overpour
+    /// calibration's stop weight) or `bc` (the behaviour-cloning baseline).
+    #[arg(long, value_enum, default_value_t = Policy::Owe)]
+    pub policy: Policy,
+    /// The BC model for --policy bc (default models/bc.safetensors: here, or where robocap was
+    /// built from).
+    #[arg(long, value_name = "FILE")]
+    pub bc_model: Option<PathBuf>,
+}
+
+/// `--policy`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Policy {
+    /// PWP + overpour calibration (RoboCAP).
+    Owe,
+    /// The behaviour-cloning baseline.
+    Bc,
+}
+
+/// The shipped models' folder: here, or where robocap was built from.
+fn project_dir() -> Result<PathBuf> {
+    let here = std::env::current_dir()?;
+    Ok(if here.join("models/pwp.safetensors").exists() {
+        here
+    } else {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+    })
+}
+
+fn pour_policy(args: &PourArgs) -> Result<PourPolicy> {
+    Ok(match args.policy {
+        Policy::Owe => {
+            anyhow::ensure!(args.bc_model.is_none(), "--bc-model is for --policy bc");
+            PourPolicy::Owe
+        }
+        Policy::Bc => PourPolicy::Bc {
+            model: match &args.bc_model {
+                Some(p) => p.clone(),
+                None => project_dir()?.join("models/bc.safetensors"),
+            },
+        },
+    })
 }
 
 pub fn run(args: PourArgs) -> Result<()> {
@@ -83,6 +133,7 @@ pub fn run(args: PourArgs) -> Result<()> {
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, interrupt.clone()).context("installing Ctrl-C")?;
     }
+    let policy = pour_policy(&args)?;
     let job = PourJob {
         target_g: args.target,
         substance: args.substance.clone(),
@@ -97,12 +148,15 @@ pub fn run(args: PourArgs) -> Result<()> {
                 setup.out_dir = out.clone();
             }
             println!(
-                "robocap pour: {} g of {} on the arm at {}",
-                args.target, args.substance, setup.devices.arm.command_addr
+                "robocap pour: {} g of {} on the arm at {} (policy {})",
+                args.target,
+                args.substance,
+                setup.devices.arm.command_addr,
+                policy.name()
             );
-            run_pour(&setup, &job, interrupt, None)?
+            run_pour_with(&setup, &job, &policy, interrupt, None)?
         }
-        None => pour_on_virtual_rig(&args, &job, interrupt)?,
+        None => pour_on_virtual_rig(&args, &job, &policy, interrupt)?,
     };
     print_report(&report);
     Ok(())
@@ -111,6 +165,7 @@ pub fn run(args: PourArgs) -> Result<()> {
 fn pour_on_virtual_rig(
     args: &PourArgs,
     job: &PourJob,
+    policy: &PourPolicy,
     interrupt: Arc<AtomicBool>,
 ) -> Result<PourReport> {
     let mut cfg = match &args.rig_config {
@@ -130,19 +185,16 @@ fn pour_on_virtual_rig(
     };
     let last_core = core_affinity::get_core_ids().and_then(|ids| ids.last().map(|c| c.id));
     let control_core = args.core.or(last_core);
-    // The rig's and the I/O threads stay off the control thread's core (as `isolcpus` keeps a
-    // lab PC's other work off it).
-    if let Some(c) = control_core {
+    // With cores to spare, the rig's and the I/O threads stay off the control thread's core
+    // (as `isolcpus` keeps a lab PC's other work off it). On two cores that would crowd the
+    // whole simulated rig and every reader onto one; there they share both.
+    let cores = core_affinity::get_core_ids().map_or(0, |c| c.len());
+    if let Some(c) = control_core.filter(|_| cores >= 3) {
         robocap_rt::keep_off_core(c);
     }
     let rig = Rig::start(cfg).context("starting the virtual rig")?;
     // The shipped model and calibration: here, or where robocap was built from.
-    let here = std::env::current_dir()?;
-    let project = if here.join("models/pwp.safetensors").exists() {
-        here
-    } else {
-        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-    };
+    let project = project_dir()?;
     let mut setup = virtual_rig_setup(&rig, &project, args.out.clone().unwrap_or("runs".into()));
     setup.realtime.rt = RtRequest {
         core: control_core,
@@ -150,32 +202,37 @@ fn pour_on_virtual_rig(
         lock_memory: true,
     };
     println!(
-        "robocap pour: {} g of {} on the virtual rig (teensy {} and {}, arm {})",
+        "robocap pour: {} g of {} on the virtual rig (teensy {} and {}, arm {}; policy {})",
         args.target,
         args.substance,
         rig.teensy_path(0).display(),
         rig.teensy_path(1).display(),
-        rig.command_addr()
+        rig.command_addr(),
+        policy.name()
     );
     let truth = || {
         let t = rig.truth();
         t.poured_g + t.in_flight_g
     };
-    let report = run_pour(&setup, job, interrupt, Some(&truth));
+    let report = run_pour_with(&setup, job, policy, interrupt, Some(&truth));
     rig.stop().context("stopping the virtual rig")?;
     report
 }
 
 fn print_report(r: &PourReport) {
-    println!(
-        "  stop weight {:.1} g{}",
-        r.stop_weight_g,
-        if r.stop_extrapolated {
-            " (outside the calibration's fitted range)"
-        } else {
-            ""
-        }
-    );
+    if r.policy == "bc" {
+        println!("  stop rule: the BC policy (rotate back when its probability exceeds 0.5)");
+    } else {
+        println!(
+            "  stop weight {:.1} g{}",
+            r.stop_weight_g,
+            if r.stop_extrapolated {
+                " (outside the calibration's fitted range)"
+            } else {
+                ""
+            }
+        );
+    }
     for t in &r.transitions {
         println!("  {t}");
     }
@@ -183,7 +240,8 @@ fn print_report(r: &PourReport) {
     println!(
         "  target {:.1} g | estimate at stop {} | scale {} | true {}",
         r.target_g,
-        g(r.estimate_at_stop_g),
+        // The BC policy runs no PWP: it has no estimate.
+        g(r.estimate_at_stop_g.filter(|_| r.policy != "bc")),
         g(r.measured_g),
         g(r.true_g)
     );

@@ -76,10 +76,10 @@ pub struct PwpTrainOutcome {
 }
 
 /// One data-parallel worker: its share of the batch's activations and its own gradients.
-struct Worker {
-    cache: TrainCache,
-    grads: Vec<f32>,
-    rng: Rng,
+pub(crate) struct Worker {
+    pub(crate) cache: TrainCache,
+    pub(crate) grads: Vec<f32>,
+    pub(crate) rng: Rng,
 }
 
 /// A batch being assembled: normalized inputs, embedding rows, and what each row is.
@@ -131,7 +131,7 @@ impl Batch {
 }
 
 /// SHA-256 over the training trials' ids, substances, counts and weights, in order.
-fn series_hash(series: &[PourSeries], names: &[String]) -> String {
+pub(crate) fn series_hash(series: &[PourSeries], names: &[String]) -> String {
     let mut h = Sha256::new();
     for s in series {
         h.update(s.id.as_bytes());
@@ -230,7 +230,7 @@ fn train_step(
 
 /// Runs `job` for each worker on its range, the first on this thread and the rest on scoped
 /// threads; returns when all are done.
-fn run_parallel<F>(workers: &mut [Worker], ranges: &[(usize, usize)], job: F)
+pub(crate) fn run_parallel<F>(workers: &mut [Worker], ranges: &[(usize, usize)], job: F)
 where
     F: Fn(&mut Worker, (usize, usize)) + Sync,
 {
@@ -571,7 +571,12 @@ fn accumulate(acc: &mut LossTerms, t: &LossTerms, k: usize) {
     acc.total += (t.total - acc.total) * w;
 }
 
-fn progress_bar(show: bool, len: u64, epoch: usize, epochs: usize) -> indicatif::ProgressBar {
+pub(crate) fn progress_bar(
+    show: bool,
+    len: u64,
+    epoch: usize,
+    epochs: usize,
+) -> indicatif::ProgressBar {
     if !show {
         return indicatif::ProgressBar::hidden();
     }

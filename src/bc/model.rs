@@ -1,0 +1,228 @@
+//! The BC network on disk and in memory: safetensors weights plus the JSON card beside them,
+//! loaded with the same checks as the PWP ([`crate::pwp::PwpModel`]).
+
+use crate::nn::weights::{load_mlp, save_mlp};
+use crate::nn::{EmbeddingSpec, MlpSpec, ResidualMlp};
+use crate::pwp::{card_path, ModelError, Normalization, TrainingInfo, CARD_FORMAT, WINDOW_SAMPLES};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::Path;
+
+/// `model` field of a BC card.
+pub const BC_MODEL: &str = "bc";
+
+/// The paper's BC network: the PWP's shape (window ++ 50-d substance embedding, 256 hidden,
+/// 7 residual blocks) with one more input, the target level, and one output logit.
+pub fn paper_architecture(substances: usize, electrodes: usize) -> MlpSpec {
+    MlpSpec {
+        inputs: WINDOW_SAMPLES * electrodes + 1,
+        embedding: Some(EmbeddingSpec {
+            rows: substances,
+            dim: 50,
+        }),
+        hidden: 256,
+        blocks: 7,
+        outputs: 1,
+        output_relu: false,
+        dropout: 0.05,
+    }
+}
+
+/// The model card of a behaviour-cloning stop policy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BcCard {
+    /// Always [`CARD_FORMAT`].
+    pub format: String,
+    /// Always [`BC_MODEL`].
+    pub model: String,
+    /// The network: `window_samples x electrodes` normalized counts, then the target input.
+    pub architecture: MlpSpec,
+    /// Samples per window (10 = 0.1 s at 100 Hz).
+    pub window_samples: usize,
+    /// Electrodes per sample.
+    pub electrodes: usize,
+    /// Capacitance sample rate the model was trained at.
+    pub sample_rate_hz: f64,
+    /// Substance names in embedding-row order.
+    pub substances: Vec<String>,
+    /// Per-electrode normalization of the window (fitted on the training demonstrations).
+    pub normalization: Normalization,
+    /// The last input is `target_g / target_scale_g`.
+    pub target_scale_g: f64,
+    /// Rotate back when the probability exceeds this.
+    pub threshold: f32,
+    /// Meaning of the output.
+    pub outputs: Vec<String>,
+    /// Provenance.
+    pub training: TrainingInfo,
+    /// Metrics reached.
+    pub metrics: serde_json::Map<String, serde_json::Value>,
+    /// Version of the trainer that wrote it.
+    pub trainer_version: String,
+}
+
+impl BcCard {
+    /// A card for a BC policy at 100 Hz, windows of [`WINDOW_SAMPLES`], threshold 0.5, the
+    /// target scaled by 100 g, no metrics yet.
+    pub fn new(
+        architecture: MlpSpec,
+        substances: Vec<String>,
+        normalization: Normalization,
+        training: TrainingInfo,
+    ) -> Self {
+        BcCard {
+            format: CARD_FORMAT.into(),
+            model: BC_MODEL.into(),
+            architecture,
+            window_samples: WINDOW_SAMPLES,
+            electrodes: architecture.inputs.saturating_sub(1) / WINDOW_SAMPLES,
+            sample_rate_hz: 100.0,
+            substances,
+            normalization,
+            target_scale_g: 100.0,
+            threshold: 0.5,
+            outputs: vec![
+                "logit of 'rotate back now' (sigmoid: its probability; 0 = keep tilting forward)"
+                    .into(),
+            ],
+            training,
+            metrics: serde_json::Map::new(),
+            trainer_version: env!("CARGO_PKG_VERSION").into(),
+        }
+    }
+
+    /// Embedding row of a substance, if the model knows it.
+    pub fn substance_row(&self, name: &str) -> Option<usize> {
+        self.substances.iter().position(|s| s == name)
+    }
+
+    /// Values per window (without the target input).
+    pub fn window_len(&self) -> usize {
+        self.window_samples * self.electrodes
+    }
+
+    /// Checks the card's internal consistency; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.format != CARD_FORMAT {
+            return Err(format!(
+                "format is `{}`, expected `{CARD_FORMAT}`",
+                self.format
+            ));
+        }
+        if self.model != BC_MODEL {
+            return Err(format!("model is `{}`, expected `{BC_MODEL}`", self.model));
+        }
+        let a = &self.architecture;
+        if a.inputs != self.window_len() + 1 {
+            return Err(format!(
+                "architecture.inputs is {}, but window_samples x electrodes + 1 (the target) is {}",
+                a.inputs,
+                self.window_len() + 1
+            ));
+        }
+        if a.outputs != 1 {
+            return Err(format!(
+                "architecture.outputs is {}, expected 1 (the rotate-back logit)",
+                a.outputs
+            ));
+        }
+        if a.output_relu {
+            return Err("architecture.output_relu must be false: the output is a logit".into());
+        }
+        match a.embedding {
+            Some(e) if e.rows == self.substances.len() => {}
+            Some(e) => {
+                return Err(format!(
+                    "architecture.embedding.rows is {}, but {} substances are listed",
+                    e.rows,
+                    self.substances.len()
+                ))
+            }
+            None => return Err("architecture.embedding is missing".into()),
+        }
+        let n = &self.normalization;
+        if n.mean.len() != self.electrodes || n.std.len() != self.electrodes {
+            return Err(format!(
+                "normalization has {} means and {} stds, expected {} each",
+                n.mean.len(),
+                n.std.len(),
+                self.electrodes
+            ));
+        }
+        if let Some(i) = n.mean.iter().position(|v| !v.is_finite()) {
+            return Err(format!("normalization.mean[{i}] is not finite"));
+        }
+        if let Some(i) = n.std.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+            return Err(format!(
+                "normalization.std[{i}] must be finite and positive"
+            ));
+        }
+        if !(self.target_scale_g.is_finite() && self.target_scale_g > 0.0) {
+            return Err("target_scale_g must be positive".into());
+        }
+        if !(self.threshold > 0.0 && self.threshold < 1.0) {
+            return Err(format!(
+                "threshold must lie in (0, 1), got {}",
+                self.threshold
+            ));
+        }
+        if !(self.sample_rate_hz.is_finite() && self.sample_rate_hz > 0.0) {
+            return Err("sample_rate_hz must be positive".into());
+        }
+        Ok(())
+    }
+}
+
+/// Weights and card of one BC stop policy.
+#[derive(Debug, Clone)]
+pub struct BcModel {
+    /// The network with its parameters.
+    pub mlp: ResidualMlp,
+    /// Its card.
+    pub card: BcCard,
+}
+
+impl BcModel {
+    /// Loads `<path>` (safetensors) and the card beside it (`<stem>.json`), checking both: the
+    /// card's own consistency, then every tensor's name, shape, dtype and finiteness against
+    /// the card's architecture.
+    pub fn load(path: &Path) -> Result<Self, ModelError> {
+        let cpath = card_path(path);
+        let text = std::fs::read_to_string(&cpath).map_err(|error| ModelError::Io {
+            path: cpath.clone(),
+            error,
+        })?;
+        let syntax = |e: serde_json::Error| ModelError::CardSyntax {
+            path: cpath.clone(),
+            line: e.line(),
+            column: e.column(),
+            message: e.to_string(),
+        };
+        // Another model's card (a PWP's, say) is named as such, not as a missing field.
+        let value: serde_json::Value = serde_json::from_str(&text).map_err(syntax)?;
+        if let Some(kind) = value.get("model").and_then(|m| m.as_str()) {
+            if kind != BC_MODEL {
+                return Err(ModelError::CardInvalid {
+                    path: cpath.clone(),
+                    message: format!("model is `{kind}`, expected `{BC_MODEL}`"),
+                });
+            }
+        }
+        let card: BcCard = serde_json::from_str(&text).map_err(syntax)?;
+        card.validate().map_err(|message| ModelError::CardInvalid {
+            path: cpath.clone(),
+            message,
+        })?;
+        let mlp = load_mlp(path, card.architecture)?;
+        Ok(BcModel { mlp, card })
+    }
+
+    /// Writes the weights to `path` and the card beside them (same bytes for the same model).
+    pub fn save(&self, path: &Path) -> Result<(), ModelError> {
+        let meta = HashMap::from([("format".to_string(), "pt".to_string())]);
+        save_mlp(path, &self.mlp, Some(meta))?;
+        let cpath = card_path(path);
+        let json = serde_json::to_string_pretty(&self.card).expect("card serializes");
+        std::fs::write(&cpath, json + "\n").map_err(|error| ModelError::Io { path: cpath, error })
+    }
+}

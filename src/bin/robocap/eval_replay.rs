@@ -1,0 +1,174 @@
+//! `robocap eval-replay`: the stop decision replayed on recorded pours (robocap::eval::replay).
+
+use crate::common::{create_dir, expand_model_paths, load_dataset, load_model, progress_bar};
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use robocap::eval::replay::{
+    evaluate_replay, results_csv, save_substance_png, summary_table, ReplayConfig,
+    DEFAULT_TARGETS_G, PAPER_MEAN_ABS_ERROR_G,
+};
+use std::path::PathBuf;
+
+pub const ABOUT: &str =
+    "Replay the stop decision on recorded pours: measured + modelled final weight per target";
+
+pub const LONG_ABOUT: &str = "\
+Replay the controller's stop decision on recorded pours (e.g. the authors' 40 real ones).
+
+Each recorded pour's capacitance goes through the real control tick in virtual time, for each
+--targets value, with the stop weight of calibration/owe-<substance>.toml and the PWP of
+--model that did not train on the pour (pass the cross-validation folds). The tick at which
+the controller begins rotating back is the stop moment t_stop. The recording kept tilting, so
+the pour's final weight is part measured, part modelled:
+
+  measured  W(t_stop + d) - tare from weight.csv: the scale at t_stop plus what it shows
+            arriving within the fall delay d (--fall-delay) after it
+  modelled  what would still flow out while the wrist rotates back, which the recording cannot
+            show: the outflow rate (dW/dt at t_stop + d) falling linearly to 0 over the time
+            the wrist needs at back_deg_s (30 deg/s) to come back from its angle at t_stop to
+            the angle at which this pour's flow began; at most what the recording had left
+
+final = measured + modelled, error = final - target. '|track|' is the purely measured view:
+|estimate at t_stop - (W(t_stop + d) - tare)|, the PWP's tracking error at the decision.
+A target the recording cannot reach (its total below target + --headroom) is reported as
+'not reachable' and left out of the means. The wrist angle is arm.csv's where a trial has
+one; the authors' recordings have none, and tilt at 9 deg/s from 0.15 s to 123.5 deg.
+
+Writes <OUT>/replay.csv (one row per pour and target, with the measured/modelled split),
+<OUT>/summary.json and <OUT>/plots/<substance>.png (each pour at --plot-target).
+See docs/replay.md.
+
+Example:
+  robocap eval-replay --dataset ../shared/data/robocap-pours-2023 --model models/pwp-cv";
+
+#[derive(Debug, Args)]
+pub struct EvalReplayArgs {
+    /// Dataset folder (robocap-dataset/1) of recorded pours with weight.csv.
+    #[arg(long, value_name = "D")]
+    pub dataset: PathBuf,
+    /// PWP weights with their cards; repeat, or name a folder for every `*.safetensors`.
+    #[arg(long = "model", value_name = "M", default_value = "models/pwp-cv")]
+    pub models: Vec<PathBuf>,
+    /// Targets, grams, comma-separated.
+    #[arg(long, value_name = "G,...", value_delimiter = ',', default_values_t = DEFAULT_TARGETS_G)]
+    pub targets: Vec<f64>,
+    /// Folder of the overpour calibrations `owe-<substance>.toml`.
+    #[arg(long, value_name = "DIR", default_value = "calibration")]
+    pub calibration: PathBuf,
+    /// Output folder.
+    #[arg(long, value_name = "DIR", default_value = "out/eval-replay")]
+    pub out: PathBuf,
+    /// Stream fall delay: from leaving the lip to showing on the scale, s.
+    #[arg(long, value_name = "S", default_value_t = 0.2)]
+    pub fall_delay: f64,
+    /// A target needs a recorded total of at least target + this, g.
+    #[arg(long, value_name = "G", default_value_t = 5.0)]
+    pub headroom: f64,
+    /// Only the first N pours of the dataset (in its order).
+    #[arg(long, value_name = "N")]
+    pub limit: Option<usize>,
+    /// The target the plots show (default 100 g if given, else the first target).
+    #[arg(long, value_name = "G")]
+    pub plot_target: Option<f64>,
+    /// Skip the PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+    /// Count pours that every model trained on in the means.
+    #[arg(long)]
+    pub allow_in_sample: bool,
+    /// Worker threads (default: the number of cores).
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
+}
+
+pub fn run(args: EvalReplayArgs) -> Result<()> {
+    let model_paths = expand_model_paths(&args.models)?;
+    let models = model_paths
+        .iter()
+        .map(|p| load_model(p))
+        .collect::<Result<Vec<_>>>()?;
+    let labels: Vec<String> = model_paths
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect();
+    let mut dataset = load_dataset(&args.dataset)?;
+    if let Some(n) = args.limit {
+        dataset.trials.truncate(n);
+    }
+    let cfg = ReplayConfig {
+        targets_g: args.targets.clone(),
+        fall_delay_s: args.fall_delay,
+        headroom_g: args.headroom,
+        include_in_sample: args.allow_in_sample,
+        threads: args
+            .threads
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+        ..ReplayConfig::default()
+    };
+    let plot_target = match args.plot_target {
+        Some(t) if !cfg.targets_g.contains(&t) => {
+            bail!("--plot-target {t} is not one of --targets")
+        }
+        Some(t) => t,
+        None if cfg.targets_g.contains(&100.0) => 100.0,
+        None => cfg.targets_g[0],
+    };
+    let bar = progress_bar(0, "eval-replay");
+    let ev = evaluate_replay(&models, &dataset, &args.calibration, &cfg, &bar)?;
+    bar.finish_and_clear();
+    for s in &ev.skipped {
+        tracing::warn!(trial = %s.id, reason = %s.reason, "trial not replayed");
+    }
+
+    create_dir(&args.out)?;
+    let csv = args.out.join("replay.csv");
+    std::fs::write(&csv, results_csv(&ev.rows))
+        .with_context(|| format!("writing {}", csv.display()))?;
+    let dataset_label = args.dataset.display().to_string();
+    let calibration_label = args.calibration.display().to_string();
+    let summary = ev.summary(&cfg, &dataset_label, &labels, &calibration_label);
+    let json = args.out.join("summary.json");
+    let text = serde_json::to_string_pretty(&summary).context("serializing the summary")?;
+    std::fs::write(&json, text + "\n").with_context(|| format!("writing {}", json.display()))?;
+    if !args.no_plots {
+        let dir = args.out.join("plots");
+        create_dir(&dir)?;
+        let mut substances: Vec<&str> = ev.rows.iter().map(|r| r.substance.as_str()).collect();
+        substances.sort_unstable();
+        substances.dedup();
+        for s in substances {
+            save_substance_png(
+                &dir.join(format!("{s}.png")),
+                s,
+                plot_target,
+                &ev.rows,
+                &dataset,
+                cfg.fall_delay_s,
+            )?;
+        }
+    }
+
+    println!(
+        "Stop decision replayed on {} pours of {} x {} targets; grams. final = measured \
+         (scale at t_stop + {} s) + modelled (outflow during rotate-back at {} deg/s); \
+         |track| = |estimate - measured| at the decision",
+        ev.rows.len() / cfg.targets_g.len(),
+        args.dataset.display(),
+        cfg.targets_g.len(),
+        cfg.fall_delay_s,
+        cfg.control.back_deg_s,
+    );
+    print!("{}", summary_table(&summary.groups));
+    println!(
+        "paper (closed-loop pours on the rig, OWE stop rule): {PAPER_MEAN_ABS_ERROR_G} g mean \
+         absolute error"
+    );
+    for r in ev.rows.iter().filter(|r| !r.reachable) {
+        println!(
+            "not reachable: {} at {} g (the recording poured {:.1} g)",
+            r.id, r.target_g, r.facts.total_g
+        );
+    }
+    println!("wrote {} and {}", csv.display(), json.display());
+    Ok(())
+}

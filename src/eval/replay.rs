@@ -1,0 +1,1215 @@
+//! The stop decision replayed on recorded pours (`robocap eval-replay`).
+//!
+//! A closed-loop pour cannot be re-run on a recording: the recorded wrist kept tilting where a
+//! controller would have rotated back. The stop decision can: every recorded capacitance
+//! sample goes through the real [`Controller::tick`] in virtual time, exactly as the live loop
+//! would see it, and the tick at which the controller begins rotating back (Forward -> Back)
+//! is the stop moment `t_stop`. What the pour would then have weighed has two parts:
+//!
+//! - **measured** (from `weight.csv`): the scale at `t_stop` plus what it shows arriving
+//!   within the stream's fall delay `d` after it, `W(t_stop + d)` less the tare. That is what
+//!   had left the cup when rotate-back began, landed or in the air.
+//! - **modelled** (the recording cannot show it): what still leaves the cup while the wrist
+//!   comes back. The outflow rate at `t_stop` is the scale's slope at `t_stop + d`
+//!   (`dW/dt` over +-[`ReplayConfig::rate_half_window_s`]); it is taken to fall linearly to 0
+//!   over the time the wrist needs at `back_deg_s` to return from its angle at `t_stop` to
+//!   the angle at which this pour's flow began (the angle at `t_onset - d`, `t_onset` the
+//!   first scale sample from which it stays more than [`ReplayConfig::onset_rise_g`] above
+//!   the tare):
+//!   `modelled = rate * T_back / 2`, and never more than the recording still had to pour.
+//!
+//! `final = measured + modelled`, `error = final - target`. A second view needs no flow model:
+//! the PWP's tracking error at the decision moment, `estimate(t_stop) - (W(t_stop + d) - tare)`.
+//!
+//! The replay's choices (docs/replay.md says why):
+//! - [`replay_control_config`]: the controller's defaults but `ready_min_s = 0` (the recordings
+//!   start tilting at about 0.15 s; a zero wait puts Forward on the tick whose window is the
+//!   first full one, t = 0.09 s, so every window the PWP sees is one `robocap predict` sees)
+//!   and a maximum angle 0.001 deg below 123.5 deg (the recordings hold at exactly the limit,
+//!   and the f32 joint angle of a report lands 3e-6 deg short of it).
+//! - The wrist angle: `arm.csv` when the trial has one, else [`TiltProfile`] (the authors'
+//!   recordings have no arm.csv: 9 deg/s from t = 0.15 s to 123.5 deg, docs/sim.md).
+//! - The PWP judging a pour is the fold model that did not train on it
+//!   ([`super::crossval::choose_model`]).
+
+use super::crossval::{choose_model, ModelChoice, SkippedTrial};
+use super::pwp::mean;
+use super::table::{grams, TextTable};
+use crate::control::owe::{self, OweCalibration};
+use crate::control::{ControlConfig, Controller, Phase, Reason, StopPlan, TickInputs};
+use crate::dataset::{ArmSeries, Dataset, Trial, ELECTRODES};
+use crate::io::{ArmCommand, ArmEvent, JawSample, JAW_ELECTRODES};
+use crate::plot::{save_grid_png, LinePlot, Series};
+use crate::proto::xarm::cmd::{reg, state};
+use crate::pwp::{PwpCard, PwpModel, PwpPredictor};
+use anyhow::{ensure, Context, Result};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// The paper's mean absolute error of closed-loop pours after the OWE stop rule, grams.
+pub const PAPER_MEAN_ABS_ERROR_G: f64 = 3.2;
+
+/// The paper's targets, grams.
+pub const DEFAULT_TARGETS_G: [f64; 4] = [50.0, 75.0, 100.0, 125.0];
+
+/// `format` of `summary.json`.
+pub const SUMMARY_FORMAT: &str = "robocap-eval-replay/1";
+
+/// How far below 123.5 deg the replay's maximum angle lies: the f32 wrist angle of a report
+/// holding at exactly 123.5 deg reads 123.499997 deg.
+pub const MAX_ANGLE_SLACK_DEG: f64 = 1e-3;
+
+/// The wrist motion of a recording without `arm.csv`: still until `start_s`, then `deg_s`
+/// until `max_deg`, then held.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TiltProfile {
+    pub start_s: f64,
+    pub deg_s: f64,
+    pub max_deg: f64,
+}
+
+impl Default for TiltProfile {
+    /// The authors' 40 pours (docs/sim.md, "Timing of a pour").
+    fn default() -> Self {
+        TiltProfile {
+            start_s: 0.15,
+            deg_s: 9.0,
+            max_deg: 123.5,
+        }
+    }
+}
+
+impl TiltProfile {
+    /// Tilt at `t_s`, deg.
+    pub fn angle_deg(&self, t_s: f64) -> f64 {
+        ((t_s - self.start_s).max(0.0) * self.deg_s).min(self.max_deg)
+    }
+}
+
+/// Where a trial's wrist angle comes from.
+#[derive(Debug, Clone, Copy)]
+pub enum WristAngle<'a> {
+    /// `arm.csv`'s `angle_deg`, linearly interpolated, held beyond its ends.
+    Recorded(&'a ArmSeries),
+    /// No `arm.csv`: the recording's known motion.
+    Profile(TiltProfile),
+}
+
+impl WristAngle<'_> {
+    /// The angle of `trial`: its `arm.csv` when it has a non-empty one, else `profile`.
+    pub fn of(trial: &Trial, profile: TiltProfile) -> WristAngle<'_> {
+        match &trial.arm {
+            Some(a) if !a.is_empty() => WristAngle::Recorded(a),
+            _ => WristAngle::Profile(profile),
+        }
+    }
+
+    /// `arm.csv` or `profile`.
+    pub fn source(&self) -> &'static str {
+        match self {
+            WristAngle::Recorded(_) => "arm.csv",
+            WristAngle::Profile(_) => "profile",
+        }
+    }
+
+    /// Tilt at `t_s`, deg.
+    pub fn deg(&self, t_s: f64) -> f64 {
+        match self {
+            WristAngle::Profile(p) => p.angle_deg(t_s),
+            WristAngle::Recorded(a) => interpolate(&a.t_s, &a.angle_deg, t_s),
+        }
+    }
+}
+
+/// Linear interpolation of `ys` over increasing `ts`, held beyond the ends (`ts` non-empty).
+fn interpolate(ts: &[f64], ys: &[f64], t: f64) -> f64 {
+    let n = ts.len().min(ys.len());
+    if t <= ts[0] || n == 1 {
+        return ys[0];
+    }
+    if t >= ts[n - 1] {
+        return ys[n - 1];
+    }
+    let hi = ts[..n].partition_point(|&x| x <= t);
+    let (t0, t1, y0, y1) = (ts[hi - 1], ts[hi], ys[hi - 1], ys[hi]);
+    y0 + (y1 - y0) * (t - t0) / (t1 - t0)
+}
+
+/// The controller settings of the replay: see the module documentation.
+pub fn replay_control_config() -> ControlConfig {
+    let d = ControlConfig::default();
+    ControlConfig {
+        ready_min_s: 0.0,
+        max_angle_deg: d.max_angle_deg - MAX_ANGLE_SLACK_DEG,
+        ..d
+    }
+}
+
+/// How the replay runs and how the outcome is modelled.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReplayConfig {
+    /// Targets, grams.
+    pub targets_g: Vec<f64>,
+    /// The controller's settings ([`replay_control_config`]); `back_deg_s` also sets the
+    /// rotate-back time of the flow model.
+    pub control: ControlConfig,
+    /// From leaving the lip to showing on the scale, s.
+    pub fall_delay_s: f64,
+    /// The flow rate is the scale's slope over +- this around `t_stop + fall_delay`, s.
+    pub rate_half_window_s: f64,
+    /// The flow began where the scale rose for good this far above the tare, g.
+    pub onset_rise_g: f64,
+    /// The tare is the median scale reading over the recording's first this many seconds.
+    pub tare_s: f64,
+    /// A target is reachable in a recording whose total is at least target + this, g.
+    pub headroom_g: f64,
+    /// The wrist of recordings without `arm.csv`.
+    pub tilt: TiltProfile,
+    /// Count pours every model trained on in the summary.
+    pub include_in_sample: bool,
+    /// Worker threads (at least 1).
+    pub threads: usize,
+}
+
+impl Default for ReplayConfig {
+    fn default() -> Self {
+        ReplayConfig {
+            targets_g: DEFAULT_TARGETS_G.to_vec(),
+            control: replay_control_config(),
+            fall_delay_s: 0.2,
+            rate_half_window_s: 0.05,
+            onset_rise_g: 1.0,
+            tare_s: 0.5,
+            headroom_g: 5.0,
+            tilt: TiltProfile::default(),
+            include_in_sample: false,
+            threads: 1,
+        }
+    }
+}
+
+impl ReplayConfig {
+    /// Checks the settings; the message names the field.
+    pub fn validate(&self) -> Result<()> {
+        ensure!(!self.targets_g.is_empty(), "no target given");
+        for &t in &self.targets_g {
+            ensure!(
+                t.is_finite() && t > 0.0,
+                "target {t} g is not a positive number"
+            );
+        }
+        for (name, v) in [
+            ("fall_delay_s", self.fall_delay_s),
+            ("onset_rise_g", self.onset_rise_g),
+            ("tare_s", self.tare_s),
+            ("headroom_g", self.headroom_g),
+        ] {
+            ensure!(v.is_finite() && v >= 0.0, "{name} must be >= 0, got {v}");
+        }
+        ensure!(
+            self.rate_half_window_s.is_finite() && self.rate_half_window_s > 0.0,
+            "rate_half_window_s must be > 0, got {}",
+            self.rate_half_window_s
+        );
+        self.control
+            .validate()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        Ok(())
+    }
+}
+
+/// How the replayed controller left Forward (or did not).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopKind {
+    /// The estimate reached the stop weight.
+    StopWeight,
+    /// The wrist reached the maximum angle first.
+    MaxAngle,
+    /// The forward pour reached the time limit first.
+    TimeLimit,
+    /// The recording ended while the controller was still pouring forward.
+    NoDecision,
+    /// The controller faulted (the message) or never began pouring.
+    Fault(String),
+    /// The overpour calibration gives no stop weight for the target (the message).
+    NoPlan(String),
+}
+
+impl StopKind {
+    /// Whether the controller began rotating back as a normal pour does.
+    pub fn is_stop(&self) -> bool {
+        matches!(
+            self,
+            StopKind::StopWeight | StopKind::MaxAngle | StopKind::TimeLimit
+        )
+    }
+
+    /// Short name (the CSV's `stop` column).
+    pub fn label(&self) -> String {
+        match self {
+            StopKind::StopWeight => "stop_weight".into(),
+            StopKind::MaxAngle => "max_angle".into(),
+            StopKind::TimeLimit => "time_limit".into(),
+            StopKind::NoDecision => "no_decision".into(),
+            StopKind::Fault(m) => format!("fault: {m}"),
+            StopKind::NoPlan(m) => format!("no stop weight: {m}"),
+        }
+    }
+}
+
+/// The controller's side of one replayed pour.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StopReplay {
+    /// How Forward ended.
+    pub kind: StopKind,
+    /// Capacitance sample of the tick that began rotate-back.
+    pub stop_sample: Option<usize>,
+    /// Its time on the recording's clock (`capacitance.csv`'s `t_s`), s.
+    pub stop_s: Option<f64>,
+    /// The estimate when rotate-back began, g.
+    pub estimate_at_stop_g: Option<f64>,
+    /// `(t_s, estimate_g)` of every tick in Forward, the stop tick included.
+    pub trace: Vec<(f64, f64)>,
+    /// Ticks run.
+    pub ticks: usize,
+}
+
+/// Feeds `trial`'s capacitance through `controller`, one tick per sample in virtual time,
+/// until it leaves Forward or the recording ends.
+///
+/// Each tick gets both jaws' samples of that row (e0-e4 jaw 0, e5-e9 jaw 1, received at
+/// `t_s`), an arm report (moving, joint-velocity mode, the wrist at `angle`) and the
+/// acknowledgement of the previous tick's velocity command, as the arm thread delivers it.
+/// Counts are rounded to whole touchRead counts (they are integers in the recordings).
+/// Call [`robocap_rt::flush_denormals`] first on the thread to match the control thread.
+pub fn replay_stop(mut controller: Controller, trial: &Trial, angle: &WristAngle) -> StopReplay {
+    let cap = &trial.capacitance;
+    let t0 = cap.t_s.first().copied().unwrap_or(0.0);
+    let mut trace = Vec::with_capacity(cap.len());
+    let mut unacked: Option<u64> = None;
+    let mut events: Vec<ArmEvent> = Vec::with_capacity(2);
+    let mut ticks = 0;
+    let mut kind = StopKind::NoDecision;
+    let mut stop = None;
+    for (i, (&t, row)) in cap.t_s.iter().zip(&cap.counts).enumerate() {
+        let now = ((t - t0).max(0.0) * 1e9).round() as u64;
+        let counts: [u16; ELECTRODES] =
+            core::array::from_fn(|e| row[e].round().clamp(0.0, 65_535.0) as u16);
+        let jaw = |j: usize| JawSample {
+            jaw: j as u8,
+            counts: core::array::from_fn(|k| counts[j * JAW_ELECTRODES + k]),
+            micros: (now / 1000) as u32,
+            received_ns: now,
+            missed_before: 0,
+        };
+        let jaws = [[jaw(0)], [jaw(1)]];
+        events.clear();
+        events.push(ArmEvent::Report {
+            received_ns: now,
+            state: state::MOVING,
+            mode: 4,
+            joint7_rad: angle.deg(t).to_radians() as f32,
+        });
+        if let Some(issued_ns) = unacked.take() {
+            events.push(ArmEvent::Sent {
+                register: reg::VC_SET_JOINTV,
+                issued_ns,
+                written_ns: issued_ns,
+                status: 0,
+            });
+        }
+        let out = controller.tick(&TickInputs {
+            now_ns: now,
+            jaws: [&jaws[0], &jaws[1]],
+            arm: &events,
+            interrupt: false,
+        });
+        ticks += 1;
+        if let Some(ArmCommand::Wrist { issued_ns, .. }) = out.command {
+            unacked = Some(issued_ns);
+        }
+        let transition = out.record.transition;
+        if out.record.phase == Phase::Forward
+            || transition.is_some_and(|tr| tr.from == Phase::Forward)
+        {
+            trace.push((t, out.record.estimate_g));
+        }
+        if let Some(tr) = transition {
+            if tr.from == Phase::Forward {
+                kind = match tr.reason {
+                    Reason::StopWeight { .. } => StopKind::StopWeight,
+                    Reason::MaxAngle { .. } => StopKind::MaxAngle,
+                    Reason::TimeLimit { .. } => StopKind::TimeLimit,
+                    Reason::Fault(f) => StopKind::Fault(f.to_string()),
+                    other => StopKind::Fault(other.to_string()),
+                };
+                if kind.is_stop() {
+                    stop = Some((i, t, out.record.estimate_g));
+                }
+                break;
+            }
+            if tr.to != Phase::Forward {
+                kind = match tr.reason {
+                    Reason::Fault(f) => StopKind::Fault(f.to_string()),
+                    other => StopKind::Fault(other.to_string()),
+                };
+                break;
+            }
+        }
+    }
+    if kind == StopKind::NoDecision && controller.phase() == Phase::Ready {
+        kind = StopKind::Fault("the controller never began pouring".into());
+    }
+    StopReplay {
+        kind,
+        stop_sample: stop.map(|s| s.0),
+        stop_s: stop.map(|s| s.1),
+        estimate_at_stop_g: stop.map(|s| s.2),
+        trace,
+        ticks,
+    }
+}
+
+/// What a recording says before any stop: its tare, total and flow onset.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RecordingFacts {
+    /// Median scale reading over the first [`ReplayConfig::tare_s`], g.
+    pub tare_g: f64,
+    /// Last scale reading less the tare, g.
+    pub total_g: f64,
+    /// First scale sample from which the scale stays more than
+    /// [`ReplayConfig::onset_rise_g`] above the tare, s; `None`: it never rises for good.
+    pub onset_scale_s: Option<f64>,
+}
+
+/// The facts of `trial`; `None` without a (non-empty) weight series.
+pub fn recording_facts(trial: &Trial, cfg: &ReplayConfig) -> Option<RecordingFacts> {
+    let w = trial.weight.as_ref().filter(|w| !w.is_empty())?;
+    let t0 = w.t_s[0];
+    let mut early: Vec<f64> = w
+        .t_s
+        .iter()
+        .zip(&w.grams)
+        .filter(|(t, _)| **t <= t0 + cfg.tare_s)
+        .map(|(_, g)| *g)
+        .collect();
+    early.sort_by(f64::total_cmp);
+    let tare_g = early[early.len() / 2];
+    // The rise that lasts: the sample after the last one within `onset_rise_g` of the tare
+    // (the scale's noise, +-0.6 g in the authors' pours, crosses a fixed level early).
+    let onset_scale_s = match w.grams.iter().rposition(|g| g - tare_g <= cfg.onset_rise_g) {
+        Some(last) => w.t_s.get(last + 1).copied(),
+        None => Some(t0),
+    };
+    Some(RecordingFacts {
+        tare_g,
+        total_g: w.grams[w.grams.len() - 1] - tare_g,
+        onset_scale_s,
+    })
+}
+
+/// The pour's weight after a stop: measured part, modelled part, and the tracking view.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StopOutcome {
+    /// Scale at `t_stop`, less the tare, g.
+    pub w_at_stop_g: f64,
+    /// What the scale shows arriving within the fall delay after `t_stop`, g.
+    pub in_flight_g: f64,
+    /// `w_at_stop + in_flight` = `W(t_stop + d) - tare`: what had left the cup, g.
+    pub measured_g: f64,
+    /// The scale's slope at `t_stop + d`: the outflow rate at `t_stop`, g/s.
+    pub flow_rate_g_s: f64,
+    /// The wrist at `t_stop`, deg.
+    pub angle_at_stop_deg: f64,
+    /// The wrist when the flow began (`t_onset - d`), deg; `None`: the scale never rose.
+    pub onset_angle_deg: Option<f64>,
+    /// Time to rotate back from the stop angle to the onset angle, s.
+    pub back_s: f64,
+    /// `flow_rate * back_s / 2`, g.
+    pub modelled_uncapped_g: f64,
+    /// The same, at most what the recording still had to pour (`total - measured`), g.
+    pub modelled_g: f64,
+    /// Whether the cap applied (the cup would have emptied while coming back).
+    pub capped: bool,
+    /// `measured + modelled`, g.
+    pub final_g: f64,
+    /// `estimate at t_stop - measured`: the PWP's tracking error at the decision, g.
+    pub tracking_error_g: f64,
+}
+
+/// The outcome of a rotate-back begun at `stop_s` (recording time) with the estimate at
+/// `estimate_g`; see the module documentation.
+pub fn stop_outcome(
+    trial: &Trial,
+    facts: &RecordingFacts,
+    angle: &WristAngle,
+    stop_s: f64,
+    estimate_g: f64,
+    cfg: &ReplayConfig,
+) -> StopOutcome {
+    let d = cfg.fall_delay_s;
+    let w = |t: f64| trial.weight_at(t).unwrap_or(facts.tare_g) - facts.tare_g;
+    let w_at_stop_g = w(stop_s);
+    let measured_g = w(stop_s + d);
+    let h = cfg.rate_half_window_s;
+    let flow_rate_g_s = ((w(stop_s + d + h) - w(stop_s + d - h)) / (2.0 * h)).max(0.0);
+    let angle_at_stop_deg = angle.deg(stop_s);
+    let onset_angle_deg = facts.onset_scale_s.map(|t| angle.deg(t - d));
+    let back_s = onset_angle_deg.map_or(0.0, |a| {
+        (angle_at_stop_deg - a).max(0.0) / cfg.control.back_deg_s
+    });
+    let modelled_uncapped_g = 0.5 * flow_rate_g_s * back_s;
+    let left_g = (facts.total_g - measured_g).max(0.0);
+    let modelled_g = modelled_uncapped_g.min(left_g);
+    StopOutcome {
+        w_at_stop_g,
+        in_flight_g: measured_g - w_at_stop_g,
+        measured_g,
+        flow_rate_g_s,
+        angle_at_stop_deg,
+        onset_angle_deg,
+        back_s,
+        modelled_uncapped_g,
+        modelled_g,
+        capped: modelled_uncapped_g > left_g,
+        final_g: measured_g + modelled_g,
+        tracking_error_g: estimate_g - measured_g,
+    }
+}
+
+/// The cumulative modelled arrivals after the stop, `(t, grams)` from `t_stop + d` to
+/// `t_stop + d + back_s`: `measured + rate (tau - tau^2 / 2 T)`, capped as the outcome is.
+pub fn modelled_curve(o: &StopOutcome, stop_s: f64, fall_delay_s: f64) -> Vec<(f64, f64)> {
+    let t = o.back_s;
+    let steps = 20;
+    (0..=steps)
+        .map(|k| {
+            let tau = t * k as f64 / steps as f64;
+            let g = if t > 0.0 {
+                o.flow_rate_g_s * (tau - tau * tau / (2.0 * t))
+            } else {
+                0.0
+            };
+            (
+                stop_s + fall_delay_s + tau,
+                o.measured_g + g.min(o.modelled_g),
+            )
+        })
+        .collect()
+}
+
+/// One replayed pour at one target.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReplayRow {
+    pub id: String,
+    pub substance: String,
+    /// Index of the judging model, and whether every model had seen the pour.
+    pub model: usize,
+    pub in_sample: bool,
+    pub target_g: f64,
+    /// The OWE plan (`None` when the polynomial has no stop weight for the target).
+    pub stop_weight_g: Option<f64>,
+    pub expected_overpour_g: Option<f64>,
+    pub extrapolated: bool,
+    /// Where the wrist angle came from: `arm.csv` or `profile`.
+    pub angle_source: &'static str,
+    pub facts: RecordingFacts,
+    /// `total >= target + headroom`.
+    pub reachable: bool,
+    pub stop: StopKind,
+    pub stop_s: Option<f64>,
+    pub estimate_at_stop_g: Option<f64>,
+    /// Present when the controller stopped (any [`StopKind::is_stop`]).
+    pub outcome: Option<StopOutcome>,
+    /// `final - target`, g.
+    pub error_g: Option<f64>,
+    /// Whether the row counts in the summary.
+    pub counted: bool,
+    /// Why it does not (empty when counted).
+    pub status: String,
+    /// The Forward estimate, for the plots.
+    #[serde(skip)]
+    pub trace: Vec<(f64, f64)>,
+}
+
+/// Everything a replay found.
+#[derive(Debug, Clone)]
+pub struct ReplayEvaluation {
+    /// One row per (pour, target), pours in dataset order, targets in the order given.
+    pub rows: Vec<ReplayRow>,
+    /// Trials left out (no weight.csv).
+    pub skipped: Vec<SkippedTrial>,
+}
+
+/// One case to replay.
+struct Case {
+    trial: usize,
+    target_g: f64,
+    choice: ModelChoice,
+    plan: std::result::Result<StopPlan, String>,
+}
+
+/// Replays every pour of `dataset` with a weight series at every target of `cfg`, judged by
+/// the model of `models` that did not train on it, stopping as `calibration_dir`'s
+/// `owe-<substance>.toml` says. `progress` advances once per (pour, target); its length is
+/// set here.
+pub fn evaluate_replay(
+    models: &[PwpModel],
+    dataset: &Dataset,
+    calibration_dir: &Path,
+    cfg: &ReplayConfig,
+    progress: &indicatif::ProgressBar,
+) -> Result<ReplayEvaluation> {
+    cfg.validate()?;
+    ensure!(!models.is_empty(), "no model given");
+    let cards: Vec<&PwpCard> = models.iter().map(|m| &m.card).collect();
+    let mut calibrations: BTreeMap<String, OweCalibration> = BTreeMap::new();
+    let mut skipped = Vec::new();
+    let mut cases = Vec::new();
+    for (i, t) in dataset.trials.iter().enumerate() {
+        if recording_facts(t, cfg).is_none() {
+            skipped.push(SkippedTrial {
+                id: t.id.clone(),
+                reason: "no weight.csv".into(),
+            });
+            continue;
+        }
+        let substance = &t.meta.substance;
+        let choice = choose_model(&cards, &t.id, substance)?;
+        if !calibrations.contains_key(substance) {
+            let cal = owe::load_for(calibration_dir, substance)
+                .with_context(|| format!("trial {}: the stop plan", t.id))?;
+            calibrations.insert(substance.clone(), cal);
+        }
+        let cal = &calibrations[substance];
+        for &target_g in &cfg.targets_g {
+            cases.push(Case {
+                trial: i,
+                target_g,
+                choice,
+                plan: cal.plan(target_g).map_err(|e| e.to_string()),
+            });
+        }
+    }
+    ensure!(
+        !cases.is_empty(),
+        "none of the dataset's {} trials has a weight.csv: nothing to replay",
+        dataset.trials.len()
+    );
+    progress.set_length(cases.len() as u64);
+
+    let next = AtomicUsize::new(0);
+    let worker = || -> Result<Vec<(usize, ReplayRow)>> {
+        // As the control thread does, so that the tick's predictions are the live loop's.
+        robocap_rt::flush_denormals();
+        let mut done = Vec::new();
+        loop {
+            let k = next.fetch_add(1, Ordering::Relaxed);
+            let Some(case) = cases.get(k) else {
+                return Ok(done);
+            };
+            let trial = &dataset.trials[case.trial];
+            progress.set_message(trial.id.clone());
+            done.push((k, replay_case(models, trial, case, cfg)?));
+            progress.inc(1);
+        }
+    };
+    let threads = cfg.threads.clamp(1, cases.len());
+    // Always on spawned threads: flush-to-zero must not leak into the caller's thread.
+    let parts: Vec<Result<Vec<(usize, ReplayRow)>>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads).map(|_| s.spawn(worker)).collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("replay worker panicked"))
+            .collect()
+    });
+    let mut rows: Vec<Option<ReplayRow>> = vec![None; cases.len()];
+    for part in parts {
+        for (k, row) in part? {
+            rows[k] = Some(row);
+        }
+    }
+    Ok(ReplayEvaluation {
+        rows: rows
+            .into_iter()
+            .map(|r| r.expect("every case was replayed"))
+            .collect(),
+        skipped,
+    })
+}
+
+fn replay_case(
+    models: &[PwpModel],
+    trial: &Trial,
+    case: &Case,
+    cfg: &ReplayConfig,
+) -> Result<ReplayRow> {
+    let facts = recording_facts(trial, cfg).expect("cases have a weight series");
+    let angle = WristAngle::of(trial, cfg.tilt);
+    let reachable = facts.total_g >= case.target_g + cfg.headroom_g;
+    let mut row = ReplayRow {
+        id: trial.id.clone(),
+        substance: trial.meta.substance.clone(),
+        model: case.choice.model,
+        in_sample: case.choice.in_sample,
+        target_g: case.target_g,
+        stop_weight_g: None,
+        expected_overpour_g: None,
+        extrapolated: false,
+        angle_source: angle.source(),
+        facts,
+        reachable,
+        stop: StopKind::NoDecision,
+        stop_s: None,
+        estimate_at_stop_g: None,
+        outcome: None,
+        error_g: None,
+        counted: false,
+        status: String::new(),
+        trace: Vec::new(),
+    };
+    let plan = match &case.plan {
+        Ok(p) => *p,
+        Err(e) => {
+            row.stop = StopKind::NoPlan(e.clone());
+            row.status = if reachable {
+                "no stop weight".into()
+            } else {
+                "not reachable".into()
+            };
+            return Ok(row);
+        }
+    };
+    row.stop_weight_g = Some(plan.stop_weight_g);
+    row.expected_overpour_g = Some(plan.expected_overpour_g);
+    row.extrapolated = plan.extrapolated;
+
+    let model = &models[case.choice.model];
+    let substance_row = model
+        .card
+        .substance_row(&trial.meta.substance)
+        .expect("choose_model picks a model that knows the substance");
+    let controller = Controller::new(
+        cfg.control.clone(),
+        plan,
+        PwpPredictor::new(model.clone(), 1),
+        substance_row,
+    )
+    .map_err(|e| anyhow::anyhow!("trial {}: controller: {e}", trial.id))?;
+    let replay = replay_stop(controller, trial, &angle);
+    row.stop = replay.kind.clone();
+    row.stop_s = replay.stop_s;
+    row.estimate_at_stop_g = replay.estimate_at_stop_g;
+    row.trace = replay.trace;
+    if let (true, Some(stop_s), Some(est)) = (
+        replay.kind.is_stop(),
+        replay.stop_s,
+        replay.estimate_at_stop_g,
+    ) {
+        let o = stop_outcome(trial, &facts, &angle, stop_s, est, cfg);
+        row.error_g = Some(o.final_g - case.target_g);
+        row.outcome = Some(o);
+    }
+    row.status = if !reachable {
+        "not reachable".into()
+    } else if row.outcome.is_none() {
+        row.stop.label()
+    } else if row.in_sample && !cfg.include_in_sample {
+        "in-sample".into()
+    } else {
+        String::new()
+    };
+    row.counted = row.status.is_empty();
+    Ok(row)
+}
+
+/// Statistics of one group of rows (a substance and/or a target, or all).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct GroupStats {
+    /// A substance or `overall`.
+    pub substance: String,
+    /// A target, or `None` for all targets.
+    pub target_g: Option<f64>,
+    /// Rows in the group.
+    pub pours: usize,
+    /// Rows counted in the statistics below.
+    pub counted: usize,
+    /// Rows whose target the recording could not reach.
+    pub not_reachable: usize,
+    /// Rows without a stop (no decision in the recording, a fault, no stop weight).
+    pub no_stop: usize,
+    /// Rows left out as in-sample.
+    pub in_sample: usize,
+    /// Counted rows stopped by the maximum angle or the time limit, not the stop weight.
+    pub limit_stops: usize,
+    /// Counted rows whose modelled part was capped by the content left.
+    pub capped: usize,
+    pub mean_abs_error_g: Option<f64>,
+    pub max_abs_error_g: Option<f64>,
+    pub mean_error_g: Option<f64>,
+    pub mean_measured_g: Option<f64>,
+    pub mean_modelled_g: Option<f64>,
+    /// Mean `|estimate - measured|` at the decision.
+    pub mean_abs_tracking_g: Option<f64>,
+    /// Mean signed `estimate - measured` at the decision.
+    pub mean_tracking_g: Option<f64>,
+    /// Mean `target - estimate at the stop`: what the OWE stop rule expects still to come
+    /// after the decision (its overpour plus margin).
+    pub mean_owe_after_g: Option<f64>,
+    /// Mean `final - estimate at the stop`: what the replay finds came after it.
+    pub mean_replay_after_g: Option<f64>,
+}
+
+fn group_stats(substance: &str, target_g: Option<f64>, rows: &[&ReplayRow]) -> GroupStats {
+    let counted: Vec<(&ReplayRow, &StopOutcome, f64)> = rows
+        .iter()
+        .filter(|r| r.counted)
+        .filter_map(|r| Some((*r, r.outcome.as_ref()?, r.error_g?)))
+        .collect();
+    let of = |f: &dyn Fn(&(&ReplayRow, &StopOutcome, f64)) -> f64| mean(counted.iter().map(f));
+    GroupStats {
+        substance: substance.into(),
+        target_g,
+        pours: rows.len(),
+        counted: counted.len(),
+        not_reachable: rows.iter().filter(|r| !r.reachable).count(),
+        no_stop: rows
+            .iter()
+            .filter(|r| r.reachable && r.outcome.is_none())
+            .count(),
+        in_sample: rows.iter().filter(|r| r.status == "in-sample").count(),
+        limit_stops: counted
+            .iter()
+            .filter(|(r, _, _)| r.stop != StopKind::StopWeight)
+            .count(),
+        capped: counted.iter().filter(|(_, o, _)| o.capped).count(),
+        mean_abs_error_g: of(&|c| c.2.abs()),
+        max_abs_error_g: counted.iter().map(|c| c.2.abs()).reduce(f64::max),
+        mean_error_g: of(&|c| c.2),
+        mean_measured_g: of(&|c| c.1.measured_g),
+        mean_modelled_g: of(&|c| c.1.modelled_g),
+        mean_abs_tracking_g: of(&|c| c.1.tracking_error_g.abs()),
+        mean_tracking_g: of(&|c| c.1.tracking_error_g),
+        mean_owe_after_g: of(&|c| c.0.target_g - c.0.estimate_at_stop_g.unwrap_or(f64::NAN)),
+        mean_replay_after_g: of(&|c| c.1.final_g - c.0.estimate_at_stop_g.unwrap_or(f64::NAN)),
+    }
+}
+
+/// Statistics per substance x target, per substance over all targets, per target over all
+/// substances, and overall, in that order (substances alphabetical, targets ascending).
+pub fn summarize(rows: &[ReplayRow]) -> Vec<GroupStats> {
+    let mut substances: Vec<&str> = rows.iter().map(|r| r.substance.as_str()).collect();
+    substances.sort_unstable();
+    substances.dedup();
+    let mut targets: Vec<f64> = rows.iter().map(|r| r.target_g).collect();
+    targets.sort_by(f64::total_cmp);
+    targets.dedup();
+    let pick = |s: Option<&str>, t: Option<f64>| -> Vec<&ReplayRow> {
+        rows.iter()
+            .filter(|r| s.is_none_or(|s| r.substance == s) && t.is_none_or(|t| r.target_g == t))
+            .collect()
+    };
+    let mut out = Vec::new();
+    for &s in &substances {
+        for &t in &targets {
+            out.push(group_stats(s, Some(t), &pick(Some(s), Some(t))));
+        }
+        out.push(group_stats(s, None, &pick(Some(s), None)));
+    }
+    for &t in &targets {
+        out.push(group_stats("overall", Some(t), &pick(None, Some(t))));
+    }
+    out.push(group_stats("overall", None, &pick(None, None)));
+    out
+}
+
+/// The summary as a text table: one line per group of [`summarize`], the paper's 3.2 g beside
+/// the overall line. `n` is counted/pours; `measured`, `modelled` the mean parts of the final
+/// weight; `|track|` the mean |estimate - measured| at the decision; `OWE after` the mean
+/// grams the stop rule expected after the decision (target - estimate), `replay after` what
+/// the replay found (final - estimate): their difference is the mean error.
+pub fn summary_table(groups: &[GroupStats]) -> String {
+    let mut table = TextTable::new([
+        "substance",
+        "target",
+        "n",
+        "mean|err|",
+        "max|err|",
+        "mean err",
+        "measured",
+        "modelled",
+        "|track|",
+        "OWE after",
+        "replay after",
+        "notes",
+        "paper",
+    ]);
+    for g in groups {
+        let mut notes = Vec::new();
+        if g.not_reachable > 0 {
+            notes.push(format!("{} not reachable", g.not_reachable));
+        }
+        if g.no_stop > 0 {
+            notes.push(format!("{} no stop", g.no_stop));
+        }
+        if g.in_sample > 0 {
+            notes.push(format!("{} in-sample", g.in_sample));
+        }
+        if g.limit_stops > 0 {
+            notes.push(format!("{} max-angle", g.limit_stops));
+        }
+        if g.capped > 0 {
+            notes.push(format!("{} capped", g.capped));
+        }
+        let overall = g.substance == "overall" && g.target_g.is_none();
+        table.row([
+            g.substance.clone(),
+            g.target_g.map_or_else(|| "all".into(), |t| format!("{t}")),
+            format!("{}/{}", g.counted, g.pours),
+            grams(g.mean_abs_error_g),
+            grams(g.max_abs_error_g),
+            grams(g.mean_error_g),
+            grams(g.mean_measured_g),
+            grams(g.mean_modelled_g),
+            grams(g.mean_abs_tracking_g),
+            grams(g.mean_owe_after_g),
+            grams(g.mean_replay_after_g),
+            notes.join(", "),
+            if overall {
+                format!("{PAPER_MEAN_ABS_ERROR_G}")
+            } else {
+                String::new()
+            },
+        ]);
+    }
+    table.render()
+}
+
+/// Header of `replay.csv`.
+pub const CSV_HEADER: &str = "id,substance,model,in_sample,target_g,stop_weight_g,\
+expected_overpour_g,extrapolated,angle_source,tare_g,total_g,onset_scale_s,reachable,stop,\
+stop_s,estimate_at_stop_g,angle_at_stop_deg,w_at_stop_g,in_flight_g,measured_g,flow_rate_g_s,\
+onset_angle_deg,back_s,modelled_uncapped_g,modelled_g,capped,final_g,error_g,\
+tracking_error_g,counted,status";
+
+/// `replay.csv`: one row per (pour, target), header [`CSV_HEADER`]; empty cells where a value
+/// does not exist (no stop, no plan).
+pub fn results_csv(rows: &[ReplayRow]) -> String {
+    let f = |v: Option<f64>| v.map_or_else(String::new, |v| format!("{v:.4}"));
+    let quote = |s: &str| {
+        if s.contains([',', '"', '\n']) {
+            format!("\"{}\"", s.replace('"', "\"\""))
+        } else {
+            s.to_string()
+        }
+    };
+    let mut text = String::with_capacity(300 * (rows.len() + 1));
+    text.push_str(CSV_HEADER);
+    text.push('\n');
+    for r in rows {
+        let o = r.outcome.as_ref();
+        let cells = [
+            quote(&r.id),
+            quote(&r.substance),
+            r.model.to_string(),
+            r.in_sample.to_string(),
+            format!("{}", r.target_g),
+            f(r.stop_weight_g),
+            f(r.expected_overpour_g),
+            r.extrapolated.to_string(),
+            r.angle_source.to_string(),
+            f(Some(r.facts.tare_g)),
+            f(Some(r.facts.total_g)),
+            f(r.facts.onset_scale_s),
+            r.reachable.to_string(),
+            quote(&r.stop.label()),
+            f(r.stop_s),
+            f(r.estimate_at_stop_g),
+            f(o.map(|o| o.angle_at_stop_deg)),
+            f(o.map(|o| o.w_at_stop_g)),
+            f(o.map(|o| o.in_flight_g)),
+            f(o.map(|o| o.measured_g)),
+            f(o.map(|o| o.flow_rate_g_s)),
+            f(o.and_then(|o| o.onset_angle_deg)),
+            f(o.map(|o| o.back_s)),
+            f(o.map(|o| o.modelled_uncapped_g)),
+            f(o.map(|o| o.modelled_g)),
+            o.map_or_else(String::new, |o| o.capped.to_string()),
+            f(o.map(|o| o.final_g)),
+            f(r.error_g),
+            f(o.map(|o| o.tracking_error_g)),
+            r.counted.to_string(),
+            quote(&r.status),
+        ];
+        let _ = writeln!(text, "{}", cells.join(","));
+    }
+    text
+}
+
+/// What `summary.json` holds.
+#[derive(Debug, Serialize)]
+pub struct ReplaySummary<'a> {
+    pub format: &'static str,
+    pub dataset: &'a str,
+    pub models: &'a [String],
+    pub calibration: &'a str,
+    pub targets_g: &'a [f64],
+    pub fall_delay_s: f64,
+    pub rate_half_window_s: f64,
+    pub onset_rise_g: f64,
+    pub headroom_g: f64,
+    pub back_deg_s: f64,
+    pub ready_min_s: f64,
+    pub max_angle_deg: f64,
+    pub tilt_profile: TiltProfile,
+    pub measured: &'static str,
+    pub modelled: &'static str,
+    pub paper_mean_abs_error_g: f64,
+    pub skipped: &'a [SkippedTrial],
+    pub groups: Vec<GroupStats>,
+}
+
+/// What the measured part is, in words (for `summary.json`).
+pub const MEASURED_TEXT: &str = "W(t_stop + fall_delay) - tare from weight.csv: the scale at \
+the rotate-back moment plus what it shows arriving within the fall delay";
+
+/// What the modelled part is, in words (for `summary.json`).
+pub const MODELLED_TEXT: &str = "what still flows out while the wrist rotates back, which the \
+recording cannot show: the outflow rate (dW/dt at t_stop + fall_delay) falling linearly to 0 \
+over (angle at t_stop - flow onset angle) / back_deg_s, capped at what the recording had left";
+
+impl ReplayEvaluation {
+    /// The summary to write as `summary.json`.
+    pub fn summary<'a>(
+        &'a self,
+        cfg: &'a ReplayConfig,
+        dataset_label: &'a str,
+        model_labels: &'a [String],
+        calibration_label: &'a str,
+    ) -> ReplaySummary<'a> {
+        ReplaySummary {
+            format: SUMMARY_FORMAT,
+            dataset: dataset_label,
+            models: model_labels,
+            calibration: calibration_label,
+            targets_g: &cfg.targets_g,
+            fall_delay_s: cfg.fall_delay_s,
+            rate_half_window_s: cfg.rate_half_window_s,
+            onset_rise_g: cfg.onset_rise_g,
+            headroom_g: cfg.headroom_g,
+            back_deg_s: cfg.control.back_deg_s,
+            ready_min_s: cfg.control.ready_min_s,
+            max_angle_deg: cfg.control.max_angle_deg,
+            tilt_profile: cfg.tilt,
+            measured: MEASURED_TEXT,
+            modelled: MODELLED_TEXT,
+            paper_mean_abs_error_g: PAPER_MEAN_ABS_ERROR_G,
+            skipped: &self.skipped,
+            groups: summarize(&self.rows),
+        }
+    }
+}
+
+/// One substance's pours at `target_g` in one PNG, a panel per pour: the scale (less its
+/// tare), the estimate drawn at `t + fall_delay` (when its grams reach the scale), the stop
+/// moment, the modelled arrivals after it and the final prediction, and the target.
+pub fn save_substance_png(
+    path: &Path,
+    substance: &str,
+    target_g: f64,
+    rows: &[ReplayRow],
+    dataset: &Dataset,
+    fall_delay_s: f64,
+) -> Result<()> {
+    let mut panels = Vec::new();
+    for r in rows
+        .iter()
+        .filter(|r| r.substance == substance && r.target_g == target_g)
+    {
+        let Some(trial) = dataset.trial(&r.id) else {
+            continue;
+        };
+        let (from, to) = match (r.facts.onset_scale_s, r.stop_s) {
+            (Some(on), Some(stop)) => (on - 1.5, stop + 3.0),
+            (Some(on), None) => (on - 1.5, on + 6.0),
+            _ => (0.0, trial.duration_s()),
+        };
+        let status = if r.counted {
+            r.error_g
+                .map_or_else(String::new, |e| format!("err {e:+.1} g"))
+        } else {
+            r.status.clone()
+        };
+        let mut plot = LinePlot::new(
+            format!("{} -> {} g: {status}", r.id, target_g),
+            "time (s)",
+            "grams",
+        );
+        if let Some(w) = &trial.weight {
+            let pts = w
+                .t_s
+                .iter()
+                .zip(&w.grams)
+                .filter(|(t, _)| (from..=to).contains(*t))
+                .map(|(t, g)| (*t, g - r.facts.tare_g))
+                .collect();
+            plot = plot.series(Series::line("scale (kept tilting)", pts));
+        }
+        let est = r
+            .trace
+            .iter()
+            .filter(|(t, _)| (from..=to).contains(t))
+            .map(|(t, g)| (t + fall_delay_s, *g))
+            .collect();
+        plot = plot.series(Series::dashed("estimate at t + d", est));
+        if let (Some(stop), Some(o)) = (r.stop_s, &r.outcome) {
+            let top = o.final_g.max(target_g).max(r.facts.total_g);
+            plot = plot
+                .series(Series::line("stop", vec![(stop, 0.0), (stop, top)]))
+                .series(Series::dashed(
+                    "modelled after stop",
+                    modelled_curve(o, stop, fall_delay_s),
+                ))
+                .series(Series::points(
+                    format!("final {:.1} g", o.final_g),
+                    vec![(stop + fall_delay_s + o.back_s, o.final_g)],
+                ));
+        }
+        plot = plot.hline(target_g, format!("target {target_g} g"));
+        panels.push(plot);
+    }
+    let columns = 4;
+    let rows_n = panels.len().div_ceil(columns).max(1) as u32;
+    save_grid_png(path, &panels, columns, (1800, 450 * rows_n))
+        .with_context(|| format!("plotting {substance}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::{Capacitance, TrialMeta, WeightSeries};
+
+    /// A scale that is still until 5 s, then rises at 50 g/s to 150 g.
+    fn ramp() -> Trial {
+        let t: Vec<f64> = (0..2001).map(|i| i as f64 * 0.01).collect();
+        let g = t
+            .iter()
+            .map(|&t| 0.3 + ((t - 5.0).max(0.0) * 50.0).min(150.0))
+            .collect();
+        Trial {
+            id: "w".into(),
+            meta: TrialMeta::new("water", "pp"),
+            // Resting counts with a little noise (constant ones would be a stuck electrode).
+            capacitance: Capacitance::new(
+                t.clone(),
+                (0..t.len())
+                    .map(|i| core::array::from_fn(|e| (600 + (i * 7 + e * 3) % 5) as f32))
+                    .collect(),
+            ),
+            weight: Some(WeightSeries::new(t, g)),
+            arm: None,
+        }
+    }
+
+    fn constant_controller(dw_g: f32, stop_weight_g: f64) -> Controller {
+        use crate::eval::crossval::tests::{card, constant_model};
+        let model = constant_model(card(&["water"], &[], &[]), [dw_g, 30.0, 30.0]);
+        let plan = StopPlan {
+            target_g: stop_weight_g,
+            stop_weight_g,
+            expected_overpour_g: 0.0,
+            extrapolated: false,
+        };
+        Controller::new(
+            replay_control_config(),
+            plan,
+            PwpPredictor::new(model, 1),
+            0,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn the_tick_stops_at_the_stop_weight_with_every_command_acknowledged() {
+        let trial = ramp();
+        let angle = WristAngle::of(&trial, TiltProfile::default());
+        // 1 g per window, 0.1 g per tick from the tick after Forward began (sample 9): the
+        // estimate reaches 4.95 g at sample 59 (5.0 g).
+        let r = replay_stop(constant_controller(1.0, 4.95), &trial, &angle);
+        assert_eq!(r.kind, StopKind::StopWeight, "{r:?}");
+        assert_eq!(r.stop_sample, Some(59));
+        assert!((r.stop_s.unwrap() - 0.59).abs() < 1e-9);
+        assert!((r.estimate_at_stop_g.unwrap() - 5.0).abs() < 1e-6);
+        assert_eq!(r.trace.first().unwrap().0, 0.09);
+        assert_eq!(r.trace.len(), 51);
+        assert_eq!(r.ticks, 60);
+    }
+
+    #[test]
+    fn an_estimate_that_never_arrives_stops_at_the_recorded_maximum_angle() {
+        let trial = ramp();
+        let angle = WristAngle::of(&trial, TiltProfile::default());
+        let r = replay_stop(constant_controller(0.0, 5.0), &trial, &angle);
+        assert_eq!(r.kind, StopKind::MaxAngle, "{r:?}");
+        // 123.5 deg at 0.15 + 123.5 / 9 = 13.872 s: the first sample at the hold.
+        assert!((r.stop_s.unwrap() - 13.88).abs() < 1e-9, "{:?}", r.stop_s);
+        // A recording shorter than that: no decision.
+        let mut short = trial.clone();
+        short.capacitance.t_s.truncate(500);
+        short.capacitance.counts.truncate(500);
+        let r = replay_stop(constant_controller(0.0, 5.0), &short, &angle);
+        assert_eq!(r.kind, StopKind::NoDecision);
+        assert_eq!(r.stop_s, None);
+    }
+
+    #[test]
+    fn the_profile_tilts_and_holds() {
+        let p = TiltProfile::default();
+        assert_eq!(p.angle_deg(0.1), 0.0);
+        assert!((p.angle_deg(1.15) - 9.0).abs() < 1e-12);
+        assert_eq!(p.angle_deg(19.0), 123.5);
+        let arm = ArmSeries {
+            t_s: vec![0.0, 1.0],
+            angle_deg: vec![0.0, 10.0],
+            ..Default::default()
+        };
+        let a = WristAngle::Recorded(&arm);
+        assert_eq!((a.deg(-1.0), a.deg(0.25), a.deg(3.0)), (0.0, 2.5, 10.0));
+    }
+
+    #[test]
+    fn measured_and_modelled_parts_of_a_ramp() {
+        let trial = ramp();
+        let cfg = ReplayConfig::default();
+        let facts = recording_facts(&trial, &cfg).unwrap();
+        assert!((facts.tare_g - 0.3).abs() < 1e-12);
+        assert!((facts.total_g - 150.0).abs() < 1e-9);
+        // The first sample more than 1 g above the tare: 5.02 s or 5.03 s (rounding).
+        let onset = facts.onset_scale_s.unwrap();
+        assert!((5.015..5.035).contains(&onset), "{onset}");
+        let angle = WristAngle::Profile(TiltProfile::default());
+        let o = stop_outcome(&trial, &facts, &angle, 6.0, 55.0, &cfg);
+        assert!((o.w_at_stop_g - 50.0).abs() < 1e-9);
+        assert!((o.measured_g - 60.0).abs() < 1e-9);
+        assert!((o.in_flight_g - 10.0).abs() < 1e-9);
+        assert!((o.flow_rate_g_s - 50.0).abs() < 1e-6);
+        // From 52.65 deg back to the angle at onset - 0.2 s at 30 deg/s.
+        let back = (9.0 * 5.85 - 9.0 * (onset - 0.2 - 0.15)) / 30.0;
+        assert!((o.back_s - back).abs() < 1e-9, "{}", o.back_s);
+        assert!((o.modelled_g - 25.0 * back).abs() < 1e-6);
+        assert!((o.final_g - o.measured_g - o.modelled_g).abs() < 1e-12);
+        assert!((o.tracking_error_g + 5.0).abs() < 1e-9);
+        assert!(!o.capped);
+        let curve = modelled_curve(&o, 6.0, 0.2);
+        assert!((curve[0].1 - 60.0).abs() < 1e-9);
+        assert!((curve.last().unwrap().1 - o.final_g).abs() < 1e-9);
+
+        // Late: only 5 g left in the recording, the modelled part is capped there.
+        let o = stop_outcome(&trial, &facts, &angle, 7.7, 140.0, &cfg);
+        assert!(o.capped && (o.final_g - 150.0).abs() < 1e-9, "{o:?}");
+    }
+}
