@@ -385,3 +385,39 @@ fn the_cli_runs_one_pour_and_writes_its_files() {
         assert!(help.contains(needle), "missing {needle:?} in --help");
     }
 }
+
+#[test]
+fn the_behaviour_cloning_baseline_runs_through_the_same_harness() {
+    let out = tempfile::tempdir().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_robocap"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "eval-pour",
+            "--policy",
+            "bc",
+            "--repeats",
+            "2",
+            "--substances",
+            "rice",
+        ])
+        .args(["--targets", "75", "--traces", "0", "--out"])
+        .arg(out.path())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.path().join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["settings"]["policy"], "bc");
+    let csv = std::fs::read_to_string(out.path().join("results.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3, "a header and two pours:\n{csv}");
+    assert!(
+        csv.contains("policy"),
+        "BC pours rotate back on the policy:\n{csv}"
+    );
+}

@@ -5,10 +5,10 @@ use crate::common::{create_dir, progress_bar};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use robocap::control::lockstep::LockstepConfig;
-use robocap::control::ControlConfig;
+use robocap::control::{ControlConfig, Controller};
 use robocap::eval::pour_eval::{
     mark_traces, results_csv, run_cases, save_fig8, save_traces, summarize, summary_table,
-    ControllerFactory, GridConfig, PourStatus, TableBasis,
+    ControllerFactory, GridConfig, PourCase, PourStatus, TableBasis,
 };
 use robocap::sim::Substance;
 use serde_json::json;
@@ -55,6 +55,15 @@ Examples:
   robocap eval-pour --substances water,rice --targets 50,100 --repeats 3 --out /tmp/ep
   robocap eval-pour --model models/pwp-sim.safetensors --calibration calibration/sim-new";
 
+/// The stop rule under evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum EvalPolicy {
+    /// PWP + overpour calibration.
+    Owe,
+    /// Behaviour cloning.
+    Bc,
+}
+
 #[derive(Debug, Args)]
 pub struct EvalPourArgs {
     /// Substances to pour, comma-separated (those the PWP knows and --calibration has).
@@ -76,6 +85,14 @@ pub struct EvalPourArgs {
     /// Pours per substance and target.
     #[arg(long, default_value_t = 10)]
     pub repeats: u32,
+    /// How the controller decides to rotate back: `owe` (the PWP's estimate reaching the
+    /// overpour calibration's stop weight, the paper's method) or `bc` (the behaviour-cloning
+    /// baseline's policy, --bc-model).
+    #[arg(long, value_enum, default_value = "owe")]
+    pub policy: EvalPolicy,
+    /// The behaviour-cloning model, for --policy bc.
+    #[arg(long, value_name = "M", default_value = "models/bc.safetensors")]
+    pub bc_model: PathBuf,
     /// The PWP whose estimate the controller acts on.
     #[arg(long, value_name = "M", default_value = "models/pwp.safetensors")]
     pub model: PathBuf,
@@ -154,6 +171,18 @@ pub fn run(a: EvalPourArgs) -> Result<()> {
     let mut cases = grid.cases()?;
     mark_traces(&mut cases, a.traces);
     let control = ControlConfig::default();
+    if a.policy == EvalPolicy::Bc {
+        let bc = robocap::bc::BcModel::load(&a.bc_model)
+            .with_context(|| format!("loading the BC model {}", a.bc_model.display()))?;
+        let run = RunSettings {
+            model_trained_on: bc.card.training.dataset.clone(),
+            fill_margin_g: grid.fill_margin_g,
+            control: control.clone(),
+        };
+        return finish(a, cases, &substances, &run, &|c| {
+            robocap::bc::controller_for(&bc, c.substance.name(), c.target_g, control.clone())
+        });
+    }
     let factory = ControllerFactory::load(&a.model, &a.calibration, &substances, control.clone())?;
     for s in &substances {
         for &t in &a.targets {
@@ -171,6 +200,29 @@ pub fn run(a: EvalPourArgs) -> Result<()> {
             }
         }
     }
+    let run = RunSettings {
+        model_trained_on: factory.model.card.training.dataset.clone(),
+        fill_margin_g: grid.fill_margin_g,
+        control: control.clone(),
+    };
+    finish(a, cases, &substances, &run, &|c| factory.make(c))
+}
+
+/// What the summary records of the run besides the arguments.
+struct RunSettings {
+    model_trained_on: String,
+    fill_margin_g: f64,
+    control: ControlConfig,
+}
+
+/// Runs the cases with `make` and writes everything.
+fn finish(
+    a: EvalPourArgs,
+    cases: Vec<PourCase>,
+    substances: &[Substance],
+    run: &RunSettings,
+    make: &(dyn Fn(&PourCase) -> Result<Controller> + Sync),
+) -> Result<()> {
     create_dir(&a.out)?;
     let lockstep = LockstepConfig::default();
     println!(
@@ -186,20 +238,14 @@ pub fn run(a: EvalPourArgs) -> Result<()> {
     );
     let bar = progress_bar(cases.len() as u64, "pours");
     let started = Instant::now();
-    let results = run_cases(
-        &cases,
-        &|c| factory.make(c),
-        &lockstep,
-        a.threads,
-        |_, r| {
-            // Setup errors repeat one message per pour: they are listed once, at the end.
-            if a.verbose || (!r.counted() && r.status != PourStatus::Error) {
-                bar.suspend(|| println!("{}", r.summary_line()));
-            }
-            bar.set_message(r.case.id());
-            bar.inc(1);
-        },
-    );
+    let results = run_cases(&cases, make, &lockstep, a.threads, |_, r| {
+        // Setup errors repeat one message per pour: they are listed once, at the end.
+        if a.verbose || (!r.counted() && r.status != PourStatus::Error) {
+            bar.suspend(|| println!("{}", r.summary_line()));
+        }
+        bar.set_message(r.case.id());
+        bar.inc(1);
+    });
     bar.finish_and_clear();
     let wall_s = started.elapsed().as_secs_f64();
     let virtual_s: f64 = results.iter().map(|r| r.seconds).sum();
@@ -213,19 +259,23 @@ pub fn run(a: EvalPourArgs) -> Result<()> {
         "settings".into(),
         json!({
             "command": "robocap eval-pour",
-            "model": a.model.display().to_string(),
-            "model_trained_on": factory.model.card.training.dataset,
+            "policy": format!("{:?}", a.policy).to_lowercase(),
+            "model": match a.policy {
+                EvalPolicy::Owe => a.model.display().to_string(),
+                EvalPolicy::Bc => a.bc_model.display().to_string(),
+            },
+            "model_trained_on": run.model_trained_on,
             "calibration": a.calibration.display().to_string(),
             "substances": substances.iter().map(|s| s.name()).collect::<Vec<_>>(),
             "targets_g": a.targets,
             "repeats": a.repeats,
             "seed": a.seed,
             "fill_g": [a.fill.0, a.fill.1],
-            "fill_margin_g": grid.fill_margin_g,
+            "fill_margin_g": run.fill_margin_g,
             "day": a.day,
             "container": "pp",
             "final_weight": "the scale's settled reading (median over the last 0.5 s)",
-            "control": serde_json::to_value(&control)?,
+            "control": serde_json::to_value(&run.control)?,
             "lockstep": {"max_s": lockstep.max_s, "command_latency_ticks": lockstep.command_latency_ticks},
             "virtual_s": virtual_s,
             "wall_s": wall_s,
