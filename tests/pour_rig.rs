@@ -192,7 +192,13 @@ fn an_arm_error_stops_the_arm_and_reports_its_code() {
         .as_str()
         .unwrap()
         .to_owned();
-    assert!(kind == "arm_error" || kind == "arm_state", "{kind}");
+    // Whichever the arm shows first: the 10 ms report's stopped state, a velocity command
+    // refused with the error bit, or the 100 ms error poll's code. All three stop the arm, and
+    // the code reaches the outcome below either way.
+    assert!(
+        ["arm_error", "arm_state", "command_rejected"].contains(&kind.as_str()),
+        "{kind}"
+    );
     assert_safe_stop(&p, &kind);
     let detail = p.report.outcome_detail.unwrap();
     assert_eq!(detail.arm_error, 31, "the code reaches the outcome");
