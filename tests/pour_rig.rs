@@ -18,7 +18,12 @@ struct Poured {
     _out: tempfile::TempDir,
 }
 
+/// One rig at a time: each runs real-time threads, and two at once on a 2-core CI machine in
+/// the unoptimized test build measure the machine, not the controller.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn pour(mut cfg: RigConfig, substance: &str, target_g: f64, seed: u64) -> Poured {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
     cfg.seed = seed;
     cfg.world = WorldSettings {
         substance: Some(substance.into()),
@@ -27,11 +32,15 @@ fn pour(mut cfg: RigConfig, substance: &str, target_g: f64, seed: u64) -> Poured
     };
     let rig: RigHandle = Rig::start(cfg).expect("rig starts");
     let out = tempfile::tempdir().unwrap();
-    let setup = virtual_rig_setup(
+    let mut setup = virtual_rig_setup(
         &rig,
         Path::new(env!("CARGO_MANIFEST_DIR")),
         out.path().join("runs"),
     );
+    // Each test injects one fault; a shared CI machine's stalls of tens of ms must not add a
+    // jaw-silent one. The 50 ms default is tested exactly in tests/control_tick.rs; unplugged
+    // and garbled jaws here stay silent for a minute, so they trip 250 ms just the same.
+    setup.control.jaw_timeout_s = 0.25;
     let job = PourJob {
         target_g,
         substance: substance.into(),
