@@ -1,11 +1,11 @@
 //! The BC network on disk and in memory: safetensors weights plus the JSON card beside them,
 //! loaded with the same checks as the PWP ([`crate::pwp::PwpModel`]).
 
-use crate::nn::weights::{load_mlp, save_mlp};
+use crate::nn::weights::load_mlp;
 use crate::nn::{EmbeddingSpec, MlpSpec, ResidualMlp};
-use crate::pwp::{card_path, ModelError, Normalization, TrainingInfo, CARD_FORMAT, WINDOW_SAMPLES};
+use crate::pwp::model::{read_card, write_model};
+use crate::pwp::{ModelError, Normalization, TrainingInfo, CARD_FORMAT, WINDOW_SAMPLES};
 use serde::{Deserialize, Serialize};
-use std::collections::HashMap;
 use std::path::Path;
 
 /// `model` field of a BC card.
@@ -187,42 +187,13 @@ impl BcModel {
     /// card's own consistency, then every tensor's name, shape, dtype and finiteness against
     /// the card's architecture.
     pub fn load(path: &Path) -> Result<Self, ModelError> {
-        let cpath = card_path(path);
-        let text = std::fs::read_to_string(&cpath).map_err(|error| ModelError::Io {
-            path: cpath.clone(),
-            error,
-        })?;
-        let syntax = |e: serde_json::Error| ModelError::CardSyntax {
-            path: cpath.clone(),
-            line: e.line(),
-            column: e.column(),
-            message: e.to_string(),
-        };
-        // Another model's card (a PWP's, say) is named as such, not as a missing field.
-        let value: serde_json::Value = serde_json::from_str(&text).map_err(syntax)?;
-        if let Some(kind) = value.get("model").and_then(|m| m.as_str()) {
-            if kind != BC_MODEL {
-                return Err(ModelError::CardInvalid {
-                    path: cpath.clone(),
-                    message: format!("model is `{kind}`, expected `{BC_MODEL}`"),
-                });
-            }
-        }
-        let card: BcCard = serde_json::from_str(&text).map_err(syntax)?;
-        card.validate().map_err(|message| ModelError::CardInvalid {
-            path: cpath.clone(),
-            message,
-        })?;
+        let card: BcCard = read_card(path, BC_MODEL, BcCard::validate)?;
         let mlp = load_mlp(path, card.architecture)?;
         Ok(BcModel { mlp, card })
     }
 
     /// Writes the weights to `path` and the card beside them (same bytes for the same model).
     pub fn save(&self, path: &Path) -> Result<(), ModelError> {
-        let meta = HashMap::from([("format".to_string(), "pt".to_string())]);
-        save_mlp(path, &self.mlp, Some(meta))?;
-        let cpath = card_path(path);
-        let json = serde_json::to_string_pretty(&self.card).expect("card serializes");
-        std::fs::write(&cpath, json + "\n").map_err(|error| ModelError::Io { path: cpath, error })
+        write_model(path, &self.mlp, &self.card)
     }
 }

@@ -54,33 +54,64 @@ pub struct PwpModel {
 impl PwpModel {
     /// Loads `<path>` (safetensors) and the card beside it (`<stem>.json`), checking both.
     pub fn load(path: &Path) -> Result<Self, ModelError> {
-        let cpath = card_path(path);
-        let text = std::fs::read_to_string(&cpath).map_err(|error| ModelError::Io {
-            path: cpath.clone(),
-            error,
-        })?;
-        let card: PwpCard = serde_json::from_str(&text).map_err(|e| ModelError::CardSyntax {
-            path: cpath.clone(),
-            line: e.line(),
-            column: e.column(),
-            message: e.to_string(),
-        })?;
-        card.validate().map_err(|message| ModelError::CardInvalid {
-            path: cpath.clone(),
-            message,
-        })?;
+        let card: PwpCard = read_card(path, "pwp", PwpCard::validate)?;
         let mlp = load_mlp(path, card.architecture)?;
         Ok(PwpModel { mlp, card })
     }
 
     /// Writes the weights to `path` and the card beside them.
     pub fn save(&self, path: &Path) -> Result<(), ModelError> {
-        // One key only: the header is written from a HashMap, whose iteration order differs
-        // between maps, and the same model must give the same bytes.
-        let meta = HashMap::from([("format".to_string(), "pt".to_string())]);
-        save_mlp(path, &self.mlp, Some(meta))?;
-        let cpath = card_path(path);
-        let json = serde_json::to_string_pretty(&self.card).expect("card serializes");
-        std::fs::write(&cpath, json + "\n").map_err(|error| ModelError::Io { path: cpath, error })
+        write_model(path, &self.mlp, &self.card)
     }
+}
+
+/// Reads the model card beside `weights` (`<stem>.json`) and checks it with `validate`. A card
+/// of another kind of model (its `model` key is not `kind`) is named as such, not reported as
+/// a missing field. One definition for every model robocap loads (PWP, BC).
+pub(crate) fn read_card<C: serde::de::DeserializeOwned>(
+    weights: &Path,
+    kind: &str,
+    validate: impl FnOnce(&C) -> Result<(), String>,
+) -> Result<C, ModelError> {
+    let cpath = card_path(weights);
+    let text = std::fs::read_to_string(&cpath).map_err(|error| ModelError::Io {
+        path: cpath.clone(),
+        error,
+    })?;
+    let syntax = |e: serde_json::Error| ModelError::CardSyntax {
+        path: cpath.clone(),
+        line: e.line(),
+        column: e.column(),
+        message: e.to_string(),
+    };
+    let value: serde_json::Value = serde_json::from_str(&text).map_err(syntax)?;
+    if let Some(found) = value.get("model").and_then(|m| m.as_str()) {
+        if found != kind {
+            return Err(ModelError::CardInvalid {
+                path: cpath.clone(),
+                message: format!("model is `{found}`, expected `{kind}`"),
+            });
+        }
+    }
+    let card: C = serde_json::from_str(&text).map_err(syntax)?;
+    validate(&card).map_err(|message| ModelError::CardInvalid {
+        path: cpath.clone(),
+        message,
+    })?;
+    Ok(card)
+}
+
+/// Writes `mlp` to `weights` and `card` beside it; the same model gives the same bytes.
+pub(crate) fn write_model<C: serde::Serialize>(
+    weights: &Path,
+    mlp: &ResidualMlp,
+    card: &C,
+) -> Result<(), ModelError> {
+    // One key only: the header is written from a HashMap, whose iteration order differs
+    // between maps, and the same model must give the same bytes.
+    let meta = HashMap::from([("format".to_string(), "pt".to_string())]);
+    save_mlp(weights, mlp, Some(meta))?;
+    let cpath = card_path(weights);
+    let json = serde_json::to_string_pretty(card).expect("card serializes");
+    std::fs::write(&cpath, json + "\n").map_err(|error| ModelError::Io { path: cpath, error })
 }
