@@ -58,6 +58,18 @@ pub fn create_dir(path: &Path) -> Result<()> {
     std::fs::create_dir_all(path).with_context(|| format!("creating {}", path.display()))
 }
 
+/// Every model named on the command line ([`expand_model_paths`]), loaded, with the path of
+/// each as its label in tables.
+pub fn load_models(paths: &[PathBuf]) -> Result<(Vec<PwpModel>, Vec<String>)> {
+    let paths = expand_model_paths(paths)?;
+    let models = paths
+        .iter()
+        .map(|p| load_model(p))
+        .collect::<Result<Vec<_>>>()?;
+    let labels = paths.iter().map(|p| p.display().to_string()).collect();
+    Ok((models, labels))
+}
+
 /// The weight files named on the command line, a folder standing for every `*.safetensors`
 /// inside it (sorted), as `robocap-train pwp --cv` writes its fold models.
 pub fn expand_model_paths(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {

@@ -1,6 +1,6 @@
 //! `robocap eval-pwp`: cross-validation aware evaluation of PWP models on recorded pours.
 
-use crate::common::{create_dir, expand_model_paths, load_dataset, load_model, progress_bar};
+use crate::common::{create_dir, load_dataset, load_models, progress_bar};
 use anyhow::{Context, Result};
 use clap::Args;
 use robocap::eval::crossval::{evaluate_pwp, PwpEvalConfig, PwpEvaluation};
@@ -76,15 +76,7 @@ pub struct EvalPwpArgs {
 }
 
 pub fn run(args: EvalPwpArgs) -> Result<()> {
-    let model_paths = expand_model_paths(&args.models)?;
-    let models = model_paths
-        .iter()
-        .map(|p| load_model(p))
-        .collect::<Result<Vec<_>>>()?;
-    let labels: Vec<String> = model_paths
-        .iter()
-        .map(|p| p.display().to_string())
-        .collect();
+    let (models, labels) = load_models(&args.models)?;
     let stride = stride_samples(args.stride, models[0].card.sample_rate_hz).context("--stride")?;
     let dataset = load_dataset(&args.dataset)?;
     let threads = args

@@ -1,6 +1,6 @@
 //! `robocap eval-replay`: the stop decision replayed on recorded pours (robocap::eval::replay).
 
-use crate::common::{create_dir, expand_model_paths, load_dataset, load_model, progress_bar};
+use crate::common::{create_dir, load_dataset, load_models, progress_bar};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use robocap::eval::replay::{
@@ -82,15 +82,7 @@ pub struct EvalReplayArgs {
 }
 
 pub fn run(args: EvalReplayArgs) -> Result<()> {
-    let model_paths = expand_model_paths(&args.models)?;
-    let models = model_paths
-        .iter()
-        .map(|p| load_model(p))
-        .collect::<Result<Vec<_>>>()?;
-    let labels: Vec<String> = model_paths
-        .iter()
-        .map(|p| p.display().to_string())
-        .collect();
+    let (models, labels) = load_models(&args.models)?;
     let mut dataset = load_dataset(&args.dataset)?;
     if let Some(n) = args.limit {
         dataset.trials.truncate(n);
