@@ -15,7 +15,7 @@
 //! contract of DESIGN.md ("Predictions of a PWP over a recorded trial").
 
 use crate::dataset::{Trial, ELECTRODES};
-use crate::pwp::{PwpCard, PwpOutput, PwpPredictor};
+use crate::pwp::{rest_level, PwpCard, PwpOutput, PwpPredictor};
 use anyhow::{bail, ensure, Context, Result};
 use serde::Serialize;
 use std::io::Write;
@@ -114,6 +114,8 @@ pub fn window_count(n: usize, window: usize, stride: usize) -> usize {
 /// Runs the PWP over every window of `trial` (a window every `stride_samples`, starting at
 /// sample 0) and returns one row per window with the accumulated estimate.
 ///
+/// A rest-referenced model reads the trial against its first window ([`rest_level`]).
+///
 /// Errors when the trial's substance is not in the model's card (the message lists the
 /// model's substances), when `stride_samples` is 0 or when the model's electrode count differs
 /// from the dataset's. A trial shorter than one window gives no rows.
@@ -146,6 +148,10 @@ pub fn predict_trial(
     let flat: &[f32] = cap.counts.as_flattened();
     let n = window_count(cap.counts.len(), window, stride_samples);
     let len = window * ELECTRODES;
+    if n > 0 {
+        // A recording starts with the cup standing still: its first window is the resting level.
+        pred.set_rest_level(&rest_level(&flat[..len]));
+    }
 
     let mut rows = Vec::with_capacity(n);
     let mut windows = vec![0.0f32; PREDICT_BATCH * len];
@@ -305,6 +311,50 @@ mod tests {
             err.contains("`oil`") && err.contains("rice, water"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn a_rest_referenced_model_reads_a_trial_against_its_first_window() {
+        use crate::eval::crossval::tests::card;
+        use crate::eval::pwp::tests::ramp_trial;
+        use crate::pwp::{InputReference, Normalization};
+        let mut trial = ramp_trial("w", "water", 10.0, 1.0);
+        for (i, c) in trial.capacitance.counts.iter_mut().enumerate() {
+            for (e, v) in c.iter_mut().enumerate() {
+                *v = 600.0 + e as f32 * 9.0 + ((i * 7 + e * 13) % 29) as f32;
+            }
+        }
+        let flat = trial.capacitance.counts.as_flattened().to_vec();
+        let mut c = card(&["water"], &[], &[]);
+        c.input_reference = InputReference::Rest {
+            levels: Normalization {
+                mean: vec![640.0; ELECTRODES],
+                std: vec![30.0; ELECTRODES],
+            },
+        };
+        c.architecture.inputs += ELECTRODES;
+        c.validate().unwrap();
+        let mlp =
+            crate::nn::ResidualMlp::init(c.architecture, &mut crate::rng::Rng::seed_from_u64(8));
+        let model = crate::pwp::PwpModel { mlp, card: c };
+        let rows = predict_trial(&mut batch_predictor(model.clone()), &trial, 5).unwrap();
+        // One window at a time, told the first window's level by hand.
+        let mut by_hand = PwpPredictor::new(model.clone(), 1);
+        by_hand.set_rest_level(&rest_level(&flat[..10 * ELECTRODES]));
+        // Told another level, the same windows read differently.
+        let mut elsewhere = PwpPredictor::new(model, 1);
+        elsewhere.set_rest_level(&[700.0; ELECTRODES]);
+        let mut differ = 0;
+        for (k, r) in rows.iter().enumerate() {
+            let w = &flat[k * 5 * ELECTRODES..(k * 5 + 10) * ELECTRODES];
+            let o = by_hand.predict(w, 0);
+            assert!(
+                (o.dw_g - r.dw_g).abs() <= 1e-5 * (1.0 + o.dw_g.abs()),
+                "row {k}"
+            );
+            differ += usize::from((elsewhere.predict(w, 0).dw_g - r.dw_g).abs() > 1e-4);
+        }
+        assert!(differ > rows.len() / 2, "{differ} of {}", rows.len());
     }
 
     #[test]

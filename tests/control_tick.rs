@@ -489,3 +489,61 @@ fn sensors_that_never_arrive_end_in_not_ready() {
         .iter()
         .all(|c| !matches!(c, ArmCommand::Wrist { velocity_rad_s, .. } if *velocity_rad_s > 0.0)));
 }
+
+#[test]
+fn a_rest_referenced_pwp_reads_every_window_against_the_window_before_the_tilt() {
+    // The shipped model's card and shape, reading the resting level too (random weights: the
+    // test is about what the network is fed, not what it says).
+    let mut card = model().card;
+    card.input_reference = robocap::pwp::InputReference::Rest {
+        levels: robocap::pwp::Normalization {
+            mean: card.normalization.mean.clone(),
+            std: vec![20.0; 10],
+        },
+    };
+    card.normalization.mean = vec![0.0; 10];
+    card.architecture.inputs += 10;
+    card.validate().unwrap();
+    let mlp =
+        robocap::nn::ResidualMlp::init(card.architecture, &mut robocap::rng::Rng::seed_from_u64(3));
+    let model = PwpModel { mlp, card };
+    let row = model.card.substance_row("water").unwrap();
+    let plan = OweCalibration::new("water", [0.0; 3]).plan(60.0).unwrap();
+    let c = Controller::new(
+        ControlConfig::default(),
+        plan,
+        PwpPredictor::new(model.clone(), 1),
+        row,
+    )
+    .unwrap();
+    let pour = lockstep::run(c, world("water", 5), &LockstepConfig::default());
+    let ticks = &pour.log.ticks;
+    let start = ticks
+        .iter()
+        .position(|t| t.phase == Phase::Forward)
+        .expect("the pour started");
+    let window = |end: usize| -> Vec<f32> {
+        ticks[end - 9..=end]
+            .iter()
+            .flat_map(|t| t.counts.map(f32::from))
+            .collect()
+    };
+    // The start tick's own window (its frame included) is the resting level.
+    let rest = robocap::pwp::rest_level(&window(start));
+    let mut reference = PwpPredictor::new(model.clone(), 1);
+    reference.set_rest_level(&rest);
+    let mut checked = 0;
+    for k in start..ticks.len() {
+        let (Some(out), Phase::Forward) = (ticks[k].pwp, ticks[k].phase) else {
+            continue;
+        };
+        assert_eq!(reference.predict(&window(k), row), out, "tick {k}");
+        checked += 1;
+    }
+    assert!(checked > 100, "only {checked} forward ticks");
+    // Read against a different level, the same windows give different grams: the level matters.
+    let mut shifted = PwpPredictor::new(model, 1);
+    shifted.set_rest_level(&rest.map(|r| r + 20.0));
+    let k = start + 50;
+    assert_ne!(shifted.predict(&window(k), row), ticks[k].pwp.unwrap());
+}

@@ -27,7 +27,7 @@ use crate::dataset::ELECTRODES;
 use crate::io::{ArmCommand, ArmEvent, JawSample};
 use crate::predict::accumulate;
 use crate::proto::xarm::cmd::{reg, state, Status};
-use crate::pwp::{PwpOutput, PwpPredictor, WINDOW_SAMPLES};
+use crate::pwp::{rest_level, PwpOutput, PwpPredictor, WINDOW_SAMPLES};
 
 /// The tick period, ns: one sample of each jaw.
 pub const TICK_NS: u64 = 10_000_000;
@@ -642,6 +642,12 @@ impl Controller {
             if next == Phase::Forward {
                 self.estimate_g = 0.0;
                 self.moving_since_ns = Some(now);
+                // The cup still stands: the last window is the pour's resting level, what a
+                // rest-referenced PWP reads every later window against.
+                self.window.write_to(&mut self.input);
+                if let Some(predictor) = self.predictor.as_mut() {
+                    predictor.set_rest_level(&rest_level(&self.input));
+                }
             }
             let t = Transition {
                 t_s,

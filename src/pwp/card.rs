@@ -16,6 +16,31 @@ pub struct Normalization {
     pub std: Vec<f32>,
 }
 
+/// What the counts of a window are taken relative to, and what else the network reads
+/// ([`super::input`] encodes it).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum InputReference {
+    /// Raw counts (the paper's PWP): a model for one rig, fill and day.
+    #[default]
+    Absolute,
+    /// Counts less the pour's resting level ([`super::rest_level`]: each electrode's mean over
+    /// the window before the tilt begins), plus that level itself as ten more inputs,
+    /// standardized with `levels` (the training pours' resting levels). The electrodes' offsets
+    /// cancel from the counts, and the level tells the network how full the cup was.
+    Rest { levels: Normalization },
+}
+
+impl InputReference {
+    /// Inputs the network reads besides the window's counts.
+    pub fn extra_inputs(&self, electrodes: usize) -> usize {
+        match self {
+            InputReference::Absolute => 0,
+            InputReference::Rest { .. } => electrodes,
+        }
+    }
+}
+
 /// Where and how a model was trained.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainingInfo {
@@ -56,7 +81,11 @@ pub struct PwpCard {
     pub sample_rate_hz: f64,
     /// Substance names in embedding-row order.
     pub substances: Vec<String>,
-    /// Input normalization.
+    /// What counts are taken relative to (absent in cards written before it existed:
+    /// [`InputReference::Absolute`]).
+    #[serde(default)]
+    pub input_reference: InputReference,
+    /// Input normalization, of counts taken relative to `input_reference`.
     pub normalization: Normalization,
     /// Meaning of the three outputs.
     pub outputs: Vec<String>,
@@ -91,8 +120,9 @@ impl TrainingInfo {
 }
 
 impl PwpCard {
-    /// A card for a PWP at 100 Hz with windows of [`WINDOW_SAMPLES`](super::WINDOW_SAMPLES),
-    /// its inputs `architecture.inputs / window` electrodes wide, and no metrics yet.
+    /// A card for a PWP at 100 Hz with windows of [`WINDOW_SAMPLES`](super::WINDOW_SAMPLES) of
+    /// the ten electrodes, absolute counts (set `input_reference` for others) and no metrics
+    /// yet.
     pub fn new(
         architecture: MlpSpec,
         substances: Vec<String>,
@@ -105,9 +135,10 @@ impl PwpCard {
             model: "pwp".into(),
             architecture,
             window_samples,
-            electrodes: architecture.inputs / window_samples,
+            electrodes: crate::dataset::ELECTRODES,
             sample_rate_hz: 100.0,
             substances,
+            input_reference: InputReference::Absolute,
             normalization,
             outputs: Self::output_names(),
             training,
@@ -142,12 +173,40 @@ impl PwpCard {
             return Err(format!("model is `{}`, expected `pwp`", self.model));
         }
         let a = &self.architecture;
-        if a.inputs != self.window_samples * self.electrodes {
+        if self.electrodes != crate::dataset::ELECTRODES {
             return Err(format!(
-                "architecture.inputs is {}, but window_samples x electrodes is {}",
-                a.inputs,
-                self.window_samples * self.electrodes
+                "electrodes is {}, but the jaws have {}",
+                self.electrodes,
+                crate::dataset::ELECTRODES
             ));
+        }
+        let extra = self.input_reference.extra_inputs(self.electrodes);
+        if a.inputs != self.window_samples * self.electrodes + extra {
+            return Err(format!(
+                "architecture.inputs is {}, but window_samples x electrodes + {extra} (input_reference) is {}",
+                a.inputs,
+                self.window_samples * self.electrodes + extra
+            ));
+        }
+        if let InputReference::Rest { levels } = &self.input_reference {
+            if levels.mean.len() != self.electrodes || levels.std.len() != self.electrodes {
+                return Err(format!(
+                    "input_reference.levels has {} means and {} stds, expected {} each",
+                    levels.mean.len(),
+                    levels.std.len(),
+                    self.electrodes
+                ));
+            }
+            if let Some(i) = levels
+                .mean
+                .iter()
+                .zip(&levels.std)
+                .position(|(m, s)| !(m.is_finite() && s.is_finite() && *s > 0.0))
+            {
+                return Err(format!(
+                    "input_reference.levels: electrode {i} needs a finite mean and a positive std"
+                ));
+            }
         }
         if a.outputs != 3 {
             return Err(format!("architecture.outputs is {}, expected 3", a.outputs));

@@ -6,17 +6,35 @@
 //! with `O_min` = 15 samples); [`PwpPredictor`] converts them to seconds.
 
 pub mod card;
+pub mod input;
 pub mod model;
 pub mod predictor;
 
-pub use card::{card_path, Normalization, PwpCard, TrainingInfo, CARD_FORMAT};
+pub use card::{card_path, InputReference, Normalization, PwpCard, TrainingInfo, CARD_FORMAT};
+pub use input::InputEncoder;
 pub use model::{ModelError, PwpModel};
 pub use predictor::{PwpOutput, PwpPredictor};
 
+use crate::dataset::ELECTRODES;
 use crate::nn::{EmbeddingSpec, MlpSpec};
 
 /// Samples per PWP window (0.1 s at 100 Hz).
 pub const WINDOW_SAMPLES: usize = 10;
+
+/// The resting level of a pour: each electrode's mean over one window of raw counts taken
+/// while the cup stands still before the tilt (`window` sample-major, `WINDOW_SAMPLES x
+/// ELECTRODES`). A recording's first window (the real and simulated pours begin to tilt
+/// 0.15 s in) and the controller's last window before it commands the tilt are both this.
+pub fn rest_level(window: &[f32]) -> [f32; ELECTRODES] {
+    debug_assert_eq!(window.len(), WINDOW_SAMPLES * ELECTRODES);
+    let mut sum = [0.0f32; ELECTRODES];
+    for sample in window.chunks_exact(ELECTRODES) {
+        for (s, v) in sum.iter_mut().zip(sample) {
+            *s += v;
+        }
+    }
+    sum.map(|s| s / WINDOW_SAMPLES as f32)
+}
 
 /// The paper's PWP architecture for `substances` embedding rows.
 pub fn paper_architecture(substances: usize, electrodes: usize) -> MlpSpec {

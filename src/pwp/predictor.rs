@@ -1,5 +1,6 @@
 //! Allocation-free PWP inference on one 0.1 s window: the control tick's model call.
 
+use super::input::InputEncoder;
 use super::model::PwpModel;
 use crate::nn::MlpWorkspace;
 
@@ -26,29 +27,36 @@ impl PwpOutput {
 pub struct PwpPredictor {
     model: PwpModel,
     workspace: MlpWorkspace,
-    normalized: Vec<f32>,
+    encoder: InputEncoder,
+    /// Network inputs of the batch, `capacity x encoder.width()`.
+    encoded: Vec<f32>,
     rows: Vec<usize>,
-    inv_std: Vec<f32>,
 }
 
 impl PwpPredictor {
     /// Allocates for batches of up to `capacity` windows (1 for the control loop).
     pub fn new(model: PwpModel, capacity: usize) -> Self {
         let spec = *model.mlp.spec();
-        let inv_std = model
-            .card
-            .normalization
-            .std
-            .iter()
-            .map(|s| 1.0 / s)
-            .collect();
+        let encoder = InputEncoder::new(&model.card);
         PwpPredictor {
             workspace: MlpWorkspace::new(&spec, capacity),
-            normalized: vec![0.0; capacity * spec.inputs],
+            encoded: vec![0.0; capacity * encoder.width()],
             rows: vec![0; capacity],
-            inv_std,
+            encoder,
             model,
         }
+    }
+
+    /// Whether the model reads counts relative to the pour's resting level, which must then be
+    /// given ([`set_rest_level`](Self::set_rest_level)) before the first window of a pour.
+    pub fn needs_rest_level(&self) -> bool {
+        self.encoder.needs_rest_level()
+    }
+
+    /// Sets the resting level of the pour about to be predicted ([`super::rest_level`]); a
+    /// model of absolute counts ignores it. Allocates nothing.
+    pub fn set_rest_level(&mut self, rest: &[f32]) {
+        self.encoder.set_rest_level(rest);
     }
 
     /// Reads every cache line of the weights once, so that a forward soon after finds them in
@@ -75,9 +83,9 @@ impl PwpPredictor {
         self.rows.len()
     }
 
-    /// Values per window: samples x electrodes, sample-major.
+    /// Raw values per window: samples x electrodes, sample-major.
     pub fn window_len(&self) -> usize {
-        self.model.mlp.spec().inputs
+        self.encoder.window_len()
     }
 
     /// Predicts one window of raw counts (`window_samples x electrodes`, sample-major: all
@@ -104,23 +112,19 @@ impl PwpPredictor {
         let batch = out.len();
         assert_eq!(windows.len(), batch * n, "window length");
         assert!(batch <= self.rows.len(), "batch above capacity");
-        let card = &self.model.card;
-        let electrodes = card.electrodes;
-        let mean = &card.normalization.mean;
-        for (dst, src) in self.normalized[..batch * n]
-            .chunks_exact_mut(electrodes)
-            .zip(windows.chunks_exact(electrodes))
+        let width = self.encoder.width();
+        for (dst, src) in self.encoded[..batch * width]
+            .chunks_exact_mut(width)
+            .zip(windows.chunks_exact(n))
         {
-            for e in 0..electrodes {
-                dst[e] = (src[e] - mean[e]) * self.inv_std[e];
-            }
+            self.encoder.encode(src, dst);
         }
         self.rows[..batch].copy_from_slice(substances);
-        let per_s = 1.0 / card.sample_rate_hz as f32;
+        let per_s = 1.0 / self.model.card.sample_rate_hz as f32;
         let y = self
             .model
             .mlp
-            .forward(&mut self.workspace, &self.normalized, &self.rows, batch);
+            .forward(&mut self.workspace, &self.encoded, &self.rows, batch);
         for (o, y) in out.iter_mut().zip(y.chunks_exact(3)) {
             *o = PwpOutput {
                 dw_g: y[0],

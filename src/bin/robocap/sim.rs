@@ -6,7 +6,8 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
 use robocap::sim::compare::{overlay_plots, run_compare, CompareConfig};
 use robocap::sim::dataset::{
-    grasp_configs, pour_configs, write_grasps, write_pours, GraspVariation, PourVariation,
+    grasp_configs, pour_configs, trial_seed, write_grasps, write_pours, GraspVariation,
+    PourVariation,
 };
 use robocap::sim::{Container, PourSimConfig, Substance, WeightOutput, WorldConfig};
 use serde_json::json;
@@ -101,12 +102,17 @@ pub struct PoursArgs {
     /// Container.
     #[arg(long, default_value = "pp")]
     pub container: String,
-    /// Grams in the container.
+    /// Grams in the container (the middle of the spread).
     #[arg(long, default_value_t = 150.0)]
     pub fill: f64,
-    /// Recording day.
-    #[arg(long, default_value_t = 0)]
-    pub day: u32,
+    /// Each pour's fill is drawn uniformly from fill ± this, g (the real 40 vary by about 1 g;
+    /// a training set for pours at other fills wants tens of grams).
+    #[arg(long, default_value_t = 1.0, value_name = "G")]
+    pub fill_spread: f64,
+    /// Recording day; a comma-separated list makes `--trials` pours of each substance on each
+    /// day (ids `<substance>-d<day>-<k>`, each day its own seeds).
+    #[arg(long, value_delimiter = ',', default_value = "0", value_name = "DAY")]
+    pub day: Vec<u32>,
     /// Seed of the set.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -215,11 +221,17 @@ fn pours(a: PoursArgs) -> Result<()> {
     if a.trials == 0 {
         bail!("--trials must be at least 1");
     }
+    if a.fill_spread < 0.0 || a.fill_spread >= a.fill {
+        bail!(
+            "--fill-spread {} must be at least 0 and below --fill {}",
+            a.fill_spread,
+            a.fill
+        );
+    }
     let base = PourSimConfig {
         world: WorldConfig {
             container,
             fill_g: a.fill,
-            day: a.day,
             ..WorldConfig::default()
         },
         angular_velocity_deg_s: a.velocity,
@@ -234,13 +246,32 @@ fn pours(a: PoursArgs) -> Result<()> {
         },
         ..PourSimConfig::default()
     };
+    let variation = PourVariation {
+        fill_spread_g: a.fill_spread,
+        ..PourVariation::default()
+    };
+    let several_days = a.day.len() > 1;
     let mut configs = Vec::new();
-    for &s in &substances {
-        for c in pour_configs(&base, s, a.trials, a.seed, &PourVariation::default()) {
-            c.world
-                .validate()
-                .map_err(|e| anyhow::anyhow!("{}: {e}", c.id))?;
-            configs.push(c);
+    for &day in &a.day {
+        let mut base = base.clone();
+        base.world.day = day;
+        // One day keeps the set's seed (and ids) as they always were; several days each get
+        // their own, or every day would repeat the same pours.
+        let seed = if several_days {
+            trial_seed(a.seed, &[day.into()])
+        } else {
+            a.seed
+        };
+        for &s in &substances {
+            for mut c in pour_configs(&base, s, a.trials, seed, &variation) {
+                if several_days {
+                    c.id = format!("{}-d{day}-{:02}", s.name(), c.world.iteration);
+                }
+                c.world
+                    .validate()
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", c.id))?;
+                configs.push(c);
+            }
         }
     }
     let what = json!({
@@ -249,6 +280,8 @@ fn pours(a: PoursArgs) -> Result<()> {
         "trials": a.trials,
         "container": container.name(),
         "fill_g": a.fill,
+        "fill_spread_g": a.fill_spread,
+        "days": a.day,
         "seed": a.seed,
         "angular_velocity_deg_s": a.velocity,
         "max_angle_deg": a.max_angle,

@@ -454,6 +454,9 @@ pub fn train_bc(job: BcTrainJob<'_>) -> Result<BcTrainOutcome> {
             .iter()
             .map(|d| d.series.clone())
             .collect::<Vec<_>>(),
+        // The paper's normalization, as its PWP had (BC is its baseline, not a new model).
+        1.0,
+        false,
     );
     let mut spec = paper_architecture(substances.len(), ELECTRODES);
     spec.dropout = cfg.dropout;

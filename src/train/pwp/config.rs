@@ -3,6 +3,18 @@
 use super::loss::LossConfig;
 use serde::{Deserialize, Serialize};
 
+/// Which input a fresh model reads ([`crate::pwp::InputReference`], whose rest levels the
+/// trainer fits).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReferenceChoice {
+    /// Raw counts (the paper).
+    #[default]
+    Absolute,
+    /// Counts less the pour's resting level, plus the level.
+    Rest,
+}
+
 /// Everything that shapes a PWP training run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -36,6 +48,16 @@ pub struct PwpTrainConfig {
     /// Worker threads for a step (data-parallel halves of the batch, summed in a fixed order so
     /// the result does not depend on scheduling).
     pub threads: usize,
+    /// What the counts are taken relative to: `absolute` (the paper) or `rest` (less each
+    /// pour's resting level, so that electrode offsets and the day cancel, with the level itself
+    /// as ten more inputs, which tell how full the cup is). A fine-tune keeps its model's.
+    pub input_reference: ReferenceChoice,
+    /// Smallest per-electrode standard deviation of the normalization, counts. An electrode
+    /// that barely moves in training (the real pours' e8/e9 vary by about 1 count) would
+    /// otherwise be scaled up until one count of drift looks like a pour: the shipped real-data
+    /// model moves its total from 152 to 105 g on one count of e8/e9 offset. 1 keeps only a
+    /// dead electrode from dividing by zero (the paper's behaviour).
+    pub std_floor_counts: f32,
     /// Loss weights and constants.
     pub loss: LossConfig,
 }
@@ -54,6 +76,8 @@ impl Default for PwpTrainConfig {
             val_fraction: 0.25,
             seed: 412,
             threads: 2,
+            input_reference: ReferenceChoice::Absolute,
+            std_floor_counts: 1.0,
             loss: LossConfig::default(),
         }
     }

@@ -11,7 +11,7 @@ pub mod loss;
 pub mod series;
 pub mod split;
 
-pub use config::PwpTrainConfig;
+pub use config::{PwpTrainConfig, ReferenceChoice};
 pub use loss::{LossConfig, LossTerms};
 pub use series::PourSeries;
 
@@ -19,7 +19,8 @@ use crate::dataset::{Dataset, TrialKind, ELECTRODES};
 use crate::nn::adam::{Adam, AdamConfig};
 use crate::nn::{EmbeddingSpec, MlpWorkspace, ResidualMlp, TrainCache};
 use crate::pwp::{
-    paper_architecture, Normalization, PwpCard, PwpModel, TrainingInfo, WINDOW_SAMPLES,
+    paper_architecture, InputEncoder, InputReference, PwpCard, PwpModel, TrainingInfo,
+    WINDOW_SAMPLES,
 };
 use crate::rng::Rng;
 use anyhow::{bail, Context, Result};
@@ -99,10 +100,10 @@ impl Batch {
         self.prefixes.clear();
     }
 
-    fn push_window(&mut self, s: &PourSeries, start: usize, norm: &Normalization) {
+    fn push_window(&mut self, s: &PourSeries, start: usize, enc: &InputEncoder) {
         let n = self.x.len();
-        self.x.resize(n + WINDOW_SAMPLES * ELECTRODES, 0.0);
-        series::normalize_window(&mut self.x[n..], s.window(start), norm);
+        self.x.resize(n + enc.width(), 0.0);
+        enc.encode(s.window(start), &mut self.x[n..]);
         self.rows.push(s.substance);
     }
 
@@ -112,7 +113,7 @@ impl Batch {
         s: &PourSeries,
         first_start: usize,
         windows: usize,
-        norm: &Normalization,
+        enc: &InputEncoder,
     ) {
         self.prefixes.push(PrefixRef {
             trial,
@@ -121,7 +122,7 @@ impl Batch {
             first_row: self.rows.len(),
         });
         for k in 0..windows {
-            self.push_window(s, first_start + k * WINDOW_SAMPLES, norm);
+            self.push_window(s, first_start + k * WINDOW_SAMPLES, enc);
         }
     }
 
@@ -253,7 +254,7 @@ fn evaluate(
     mlp: &ResidualMlp,
     series: &[PourSeries],
     idx: &[usize],
-    norm: &Normalization,
+    encoders: &[InputEncoder],
     cfg: &LossConfig,
     margin: usize,
 ) -> LossTerms {
@@ -282,7 +283,7 @@ fn evaluate(
                 flush(&mut batch, &mut sums);
             }
             batch.main.push(WindowRef { trial: t, start });
-            batch.push_window(s, start, norm);
+            batch.push_window(s, start, &encoders[t]);
         }
     }
     flush(&mut batch, &mut sums);
@@ -298,7 +299,7 @@ fn evaluate(
                 margin + usable * q / 4
             };
             let windows = (end / WINDOW_SAMPLES).clamp(1, CHUNK);
-            batch.push_prefix(t, s, 0, windows, norm);
+            batch.push_prefix(t, s, 0, windows, &encoders[t]);
             flush(&mut batch, &mut sums);
         }
     }
@@ -370,14 +371,36 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
         bail!("no training trials left after holding out validation trials");
     }
     let train_series: Vec<PourSeries> = train_idx.iter().map(|&i| series[i].clone()).collect();
-    let norm = match &job.init {
-        Some(m) => m.card.normalization.clone(),
-        None => series::fit_normalization(&train_series),
+    // A fine-tune keeps its model's input; a fresh model reads what the config chose.
+    let (norm, reference) = match &job.init {
+        Some(m) => (m.card.normalization.clone(), m.card.input_reference.clone()),
+        None => {
+            let relative = cfg.input_reference == ReferenceChoice::Rest;
+            let norm = series::fit_normalization(&train_series, cfg.std_floor_counts, relative);
+            let reference = if relative {
+                InputReference::Rest {
+                    levels: series::fit_rest_levels(&train_series, cfg.std_floor_counts),
+                }
+            } else {
+                InputReference::Absolute
+            };
+            (norm, reference)
+        }
     };
+    // Each pour read against its own resting level (a no-op for absolute counts).
+    let encoders: Vec<InputEncoder> = series
+        .iter()
+        .map(|s| {
+            let mut enc = InputEncoder::from_parts(&norm, &reference, WINDOW_SAMPLES * ELECTRODES);
+            enc.set_rest_level(&s.rest_level());
+            enc
+        })
+        .collect();
     let mut mlp = match &job.init {
         Some(m) => widen_embedding(&m.mlp, substances.len(), &mut init_rng),
         None => {
             let mut spec = paper_architecture(substances.len(), ELECTRODES);
+            spec.inputs += reference.extra_inputs(ELECTRODES);
             spec.dropout = cfg.dropout;
             let mut mlp = ResidualMlp::init(spec, &mut init_rng);
             start_outputs_alive(&mut mlp, &cfg.loss);
@@ -430,12 +453,12 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
             batch.clear();
             for w in chunk {
                 batch.main.push(*w);
-                batch.push_window(&series[w.trial], w.start, &norm);
+                batch.push_window(&series[w.trial], w.start, &encoders[w.trial]);
             }
             for _ in 0..cfg.aux_prefixes {
                 let t = train_idx[prefix_rng.below(train_idx.len())];
                 let (first_start, n) = draw_prefix(&series[t], margin, &mut prefix_rng);
-                batch.push_prefix(t, &series[t], first_start, n, &norm);
+                batch.push_prefix(t, &series[t], first_start, n, &encoders[t]);
             }
             let sums = train_step(
                 &mlp,
@@ -472,7 +495,7 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
             bail!("training diverged in epoch {epoch}: a parameter is not finite (lower lr?)");
         }
         let val = (!val_idx.is_empty())
-            .then(|| evaluate(&mlp, &series, &val_idx, &norm, &cfg.loss, margin));
+            .then(|| evaluate(&mlp, &series, &val_idx, &encoders, &cfg.loss, margin));
         let score = val.map_or(epoch_terms.total, |v| v.total);
         let is_best = best.as_ref().is_none_or(|(b, _, _)| score < *b);
         if is_best {
@@ -536,6 +559,7 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
         fine_tuned_from: job.init.as_ref().map(|m| m.card.training.dataset.clone()),
     };
     let mut card = PwpCard::new(spec, substances, norm, training);
+    card.input_reference = reference;
     card.metrics = metrics;
     Ok(PwpTrainOutcome {
         model: PwpModel { mlp, card },

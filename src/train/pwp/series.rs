@@ -2,7 +2,7 @@
 //! capacitance clock, both as flat `f32` arrays indexed by sample.
 
 use crate::dataset::{Trial, ELECTRODES};
-use crate::pwp::{Normalization, WINDOW_SAMPLES};
+use crate::pwp::{rest_level, Normalization, WINDOW_SAMPLES};
 use anyhow::{bail, Result};
 
 /// One recorded pour, ready for windowing.
@@ -45,6 +45,11 @@ impl PourSeries {
         })
     }
 
+    /// The resting level of the pour ([`rest_level`] of its first window).
+    pub fn rest_level(&self) -> [f32; ELECTRODES] {
+        rest_level(self.window(0))
+    }
+
     /// Number of samples.
     pub fn len(&self) -> usize {
         self.weight.len()
@@ -85,30 +90,63 @@ impl PourSeries {
     }
 }
 
-/// Mean and standard deviation of each electrode over all samples of `series`.
-pub fn fit_normalization(series: &[PourSeries]) -> Normalization {
-    let mut sum = [0.0f64; ELECTRODES];
-    let mut sq = [0.0f64; ELECTRODES];
-    let mut n = 0usize;
+/// Mean and standard deviation of each electrode over all samples of `series` (less each
+/// pour's resting level when `relative`), no standard deviation below `std_floor` counts.
+pub fn fit_normalization(series: &[PourSeries], std_floor: f32, relative: bool) -> Normalization {
+    let mut stats = Moments::default();
     for s in series {
+        let rest = if relative {
+            s.rest_level()
+        } else {
+            [0.0; ELECTRODES]
+        };
         for sample in s.counts.chunks_exact(ELECTRODES) {
-            for e in 0..ELECTRODES {
-                sum[e] += sample[e] as f64;
-                sq[e] += (sample[e] as f64).powi(2);
-            }
-            n += 1;
+            stats.add(sample, &rest);
         }
     }
-    let n = n.max(1) as f64;
-    let mean: Vec<f32> = sum.iter().map(|s| (s / n) as f32).collect();
-    let std = (0..ELECTRODES)
-        .map(|e| {
-            let var = (sq[e] / n - (sum[e] / n).powi(2)).max(0.0);
-            // A dead electrode must not divide by zero: fall back to one count.
-            (var.sqrt() as f32).max(1.0)
-        })
-        .collect();
-    Normalization { mean, std }
+    stats.normalization(std_floor)
+}
+
+/// Mean and standard deviation of the pours' resting levels, per electrode, no standard
+/// deviation below `std_floor` counts (the levels of a rest-referenced model's extra inputs).
+pub fn fit_rest_levels(series: &[PourSeries], std_floor: f32) -> Normalization {
+    let mut stats = Moments::default();
+    for s in series {
+        stats.add(&s.rest_level(), &[0.0; ELECTRODES]);
+    }
+    stats.normalization(std_floor)
+}
+
+/// Running sums for a per-electrode mean and standard deviation.
+#[derive(Default)]
+struct Moments {
+    sum: [f64; ELECTRODES],
+    sq: [f64; ELECTRODES],
+    n: usize,
+}
+
+impl Moments {
+    fn add(&mut self, sample: &[f32], less: &[f32; ELECTRODES]) {
+        for e in 0..ELECTRODES {
+            let v = f64::from(sample[e] - less[e]);
+            self.sum[e] += v;
+            self.sq[e] += v * v;
+        }
+        self.n += 1;
+    }
+
+    fn normalization(&self, std_floor: f32) -> Normalization {
+        let n = self.n.max(1) as f64;
+        let mean: Vec<f32> = self.sum.iter().map(|s| (s / n) as f32).collect();
+        let std = (0..ELECTRODES)
+            .map(|e| {
+                let var = (self.sq[e] / n - (self.sum[e] / n).powi(2)).max(0.0);
+                // A dead electrode must not divide by zero, nor a quiet one be blown up.
+                (var.sqrt() as f32).max(std_floor.max(1e-3))
+            })
+            .collect();
+        Normalization { mean, std }
+    }
 }
 
 /// Writes the normalized window of `series` at `start` into `dst`.
@@ -140,5 +178,48 @@ mod tests {
         assert_eq!(s.weight_at(0.0), (0.0, 0.0));
         assert_eq!(s.weight_at(3.0), (6.0, 0.0));
         assert_eq!(s.weight_at(10.0), (6.0, 0.0));
+    }
+
+    fn ramp_series(samples: usize) -> PourSeries {
+        PourSeries {
+            id: "t".into(),
+            substance: 0,
+            counts: (0..samples * ELECTRODES)
+                .map(|i| 500.0 + (i % ELECTRODES) as f32 * 10.0 + (i / ELECTRODES) as f32)
+                .collect(),
+            weight: vec![0.0; samples],
+        }
+    }
+
+    #[test]
+    fn relative_normalization_takes_each_pour_less_its_first_windows_mean() {
+        let s = ramp_series(30);
+        // Electrode e reads 500 + 10 e + k at sample k; the first window's mean is 500 + 10 e + 4.5.
+        assert_eq!(s.rest_level()[3], 534.5);
+        let n = fit_normalization(std::slice::from_ref(&s), 0.0, true);
+        // Relative counts k - 4.5 for k = 0..29: mean 10, for every electrode.
+        assert!(
+            n.mean.iter().all(|m| (m - 10.0).abs() < 1e-4),
+            "{:?}",
+            n.mean
+        );
+        let a = fit_normalization(std::slice::from_ref(&s), 0.0, false);
+        assert!((a.mean[3] - 544.5).abs() < 1e-3, "{:?}", a.mean);
+        assert_eq!(n.std, a.std);
+    }
+
+    #[test]
+    fn the_std_floor_keeps_a_quiet_electrode_from_being_blown_up() {
+        let mut s = ramp_series(40);
+        for k in 0..40 {
+            s.counts[k * ELECTRODES + 9] = 600.0 + (k % 2) as f32 * 0.5;
+        }
+        let loose = fit_normalization(std::slice::from_ref(&s), 0.0, false);
+        let floored = fit_normalization(std::slice::from_ref(&s), 5.0, false);
+        assert!((loose.std[9] - 0.25).abs() < 1e-3, "{}", loose.std[9]);
+        assert_eq!(floored.std[9], 5.0);
+        // An electrode that moves more than the floor keeps its own spread.
+        assert_eq!(floored.std[0], loose.std[0]);
+        assert!(floored.std[0] > 5.0);
     }
 }
