@@ -15,7 +15,8 @@ use std::hint::black_box;
 
 use robocap::nn::ResidualMlp;
 use robocap::pwp::{
-    paper_architecture, Normalization, PwpCard, PwpModel, PwpPredictor, TrainingInfo,
+    paper_architecture, InputReference, Normalization, PwpCard, PwpModel, PwpPredictor,
+    TrainingInfo,
 };
 use robocap::rng::Rng;
 
@@ -30,11 +31,24 @@ const SUBSTANCES: usize = 5;
 const ELECTRODES: usize = 10;
 const CALLS: usize = 10_000;
 
-fn predictor() -> PwpPredictor {
-    let spec = paper_architecture(SUBSTANCES, ELECTRODES);
+/// A predictor of absolute counts (the paper's) or, with `rest`, of counts relative to the
+/// pour's resting level plus the level.
+fn predictor(rest: bool) -> PwpPredictor {
+    let mut spec = paper_architecture(SUBSTANCES, ELECTRODES);
+    let reference = if rest {
+        InputReference::Rest {
+            levels: Normalization {
+                mean: vec![700.0; ELECTRODES],
+                std: vec![25.0; ELECTRODES],
+            },
+        }
+    } else {
+        InputReference::Absolute
+    };
+    spec.inputs += reference.extra_inputs(ELECTRODES);
     let mut rng = Rng::seed_from_u64(11);
     let mlp = ResidualMlp::init(spec, &mut rng);
-    let card = PwpCard::new(
+    let mut card = PwpCard::new(
         spec,
         (0..SUBSTANCES).map(|i| format!("substance{i}")).collect(),
         Normalization {
@@ -43,6 +57,7 @@ fn predictor() -> PwpPredictor {
         },
         TrainingInfo::untrained("synthetic (tests/pwp_forward_alloc.rs)", 11),
     );
+    card.input_reference = reference;
     card.validate().unwrap();
     PwpPredictor::new(PwpModel { mlp, card }, 1)
 }
@@ -89,7 +104,14 @@ fn check_counter_sees_allocations() {
 fn pwp_predict_allocates_nothing_and_the_counter_works() {
     check_counter_sees_allocations();
 
-    let mut predictor = predictor();
+    for rest in [false, true] {
+        predicts_allocate_nothing(predictor(rest));
+    }
+}
+
+/// 10,000 predictions after a warm-up, the resting level set anew every 100 (as pours come
+/// and go), allocate nothing.
+fn predicts_allocate_nothing(mut predictor: PwpPredictor) {
     let n = predictor.window_len();
     // Inputs prepared before measuring: 64 distinct windows, cycled, and varying substances.
     let mut rng = Rng::seed_from_u64(5);
@@ -109,14 +131,22 @@ fn pwp_predict_allocates_nothing_and_the_counter_works() {
     let mut all_finite = true;
     for (k, &substance) in substances.iter().enumerate() {
         let w = &windows[(k % 64) * n..(k % 64 + 1) * n];
+        if k % 100 == 0 {
+            predictor.set_rest_level(black_box(&w[..ELECTRODES]));
+        }
         let out = black_box(predictor.predict(black_box(w), black_box(substance)));
         all_finite &= out.is_finite();
         checksum += f64::from(out.dw_g) + f64::from(out.o_start_s) + f64::from(out.o_end_s);
     }
     let during = allocations() - before;
     black_box(checksum);
+    let kind = if predictor.needs_rest_level() {
+        "rest-referenced"
+    } else {
+        "absolute"
+    };
     println!(
-        "warm-up predict: {warm_allocations} allocations; {CALLS} measured predicts: {during}"
+        "{kind}: warm-up predict: {warm_allocations} allocations; {CALLS} measured predicts: {during}"
     );
 
     assert!(all_finite, "a prediction was not finite");
@@ -127,7 +157,7 @@ fn pwp_predict_allocates_nothing_and_the_counter_works() {
     assert_eq!(
         during,
         0,
-        "{CALLS} predictions made {during} allocations (all threads), {:.3} per call",
+        "{kind}: {CALLS} predictions made {during} allocations (all threads), {:.3} per call",
         during as f64 / CALLS as f64
     );
 }
