@@ -8,8 +8,8 @@ use robocap::control::Controller;
 use robocap::dataset::{Dataset, Trial};
 use robocap::eval::choose_model;
 use robocap::eval::replay::{
-    evaluate_replay, replay_control_config, replay_stop, ReplayConfig, StopKind, TiltProfile,
-    WristAngle, CSV_HEADER,
+    evaluate_replay, replay_control_config, replay_stop, ReplayCalibration, ReplayConfig, StopKind,
+    TiltProfile, WristAngle, CSV_HEADER,
 };
 use robocap::predict::{batch_predictor, predict_trial};
 use robocap::pwp::{PwpCard, PwpModel, PwpPredictor};
@@ -62,8 +62,8 @@ fn subset(root: &Path, ids: &[&str]) -> Dataset {
     d
 }
 
-fn calibration() -> PathBuf {
-    manifest().join("calibration")
+fn calibration() -> ReplayCalibration {
+    ReplayCalibration::Files(manifest().join("calibration"))
 }
 
 #[test]
@@ -143,7 +143,7 @@ fn the_replayed_stop_is_where_predict_at_10_ms_crosses_the_stop_weight() {
         assert!(!choice.in_sample, "{}", trial.id);
         let model = &folds()[choice.model];
         let row = model.card.substance_row(&trial.meta.substance).unwrap();
-        let cal = owe::load_for(&calibration(), &trial.meta.substance).unwrap();
+        let cal = owe::load_for(&manifest().join("calibration"), &trial.meta.substance).unwrap();
         for target in [50.0, 100.0] {
             let plan = cal.plan(target).unwrap();
             let controller = Controller::new(
@@ -225,4 +225,97 @@ fn measured_plus_modelled_is_the_final_weight_and_an_unreachable_target_is_named
     assert_eq!((overall.counted, overall.not_reachable), (2, 2));
     let csv = robocap::eval::replay::results_csv(&ev.rows);
     assert_eq!(csv.matches(",not reachable\n").count(), 2, "{csv}");
+}
+
+#[test]
+fn a_leave_one_pour_out_calibration_never_stops_a_pour_with_a_fit_that_saw_it() {
+    let Some(root) = real_data() else { return };
+    let ids = [
+        "water-00", "water-03", "water-05", "water-06", "rice-01", "rice-04", "rice-07",
+    ];
+    let data = subset(&root, &ids);
+    let stops = vec![40.0, 60.0, 80.0, 100.0];
+    let bar = indicatif::ProgressBar::hidden();
+    // The uncorrected replays by hand: a calibration of zeros stops at the target itself.
+    let zeros = tempfile::tempdir().unwrap();
+    for s in ["water", "rice"] {
+        owe::OweCalibration::new(s, [0.0; 3])
+            .save(&zeros.path().join(format!("owe-{s}.toml")))
+            .unwrap();
+    }
+    let uncorrected = evaluate_replay(
+        folds(),
+        &data,
+        &ReplayCalibration::Files(zeros.path().to_owned()),
+        &ReplayConfig {
+            targets_g: stops.clone(),
+            threads: 2,
+            ..ReplayConfig::default()
+        },
+        &bar,
+    )
+    .unwrap();
+    let cfg = ReplayConfig {
+        targets_g: vec![90.0],
+        threads: 2,
+        ..ReplayConfig::default()
+    };
+    let loo = evaluate_replay(
+        folds(),
+        &data,
+        &ReplayCalibration::LeaveOnePourOut { stops_g: stops },
+        &cfg,
+        &bar,
+    )
+    .unwrap();
+    assert_eq!(loo.rows.len(), ids.len());
+    for row in &loo.rows {
+        // The fit of the other pours of the substance, made here from the uncorrected rows.
+        let (xs, ys): (Vec<f64>, Vec<f64>) = uncorrected
+            .rows
+            .iter()
+            .filter(|r| r.substance == row.substance && r.id != row.id)
+            .filter(|r| matches!(r.stop, StopKind::StopWeight))
+            .map(|r| {
+                let x = r.estimate_at_stop_g.unwrap();
+                (x, r.outcome.as_ref().unwrap().final_g - x)
+            })
+            .unzip();
+        assert!(xs.len() >= 6, "{}: {} points", row.id, xs.len());
+        let mut cal = owe::OweCalibration::new(
+            row.substance.clone(),
+            robocap::eval::fit_quadratic(&xs, &ys),
+        );
+        cal.fit_range_g = Some([
+            xs.iter().copied().fold(f64::INFINITY, f64::min),
+            xs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        ]);
+        let plan = cal.plan(90.0).unwrap();
+        let got = row.stop_weight_g.expect("a plan");
+        assert!(
+            (got - plan.stop_weight_g).abs() < 1e-9,
+            "{}: {got} vs {plan:?}",
+            row.id
+        );
+        // With the pour's own points in the fit, the stop weight would differ: it is left out.
+        let (xa, ya): (Vec<f64>, Vec<f64>) = uncorrected
+            .rows
+            .iter()
+            .filter(|r| r.substance == row.substance && matches!(r.stop, StopKind::StopWeight))
+            .map(|r| {
+                let x = r.estimate_at_stop_g.unwrap();
+                (x, r.outcome.as_ref().unwrap().final_g - x)
+            })
+            .unzip();
+        let all = owe::OweCalibration::new(
+            row.substance.clone(),
+            robocap::eval::fit_quadratic(&xa, &ya),
+        );
+        assert!(
+            (all.plan(90.0).unwrap().stop_weight_g - got).abs() > 1e-6,
+            "{}",
+            row.id
+        );
+        assert!(row.counted && row.error_g.is_some(), "{row:?}");
+    }
 }

@@ -553,23 +553,55 @@ struct Case {
     plan: std::result::Result<StopPlan, String>,
 }
 
+/// Where the stop plans of a replay come from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ReplayCalibration {
+    /// `owe-<substance>.toml` files of a folder (e.g. the authors' rig's, `calibration/`).
+    Files(std::path::PathBuf),
+    /// Fitted for this controller on the recordings themselves, by the paper's protocol, and
+    /// judged leave-one-pour-out: every pour is first replayed without correction, stopping at
+    /// each of `stops_g`, which gives one (estimate at the stop, what followed it) point per
+    /// pour and stop, the what-followed being the replay's measured + modelled final less the
+    /// estimate. A pour's plan for each target then comes from the OWE polynomial fitted by
+    /// ordinary least squares to the points of the *other* pours of its substance, so no pour
+    /// is stopped by a calibration that saw it.
+    LeaveOnePourOut { stops_g: Vec<f64> },
+}
+
+impl ReplayCalibration {
+    /// In words, for the summary.
+    pub fn describe(&self) -> String {
+        match self {
+            ReplayCalibration::Files(dir) => dir.display().to_string(),
+            ReplayCalibration::LeaveOnePourOut { stops_g } => format!(
+                "leave-one-pour-out: OWE fitted on the other pours of the substance, each replayed \
+                 uncorrected at stops {}",
+                stops_g
+                    .iter()
+                    .map(|g| format!("{g}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        }
+    }
+}
+
 /// Replays every pour of `dataset` with a weight series at every target of `cfg`, judged by
-/// the model of `models` that did not train on it, stopping as `calibration_dir`'s
-/// `owe-<substance>.toml` says. `progress` advances once per (pour, target); its length is
-/// set here.
+/// the model of `models` that did not train on it, stopping as `calibration` says.
+/// `progress` advances once per replay; its length is set here.
 pub fn evaluate_replay(
     models: &[PwpModel],
     dataset: &Dataset,
-    calibration_dir: &Path,
+    calibration: &ReplayCalibration,
     cfg: &ReplayConfig,
     progress: &indicatif::ProgressBar,
 ) -> Result<ReplayEvaluation> {
     cfg.validate()?;
     ensure!(!models.is_empty(), "no model given");
     let cards: Vec<&PwpCard> = models.iter().map(|m| &m.card).collect();
-    let mut calibrations: BTreeMap<String, OweCalibration> = BTreeMap::new();
     let mut skipped = Vec::new();
-    let mut cases = Vec::new();
+    // The pours to replay, with the model that judges each.
+    let mut pours = Vec::new();
     for (i, t) in dataset.trials.iter().enumerate() {
         if recording_facts(t, cfg).is_none() {
             skipped.push(SkippedTrial {
@@ -578,30 +610,137 @@ pub fn evaluate_replay(
             });
             continue;
         }
-        let substance = &t.meta.substance;
-        let choice = choose_model(&cards, &t.id, substance)?;
-        if !calibrations.contains_key(substance) {
-            let cal = owe::load_for(calibration_dir, substance)
-                .with_context(|| format!("trial {}: the stop plan", t.id))?;
-            calibrations.insert(substance.clone(), cal);
-        }
-        let cal = &calibrations[substance];
-        for &target_g in &cfg.targets_g {
-            cases.push(Case {
-                trial: i,
-                target_g,
-                choice,
-                plan: cal.plan(target_g).map_err(|e| e.to_string()),
-            });
-        }
+        pours.push((i, choose_model(&cards, &t.id, &t.meta.substance)?));
     }
     ensure!(
-        !cases.is_empty(),
+        !pours.is_empty(),
         "none of the dataset's {} trials has a weight.csv: nothing to replay",
         dataset.trials.len()
     );
-    progress.set_length(cases.len() as u64);
+    let per_pour = cfg.targets_g.len()
+        + match calibration {
+            ReplayCalibration::Files(_) => 0,
+            ReplayCalibration::LeaveOnePourOut { stops_g } => stops_g.len(),
+        };
+    progress.set_length((pours.len() * per_pour) as u64);
 
+    let plans: Vec<BTreeMap<u64, std::result::Result<StopPlan, String>>> = match calibration {
+        ReplayCalibration::Files(dir) => {
+            let mut calibrations: BTreeMap<String, OweCalibration> = BTreeMap::new();
+            let mut plans = Vec::new();
+            for &(i, _) in &pours {
+                let t = &dataset.trials[i];
+                let substance = &t.meta.substance;
+                if !calibrations.contains_key(substance) {
+                    let cal = owe::load_for(dir, substance)
+                        .with_context(|| format!("trial {}: the stop plan", t.id))?;
+                    calibrations.insert(substance.clone(), cal);
+                }
+                let cal = &calibrations[substance];
+                plans.push(
+                    cfg.targets_g
+                        .iter()
+                        .map(|&g| (g.to_bits(), cal.plan(g).map_err(|e| e.to_string())))
+                        .collect(),
+                );
+            }
+            plans
+        }
+        ReplayCalibration::LeaveOnePourOut { stops_g } => {
+            ensure!(
+                stops_g.len() >= 3,
+                "a leave-one-pour-out calibration needs at least 3 stop values"
+            );
+            let uncorrected: Vec<Case> = pours
+                .iter()
+                .flat_map(|&(trial, choice)| {
+                    let substance = dataset.trials[trial].meta.substance.clone();
+                    stops_g.iter().map(move |&stop_g| Case {
+                        trial,
+                        target_g: stop_g,
+                        choice,
+                        plan: OweCalibration::new(substance.clone(), [0.0; 3])
+                            .plan(stop_g)
+                            .map_err(|e| e.to_string()),
+                    })
+                })
+                .collect();
+            let rows = run_cases(models, dataset, &uncorrected, cfg, progress)?;
+            loo_plans(dataset, &pours, &uncorrected, &rows, &cfg.targets_g)
+        }
+    };
+    let cases: Vec<Case> = pours
+        .iter()
+        .zip(&plans)
+        .flat_map(|(&(trial, choice), plans)| {
+            cfg.targets_g.iter().map(move |&target_g| Case {
+                trial,
+                target_g,
+                choice,
+                plan: plans[&target_g.to_bits()].clone(),
+            })
+        })
+        .collect();
+    let rows = run_cases(models, dataset, &cases, cfg, progress)?;
+    Ok(ReplayEvaluation { rows, skipped })
+}
+
+/// Each pour's plan per target from the OWE fitted to the uncorrected replays of the other
+/// pours of its substance (`rows[k]` is `uncorrected[k]`'s).
+fn loo_plans(
+    dataset: &Dataset,
+    pours: &[(usize, ModelChoice)],
+    uncorrected: &[Case],
+    rows: &[ReplayRow],
+    targets_g: &[f64],
+) -> Vec<BTreeMap<u64, std::result::Result<StopPlan, String>>> {
+    // (trial, estimate at the stop, what followed it) of every replay that stopped.
+    let points: Vec<(usize, f64, f64)> = uncorrected
+        .iter()
+        .zip(rows)
+        .filter_map(|(case, row)| {
+            let (x, o) = (row.estimate_at_stop_g?, row.outcome.as_ref()?);
+            matches!(row.stop, StopKind::StopWeight).then_some((case.trial, x, o.final_g - x))
+        })
+        .collect();
+    pours
+        .iter()
+        .map(|&(trial, _)| {
+            let substance = &dataset.trials[trial].meta.substance;
+            let (xs, ys): (Vec<f64>, Vec<f64>) = points
+                .iter()
+                .filter(|(t, ..)| *t != trial && dataset.trials[*t].meta.substance == *substance)
+                .map(|&(_, x, y)| (x, y))
+                .unzip();
+            let plan_for = |target_g: f64| {
+                if xs.len() < crate::train::owe::MIN_POURS {
+                    return Err(format!(
+                        "only {} uncorrected replays of other `{substance}` pours stopped: too few to fit",
+                        xs.len()
+                    ));
+                }
+                let mut cal = OweCalibration::new(substance.clone(), super::fit_quadratic(&xs, &ys));
+                let lo = xs.iter().copied().fold(f64::INFINITY, f64::min);
+                let hi = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                cal.fit_range_g = Some([lo, hi]);
+                cal.plan(target_g).map_err(|e| e.to_string())
+            };
+            targets_g
+                .iter()
+                .map(|&g| (g.to_bits(), plan_for(g)))
+                .collect()
+        })
+        .collect()
+}
+
+/// Replays `cases` on `cfg.threads` workers; the rows come back in the cases' order.
+fn run_cases(
+    models: &[PwpModel],
+    dataset: &Dataset,
+    cases: &[Case],
+    cfg: &ReplayConfig,
+    progress: &indicatif::ProgressBar,
+) -> Result<Vec<ReplayRow>> {
     let next = AtomicUsize::new(0);
     let worker = || -> Result<Vec<(usize, ReplayRow)>> {
         // As the control thread does, so that the tick's predictions are the live loop's.
@@ -618,7 +757,7 @@ pub fn evaluate_replay(
             progress.inc(1);
         }
     };
-    let threads = cfg.threads.clamp(1, cases.len());
+    let threads = cfg.threads.clamp(1, cases.len().max(1));
     // Always on spawned threads: flush-to-zero must not leak into the caller's thread.
     let parts: Vec<Result<Vec<(usize, ReplayRow)>>> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..threads).map(|_| s.spawn(worker)).collect();
@@ -633,13 +772,10 @@ pub fn evaluate_replay(
             rows[k] = Some(row);
         }
     }
-    Ok(ReplayEvaluation {
-        rows: rows
-            .into_iter()
-            .map(|r| r.expect("every case was replayed"))
-            .collect(),
-        skipped,
-    })
+    Ok(rows
+        .into_iter()
+        .map(|r| r.expect("every case was replayed"))
+        .collect())
 }
 
 fn replay_case(

@@ -1,8 +1,9 @@
 //! `robocap collect-owe`: uncorrected pours on the virtual rig, for an overpour (OWE) fit.
 
-use crate::common::{load_model, progress_bar};
+use crate::common::{load_model, parse_stops, progress_bar, Stops};
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use robocap::control::session::VIRTUAL_RIG_MODEL;
 use robocap::eval::owe_collect::{collect_owe, OweCollectConfig};
 use robocap::sim::{Container, Substance};
 use std::collections::BTreeMap;
@@ -66,8 +67,8 @@ pub struct CollectOweArgs {
     /// ones already there, so the new pours get new ids and seeds.
     #[arg(long)]
     pub append: bool,
-    /// The PWP whose estimate the controller acts on.
-    #[arg(long, value_name = "M", default_value = "models/pwp.safetensors")]
+    /// The PWP whose estimate the controller acts on (default: the virtual rig's).
+    #[arg(long, value_name = "M", default_value = VIRTUAL_RIG_MODEL)]
     pub model: PathBuf,
     /// Seed of the collection.
     #[arg(long, default_value_t = 0)]
@@ -88,45 +89,6 @@ pub struct CollectOweArgs {
     /// No line per pour.
     #[arg(long)]
     pub quiet: bool,
-}
-
-/// Stop values, g.
-#[derive(Debug, Clone)]
-pub struct Stops(pub Vec<f64>);
-
-fn parse_stops(s: &str) -> Result<Stops, String> {
-    let num = |v: &str| -> Result<f64, String> {
-        let g: f64 = v
-            .trim()
-            .parse()
-            .map_err(|_| format!("`{v}` is not a number of grams"))?;
-        if g.is_finite() && g > 0.0 {
-            Ok(g)
-        } else {
-            Err(format!("{g} is not a positive number of grams"))
-        }
-    };
-    let parts: Vec<&str> = s.split(':').collect();
-    let stops = match parts.as_slice() {
-        [one] => one.split(',').map(num).collect::<Result<Vec<_>, _>>()?,
-        [a, b, step] => {
-            let (a, b, step) = (num(a)?, num(b)?, num(step)?);
-            if b < a {
-                return Err(format!("the range {s} ends below its start"));
-            }
-            let n = ((b - a) / step + 1e-9).floor() as usize;
-            if n > 10_000 {
-                return Err(format!("{s} makes {n} stop values"));
-            }
-            (0..=n).map(|i| a + i as f64 * step).collect()
-        }
-        _ => {
-            return Err(format!(
-                "`{s}`: expected start:end:step or a comma-separated list"
-            ))
-        }
-    };
-    Ok(Stops(stops))
 }
 
 /// `150` or `130:170`, grams.

@@ -92,3 +92,42 @@ pub fn expand_model_paths(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
     }
     Ok(out)
 }
+
+/// Stop values, g.
+#[derive(Debug, Clone)]
+pub struct Stops(pub Vec<f64>);
+
+pub fn parse_stops(s: &str) -> Result<Stops, String> {
+    let num = |v: &str| -> Result<f64, String> {
+        let g: f64 = v
+            .trim()
+            .parse()
+            .map_err(|_| format!("`{v}` is not a number of grams"))?;
+        if g.is_finite() && g > 0.0 {
+            Ok(g)
+        } else {
+            Err(format!("{g} is not a positive number of grams"))
+        }
+    };
+    let parts: Vec<&str> = s.split(':').collect();
+    let stops = match parts.as_slice() {
+        [one] => one.split(',').map(num).collect::<Result<Vec<_>, _>>()?,
+        [a, b, step] => {
+            let (a, b, step) = (num(a)?, num(b)?, num(step)?);
+            if b < a {
+                return Err(format!("the range {s} ends below its start"));
+            }
+            let n = ((b - a) / step + 1e-9).floor() as usize;
+            if n > 10_000 {
+                return Err(format!("{s} makes {n} stop values"));
+            }
+            (0..=n).map(|i| a + i as f64 * step).collect()
+        }
+        _ => {
+            return Err(format!(
+                "`{s}`: expected start:end:step or a comma-separated list"
+            ))
+        }
+    };
+    Ok(Stops(stops))
+}

@@ -1,11 +1,11 @@
 //! `robocap eval-replay`: the stop decision replayed on recorded pours (robocap::eval::replay).
 
-use crate::common::{create_dir, load_dataset, load_models, progress_bar};
+use crate::common::{create_dir, load_dataset, load_models, parse_stops, progress_bar, Stops};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use robocap::eval::replay::{
-    evaluate_replay, results_csv, save_substance_png, summary_table, ReplayConfig,
-    DEFAULT_TARGETS_G, PAPER_MEAN_ABS_ERROR_G,
+    evaluate_replay, results_csv, save_substance_png, summary_table, ReplayCalibration,
+    ReplayConfig, DEFAULT_TARGETS_G, PAPER_MEAN_ABS_ERROR_G,
 };
 use std::path::PathBuf;
 
@@ -38,8 +38,16 @@ Writes <OUT>/replay.csv (one row per pour and target, with the measured/modelled
 <OUT>/summary.json and <OUT>/plots/<substance>.png (each pour at --plot-target).
 See docs/replay.md.
 
-Example:
-  robocap eval-replay --dataset ../shared/data/robocap-pours-2023 --model models/pwp-cv";
+With --calibration loo the stop plans are fitted for this controller on the recordings
+themselves, as the paper's OWE protocol does on a rig: every pour is first replayed without
+correction, rotating back when the estimate reaches each --owe-stops value; each such replay
+gives x = the estimate at the stop and y = final - x (measured + modelled, as above); a pour is
+then judged at each target with the polynomial y = c0 + c1 x + c2 x^2 fitted by least squares
+to the points of the other pours of its substance only.
+
+Examples:
+  robocap eval-replay --dataset ../shared/data/robocap-pours-2023 --model models/pwp-cv
+  robocap eval-replay --dataset ../shared/data/robocap-pours-2023 --model models/pwp-cv --calibration loo";
 
 #[derive(Debug, Args)]
 pub struct EvalReplayArgs {
@@ -52,9 +60,16 @@ pub struct EvalReplayArgs {
     /// Targets, grams, comma-separated.
     #[arg(long, value_name = "G,...", value_delimiter = ',', default_values_t = DEFAULT_TARGETS_G)]
     pub targets: Vec<f64>,
-    /// Folder of the overpour calibrations `owe-<substance>.toml`.
-    #[arg(long, value_name = "DIR", default_value = "calibration")]
+    /// Folder of the overpour calibrations `owe-<substance>.toml` (default: the authors' rig's,
+    /// fitted with their stop), or `loo`: fit the OWE for this controller on the recordings
+    /// themselves, every pour replayed uncorrected at --owe-stops, and stop each pour with the
+    /// polynomial fitted to the other pours of its substance (leave-one-pour-out).
+    #[arg(long, value_name = "DIR|loo", default_value = "calibration")]
     pub calibration: PathBuf,
+    /// Stop values of the uncorrected replays that a `--calibration loo` fit is made of, g:
+    /// `start:end:step` or a list (the paper's protocol stops at 30, 40, ..., 100 g).
+    #[arg(long, value_name = "G", default_value = "30:130:10", value_parser = parse_stops)]
+    pub owe_stops: Stops,
     /// Output folder.
     #[arg(long, value_name = "DIR", default_value = "out/eval-replay")]
     pub out: PathBuf,
@@ -106,7 +121,14 @@ pub fn run(args: EvalReplayArgs) -> Result<()> {
         None => cfg.targets_g[0],
     };
     let bar = progress_bar(0, "eval-replay");
-    let ev = evaluate_replay(&models, &dataset, &args.calibration, &cfg, &bar)?;
+    let calibration = if args.calibration.as_os_str() == "loo" {
+        ReplayCalibration::LeaveOnePourOut {
+            stops_g: args.owe_stops.0.clone(),
+        }
+    } else {
+        ReplayCalibration::Files(args.calibration.clone())
+    };
+    let ev = evaluate_replay(&models, &dataset, &calibration, &cfg, &bar)?;
     bar.finish_and_clear();
     for s in &ev.skipped {
         tracing::warn!(trial = %s.id, reason = %s.reason, "trial not replayed");
@@ -117,7 +139,7 @@ pub fn run(args: EvalReplayArgs) -> Result<()> {
     std::fs::write(&csv, results_csv(&ev.rows))
         .with_context(|| format!("writing {}", csv.display()))?;
     let dataset_label = args.dataset.display().to_string();
-    let calibration_label = args.calibration.display().to_string();
+    let calibration_label = calibration.describe();
     let summary = ev.summary(&cfg, &dataset_label, &labels, &calibration_label);
     let json = args.out.join("summary.json");
     let text = serde_json::to_string_pretty(&summary).context("serializing the summary")?;
