@@ -7,6 +7,7 @@ use robocap::dataset::Dataset;
 use robocap::plot::{LinePlot, Series, SeriesStyle};
 use robocap::pwp::PwpModel;
 use robocap::rng::Rng;
+use robocap::train::pwp::config::ReferenceChoice;
 use robocap::train::pwp::{split, train_pwp, EpochLog, PwpTrainConfig, PwpTrainJob};
 use std::path::{Path, PathBuf};
 
@@ -94,6 +95,17 @@ struct PwpArgs {
     /// Worker threads per step (default 2).
     #[arg(long)]
     threads: Option<usize>,
+    /// Counts relative to: `absolute` (default, the paper) or `rest` (each pour's resting level
+    /// before the tilt, which cancels electrode offsets and the day, with the level itself as
+    /// ten more inputs that tell how full the cup is; the controller measures it in its ready
+    /// phase).
+    #[arg(long, value_name = "REF", value_parser = parse_reference)]
+    input_reference: Option<ReferenceChoice>,
+    /// Smallest per-electrode standard deviation of the input normalization, counts (default
+    /// 1: only a dead electrode is clamped). 5 keeps an electrode that barely moved in training
+    /// from turning one count of drift into grams.
+    #[arg(long, value_name = "COUNTS")]
+    std_floor: Option<f32>,
     /// K-fold cross-validation by trial before the final fit: trains K fold models (each never
     /// sees its fold) into OUT-stem-cv/, then trains OUT on ALL trials for the median of the
     /// folds' best epochs. Evaluate the folds with `robocap eval-pwp --model OUT-stem-cv/*.safetensors`.
@@ -125,7 +137,21 @@ impl PwpArgs {
         if let Some(v) = self.threads {
             c.threads = v;
         }
+        if let Some(v) = self.input_reference {
+            c.input_reference = v;
+        }
+        if let Some(v) = self.std_floor {
+            c.std_floor_counts = v;
+        }
         Ok(c)
+    }
+}
+
+fn parse_reference(s: &str) -> Result<ReferenceChoice, String> {
+    match s {
+        "absolute" => Ok(ReferenceChoice::Absolute),
+        "rest" => Ok(ReferenceChoice::Rest),
+        other => Err(format!("`{other}`: expected absolute or rest")),
     }
 }
 

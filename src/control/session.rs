@@ -538,8 +538,14 @@ fn write_partial(
     Ok(writer.root().join("trials").join(id))
 }
 
-/// A setup against a running virtual rig: its pty Teensys and scale, its TCP arm, the
-/// simulator's overpour calibration (`<project>/calibration/sim`) and the shipped PWP.
+/// The virtual rig's PWP, relative to the project: trained on simulated pours, as a lab trains
+/// its own on its rig's recordings (`models/pwp.safetensors` is the authors' rig's).
+pub const VIRTUAL_RIG_MODEL: &str = "models/sim/pwp.safetensors";
+/// The virtual rig's overpour calibration, fitted for [`VIRTUAL_RIG_MODEL`].
+pub const VIRTUAL_RIG_CALIBRATION: &str = "calibration/sim";
+
+/// A setup against a running virtual rig: its pty Teensys and scale, its TCP arm, its PWP
+/// ([`VIRTUAL_RIG_MODEL`]) and overpour calibration ([`VIRTUAL_RIG_CALIBRATION`]).
 pub fn virtual_rig_setup(
     rig: &crate::rig::RigHandle,
     project_dir: &Path,
@@ -554,8 +560,8 @@ pub fn virtual_rig_setup(
             arm: ArmLinkConfig::new(rig.command_addr(), rig.report_addr()),
         },
         realtime: LoopConfig::default(),
-        model: project_dir.join("models/pwp.safetensors"),
-        calibration_dir: project_dir.join("calibration/sim"),
+        model: project_dir.join(VIRTUAL_RIG_MODEL),
+        calibration_dir: project_dir.join(VIRTUAL_RIG_CALIBRATION),
         container: "pp".into(),
         control: ControlConfig::default(),
         out_dir,

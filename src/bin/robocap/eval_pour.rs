@@ -5,6 +5,7 @@ use crate::common::{create_dir, progress_bar};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use robocap::control::lockstep::LockstepConfig;
+use robocap::control::session::{VIRTUAL_RIG_CALIBRATION, VIRTUAL_RIG_MODEL};
 use robocap::control::{ControlConfig, Controller};
 use robocap::eval::pour_eval::{
     mark_traces, results_csv, run_cases, save_fig8, save_traces, summarize, summary_table,
@@ -40,7 +41,7 @@ counted as limit stops.
 
 The overpour calibration must belong to this rig and this PWP: what still flows after
 rotate-back depends on both. calibration/sim is the virtual rig's, fitted for
-models/pwp.safetensors with `robocap collect-owe` + `robocap-train owe`
+its PWP (models/sim/pwp.safetensors, trained on simulated pours) with `robocap collect-owe` + `robocap-train owe`
 (calibration/README.md); the files in calibration/ are the authors' real rig and do not hold
 on the simulator. A new model needs a new calibration.
 
@@ -53,7 +54,7 @@ each target first): estimate, scale, truth, stop weight and wrist over time.
 Examples:
   robocap eval-pour
   robocap eval-pour --substances water,rice --targets 50,100 --repeats 3 --out /tmp/ep
-  robocap eval-pour --model models/pwp-sim.safetensors --calibration calibration/sim-new";
+  robocap eval-pour --model models/pwp.safetensors --calibration /tmp/owe-real-model";
 
 /// The stop rule under evaluation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -93,11 +94,11 @@ pub struct EvalPourArgs {
     /// The behaviour-cloning model, for --policy bc.
     #[arg(long, value_name = "M", default_value = "models/bc.safetensors")]
     pub bc_model: PathBuf,
-    /// The PWP whose estimate the controller acts on.
-    #[arg(long, value_name = "M", default_value = "models/pwp.safetensors")]
+    /// The PWP whose estimate the controller acts on (default: the virtual rig's).
+    #[arg(long, value_name = "M", default_value = VIRTUAL_RIG_MODEL)]
     pub model: PathBuf,
     /// Folder of owe-<substance>.toml: the overpour calibration of this rig and this PWP.
-    #[arg(long, value_name = "DIR", default_value = "calibration/sim")]
+    #[arg(long, value_name = "DIR", default_value = VIRTUAL_RIG_CALIBRATION)]
     pub calibration: PathBuf,
     /// Seed of the experiment; every pour's seed and fill derive from it.
     #[arg(long, default_value_t = 0)]

@@ -26,7 +26,8 @@ why. Every velocity command carries a 0.1 s duration, so a stalled robocap stops
 
 Without --config it starts the virtual rig in-process (pty Teensys, pty scale, the simulated
 xArm 7 on loopback TCP) and pours through the very same serial and TCP code, with the
-simulator's calibration (calibration/sim). With --config robocap.toml it uses the lab's
+virtual rig's own PWP and calibration (models/sim/pwp.safetensors, trained on simulated pours,
+and calibration/sim). With --config robocap.toml it uses the lab's
 devices; see docs/deployment.md for the file, udev names, real-time limits and cabling.
 
 With --policy bc the paper's behaviour-cloning baseline decides instead: a network of the PWP's
