@@ -533,8 +533,8 @@ fn a_rest_referenced_pwp_reads_every_window_against_the_window_before_the_tilt()
     let mut reference = PwpPredictor::new(model.clone(), 1);
     reference.set_rest_level(&rest);
     let mut checked = 0;
-    for k in start..ticks.len() {
-        let (Some(out), Phase::Forward) = (ticks[k].pwp, ticks[k].phase) else {
+    for (k, tick) in ticks.iter().enumerate().skip(start) {
+        let (Some(out), Phase::Forward) = (tick.pwp, tick.phase) else {
             continue;
         };
         assert_eq!(reference.predict(&window(k), row), out, "tick {k}");

@@ -25,6 +25,10 @@
 //! [output]
 //! dir = "runs"
 //!
+//! [classify]                         # robocap classify, robocap pour --substance auto
+//! model = "models/classifier.safetensors"
+//! min_probability = 0.9              # refuse to pour below this
+//!
 //! [control]                          # any field of ControlConfig
 //! forward_deg_s = 9.0
 //! ```
@@ -34,7 +38,7 @@
 
 use super::config::ControlConfig;
 use super::realtime::LoopConfig;
-use super::session::{Devices, PourSetup};
+use super::session::{ClassifySettings, Devices, PourSetup};
 use crate::io::arm::ArmLinkConfig;
 use crate::io::teensy_reader::TeensyFormat;
 use anyhow::{anyhow, bail, Context, Result};
@@ -61,6 +65,8 @@ struct File {
     output: OutputSection,
     #[serde(default)]
     control: ControlConfig,
+    #[serde(default)]
+    classify: ClassifySettings,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -156,6 +162,13 @@ pub fn load_setup(path: &Path) -> Result<PourSetup> {
     file.control
         .validate()
         .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let p = file.classify.min_probability;
+    if !(0.0..=1.0).contains(&p) {
+        bail!(
+            "{}: classify.min_probability {p} must lie in 0..1",
+            path.display()
+        );
+    }
     let base = path.parent().unwrap_or(Path::new("."));
     let rel = |p: &Path| {
         if p.is_absolute() {
@@ -206,6 +219,10 @@ pub fn load_setup(path: &Path) -> Result<PourSetup> {
         container: file.model.container,
         control: file.control,
         out_dir: rel(&file.output.dir),
+        classify: ClassifySettings {
+            model: rel(&file.classify.model),
+            ..file.classify
+        },
     })
 }
 

@@ -27,7 +27,7 @@ use crate::io::{ArmCommand, ArmEvent, JawSample, ScaleSample};
 use crate::pwp::{PwpModel, PwpPredictor};
 use anyhow::{anyhow, Context, Result};
 use robocap_rt::{now_ns, LatencyHistogram, Percentiles, RtGrant, StatsSummary};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -63,7 +63,32 @@ pub struct PourSetup {
     pub control: ControlConfig,
     /// Where trials, plots and latency reports go (a robocap-dataset/1 pour dataset).
     pub out_dir: PathBuf,
+    /// Classifying before pouring (`robocap classify`, `robocap pour --substance auto`).
+    pub classify: ClassifySettings,
 }
+
+/// The classifier a setup uses, and how sure it must be before a pour acts on it.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ClassifySettings {
+    /// The classifier's weights (the card beside them).
+    pub model: PathBuf,
+    /// `pour --substance auto` refuses to pour when the recognized substance's probability
+    /// (summed over containers) is below this.
+    pub min_probability: f64,
+}
+
+impl Default for ClassifySettings {
+    fn default() -> Self {
+        ClassifySettings {
+            model: CLASSIFIER_MODEL.into(),
+            min_probability: 0.9,
+        }
+    }
+}
+
+/// The shipped classifier, relative to the project (trained on the simulated grasp set).
+pub const CLASSIFIER_MODEL: &str = "models/classifier.safetensors";
 
 /// One pour to make.
 #[derive(Debug, Clone)]
@@ -287,7 +312,7 @@ pub fn run_pour_with(
 ) -> Result<PourReport> {
     let (controller, plan) = build_controller_with(setup, job, policy)?;
     let id = job.id.clone().unwrap_or_else(|| default_id(&job.substance));
-    let mut writer = open_dataset(&setup.out_dir)?;
+    let mut writer = open_dataset(&setup.out_dir, TrialKind::Pour)?;
     if writer.contains(&id) {
         anyhow::bail!(
             "{} already holds a trial `{id}`; choose another id",
@@ -481,14 +506,20 @@ pub fn run_pour_with(
 }
 
 /// Opens (or creates) the pour dataset the trials go to.
-fn open_dataset(dir: &Path) -> Result<DatasetWriter> {
+/// Opens the dataset of `kind` at `dir`, creating it if missing; one of another kind is an
+/// error that says so (pours and grasps go to different datasets).
+pub(crate) fn open_dataset(dir: &Path, kind: TrialKind) -> Result<DatasetWriter> {
     if dir.join("dataset.json").exists() {
-        Ok(DatasetWriter::open_existing(dir)?)
+        let w = DatasetWriter::open_existing(dir)?;
+        anyhow::ensure!(
+            w.info().kind == kind,
+            "{} holds a dataset of {:?} trials, not {kind:?}; give another output folder",
+            dir.display(),
+            w.info().kind
+        );
+        Ok(w)
     } else {
-        Ok(DatasetWriter::create(
-            dir,
-            &DatasetInfo::new(TrialKind::Pour),
-        )?)
+        Ok(DatasetWriter::create(dir, &DatasetInfo::new(kind))?)
     }
 }
 
@@ -565,5 +596,9 @@ pub fn virtual_rig_setup(
         container: "pp".into(),
         control: ControlConfig::default(),
         out_dir,
+        classify: ClassifySettings {
+            model: project_dir.join(CLASSIFIER_MODEL),
+            ..ClassifySettings::default()
+        },
     }
 }

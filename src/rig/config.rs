@@ -96,6 +96,10 @@ pub struct WorldSettings {
     pub fill_g: Option<f64>,
     pub day: Option<u32>,
     pub seed: Option<u64>,
+    /// The gripper's opening at the start, mm: unset holds the container in a closed grasp
+    /// (a pour), a value starts open with the container standing between the jaws (a grasp
+    /// for `robocap classify`; 90 is fully open).
+    pub initial_opening_mm: Option<f64>,
 }
 
 /// The fault schedule of every device.

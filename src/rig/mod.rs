@@ -206,6 +206,7 @@ fn world_config(s: &WorldSettings) -> Result<WorldConfig, RigError> {
     if let Some(seed) = s.seed {
         cfg.seed = seed;
     }
+    cfg.initial_opening_mm = s.initial_opening_mm;
     Ok(cfg)
 }
 
