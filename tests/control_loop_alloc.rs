@@ -36,9 +36,13 @@ fn ten_thousand_ticks_with_the_real_pwp_allocate_nothing() {
         .unwrap();
     assert!(allocations() >= before + 2, "the counting allocator counts");
 
-    let model =
-        PwpModel::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("models/pwp.safetensors"))
-            .unwrap();
+    // The virtual rig's PWP: it reads every window against the resting level, which the tick
+    // sets when the pour starts, so that path is measured too.
+    let model = PwpModel::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join(robocap::control::session::VIRTUAL_RIG_MODEL),
+    )
+    .unwrap();
+    assert!(PwpPredictor::new(model.clone(), 1).needs_rest_level());
     let row = model.card.substance_row("water").unwrap();
     // A stop weight and limits the synthetic pour never reaches: every tick runs the PWP.
     let plan = OweCalibration::new("water", [0.0; 3]).plan(1e6).unwrap();

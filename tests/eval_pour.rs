@@ -4,6 +4,7 @@
 //! threads; aborted, unfinished and unset-up pours are counted as failures; the CLI runs.
 
 use robocap::control::lockstep::LockstepConfig;
+use robocap::control::session::{VIRTUAL_RIG_CALIBRATION, VIRTUAL_RIG_MODEL};
 use robocap::control::ControlConfig;
 use robocap::eval::pour_eval::{
     mark_traces, results_csv, run_cases, save_fig8, save_traces, summarize, ControllerFactory,
@@ -21,12 +22,12 @@ fn project() -> PathBuf {
 
 fn factory(substances: &[Substance], control: ControlConfig) -> ControllerFactory {
     ControllerFactory::load(
-        &project().join("models/pwp.safetensors"),
-        &project().join("calibration/sim"),
+        &project().join(VIRTUAL_RIG_MODEL),
+        &project().join(VIRTUAL_RIG_CALIBRATION),
         substances,
         control,
     )
-    .expect("the shipped PWP and the virtual rig's calibration load")
+    .expect("the virtual rig's PWP and calibration load")
 }
 
 fn small_grid() -> GridConfig {

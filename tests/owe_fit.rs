@@ -2,6 +2,7 @@
 //! pours on the virtual rig, and `robocap-train owe` on what was collected.
 
 use robocap::control::owe::load_for;
+use robocap::control::session::VIRTUAL_RIG_MODEL;
 use robocap::dataset::{Capacitance, Dataset, Trial, TrialMeta};
 use robocap::eval::owe_collect::{collect_owe, OweCollectConfig};
 use robocap::pwp::PwpModel;
@@ -140,8 +141,7 @@ fn collected() -> &'static Path {
         let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("owe_fit");
         let _ = std::fs::remove_dir_all(&dir);
         let model =
-            PwpModel::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("models/pwp.safetensors"))
-                .unwrap();
+            PwpModel::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(VIRTUAL_RIG_MODEL)).unwrap();
         let cfg = OweCollectConfig::new(vec![Substance::Water], vec![40.0, 70.0], 2, 7);
         let mut seen = Vec::new();
         let n = collect_owe(&model, &cfg, &dir, false, |i, p| {

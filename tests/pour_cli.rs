@@ -1,6 +1,7 @@
 //! `robocap pour` and `robocap bench-loop` as a lab runs them: processes on the virtual rig,
 //! their printed summary, the files they leave, and Ctrl-C mid-pour.
 
+use robocap::control::session::{VIRTUAL_RIG_CALIBRATION, VIRTUAL_RIG_MODEL};
 use robocap::dataset::{Dataset, Trial};
 use std::io::Read;
 use std::path::Path;
@@ -222,8 +223,8 @@ fn collect_owe_pours_live_through_a_robocap_toml() {
             rig.scale_path(),
             rig.command_addr(),
             rig.report_addr().port(),
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("models/pwp.safetensors"),
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("calibration/sim"),
+            Path::new(env!("CARGO_MANIFEST_DIR")).join(VIRTUAL_RIG_MODEL),
+            Path::new(env!("CARGO_MANIFEST_DIR")).join(VIRTUAL_RIG_CALIBRATION),
         ),
     )
     .unwrap();

@@ -125,14 +125,15 @@ pub struct GridConfig {
 }
 
 impl Default for GridConfig {
-    /// The paper's grid: 5 substances x 4 targets x 10 pours, fills 130-170 g.
+    /// The paper's grid: 5 substances x 4 targets x 10 pours, fills 149-151 g (the authors'
+    /// 150 g cup, which their 40 recordings hold to within about 1 g).
     fn default() -> Self {
         GridConfig {
             substances: PAPER_SUBSTANCES.to_vec(),
             targets_g: PAPER_TARGETS_G.to_vec(),
             repeats: 10,
             seed: 0,
-            fill_g: (130.0, 170.0),
+            fill_g: (149.0, 151.0),
             fill_margin_g: 20.0,
             day: 0,
         }

@@ -29,7 +29,10 @@ the PWP on every 10 ms window, the overpour stop rule, the state machine) driven
 simulator in virtual time, lockstep: a 20 s pour takes about 0.2 s of CPU. Every pour has its
 own simulator seed, a function of --seed, the substance, the target and the repeat (boards,
 content and scale noise differ from pour to pour; the same seed repeats the same pours), and
-its own fill, drawn uniformly from --fill and raised to at least target + 20 g.
+its own fill, drawn uniformly from --fill and raised to at least target + 20 g. The default,
+149-151 g, is the paper's condition: the authors' 150 g cup, which their recordings hold to
+within about 1 g, and the fill calibration/sim was fitted at. --fill 130:170 is a harder test;
+it wants a calibration fitted over the same fills (robocap collect-owe --fill 130:170).
 
 What is measured: the final weight is what the simulated scale settles at (the median reading
 over the last 0.5 s, settle_s after the wrist is back upright), as a lab would read it; the
@@ -104,7 +107,7 @@ pub struct EvalPourArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Fill range, g: `lo:hi` (uniform per pour) or one value.
-    #[arg(long, value_name = "LO:HI", default_value = "130:170", value_parser = parse_fill)]
+    #[arg(long, value_name = "LO:HI", default_value = "149:151", value_parser = parse_fill)]
     pub fill: Fill,
     /// Recording day of the simulated boards.
     #[arg(long, default_value_t = 0)]
