@@ -217,7 +217,8 @@ fn collect_owe_pours_live_through_a_robocap_toml() {
         &config,
         format!(
             "[devices]\nteensy0 = {:?}\nteensy1 = {:?}\nscale = {:?}\narm = \"{}\"\n\
-             arm_report_port = {}\n[model]\npwp = {:?}\ncalibration = {:?}\n",
+             arm_report_port = {}\n[model]\npwp = {:?}\ncalibration = {:?}\n\
+             [control]\njaw_timeout_s = 0.25\n",
             rig.teensy_path(0),
             rig.teensy_path(1),
             rig.scale_path(),
