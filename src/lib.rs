@@ -1,10 +1,12 @@
 //! robocap: capacitive-sensing precision pouring and material classification (RoboCAP).
 //!
 //! The library holds everything the two binaries share: the dataset layout, the neural-network
-//! layers on faer, the Poured Weight Predictor, its trainer, prediction and evaluation, plots.
+//! layers on faer, the Poured Weight Predictor, its trainer, prediction and evaluation, the
+//! container and substance classifier, plots.
 #![forbid(unsafe_op_in_unsafe_fn)]
 
 pub mod bc;
+pub mod classify;
 pub mod control;
 pub mod dataset;
 pub mod eval;

@@ -13,6 +13,8 @@ use std::path::{Path, PathBuf};
 
 #[path = "robocap-train/bc.rs"]
 mod bc;
+#[path = "robocap-train/classify.rs"]
+mod classify;
 #[path = "robocap-train/owe.rs"]
 mod owe;
 
@@ -27,7 +29,9 @@ mod owe;
 them, the seed and the metrics. The pour controller and `robocap eval-pwp` load these files. \
 `owe` writes the per-substance overpour calibrations (owe-<substance>.toml) the controller's \
 stop rule reads. `bc-demos` and `bc` make the behaviour-cloning baseline's oracle demonstrations \
-and its stop policy (models/bc.safetensors, for `robocap pour --policy bc`)."
+and its stop policy (models/bc.safetensors, for `robocap pour --policy bc`). `classify` trains \
+the container and substance classifier and its SLURP baseline on grasp datasets (models/classify/, \
+models/classifier.safetensors)."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -59,6 +63,9 @@ robocap-train pwp --dataset lab-pours --substance honey --init models/pwp.safete
     /// Train the behaviour-cloning (BC) stop policy on demonstrations.
     #[command(long_about = bc::TRAIN_LONG_ABOUT)]
     Bc(bc::TrainArgs),
+    /// Train the container and substance classifier (RoboCAP, SLURP) on closings.
+    #[command(long_about = classify::LONG_ABOUT)]
+    Classify(classify::ClassifyArgs),
 }
 
 #[derive(Args)]
@@ -323,5 +330,6 @@ fn main() -> Result<()> {
         Command::Owe(args) => owe::run(args),
         Command::BcDemos(args) => bc::run_demos(args),
         Command::Bc(args) => bc::run_train(args),
+        Command::Classify(args) => classify::run(args),
     }
 }

@@ -9,8 +9,10 @@
 //! - [`table`]: the plain-text summary table.
 //! - [`owe_collect`]: uncorrected pours on the virtual rig for an overpour fit.
 //! - [`replay`]: the stop decision replayed on recorded pours (`robocap eval-replay`).
+//! - [`classify`]: classifiers on their test closings, Table I (`robocap eval-classify`).
 //! - [`pour_eval`]: the paper's closed-loop pour experiment in virtual time (`robocap eval-pour`).
 
+pub mod classify;
 pub mod crossval;
 pub mod figure;
 pub mod fit;

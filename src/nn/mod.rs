@@ -4,6 +4,8 @@
 //! - [`activation`]: ReLU and inverted dropout.
 //! - [`mlp`]: the residual MLP (optional embedding) used by every model in robocap, with an
 //!   allocation-free inference pass and a training pass that keeps activations for backward.
+//! - [`plain`]: a plain MLP (ReLU between layers) on a slice of a shared buffer (SLURP).
+//! - [`softmax`]: softmax over classes and cross entropy on logits.
 //! - [`adam`]: Adam with PyTorch's coupled weight decay, on the flat parameter buffer.
 //! - [`weights`]: safetensors files with checked loading.
 //!
@@ -13,6 +15,8 @@ pub mod activation;
 pub mod adam;
 pub mod linear;
 pub mod mlp;
+pub mod plain;
+pub mod softmax;
 pub mod weights;
 
 #[cfg(test)]

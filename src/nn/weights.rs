@@ -4,7 +4,7 @@
 //! and fails with an error that names the file and the tensor, so that a bad file is refused at
 //! start-up, never discovered by the control loop.
 
-use super::mlp::{MlpSpec, ResidualMlp};
+use super::mlp::{MlpSpec, ResidualMlp, TensorSlot};
 use safetensors::tensor::{Dtype, TensorView};
 use safetensors::SafeTensors;
 use std::collections::HashMap;
@@ -85,8 +85,21 @@ pub fn save_mlp(
     mlp: &ResidualMlp,
     metadata: Option<HashMap<String, String>>,
 ) -> Result<(), WeightsError> {
-    let bytes: Vec<u8> = mlp.params().iter().flat_map(|v| v.to_le_bytes()).collect();
-    let slots = mlp.spec().tensors();
+    save_tensors(path, &mlp.spec().tensors(), mlp.params(), metadata)
+}
+
+/// Writes a flat parameter buffer laid out as `slots` (each tensor's name, shape and offset) to
+/// `path`: the one safetensors writer behind every model robocap saves.
+///
+/// # Panics
+/// When a slot reaches past the end of `params`.
+pub fn save_tensors(
+    path: &Path,
+    slots: &[TensorSlot],
+    params: &[f32],
+    metadata: Option<HashMap<String, String>>,
+) -> Result<(), WeightsError> {
+    let bytes: Vec<u8> = params.iter().flat_map(|v| v.to_le_bytes()).collect();
     let views: Vec<(String, TensorView<'_>)> = slots
         .iter()
         .map(|s| {
@@ -111,11 +124,8 @@ pub fn save_mlp(
 
 /// Reads a weight file for the architecture `spec`, checking every tensor.
 pub fn load_mlp(path: &Path, spec: MlpSpec) -> Result<ResidualMlp, WeightsError> {
-    let bytes = std::fs::read(path).map_err(|error| WeightsError::Io {
-        path: path.to_owned(),
-        error,
-    })?;
-    mlp_from_bytes(path, &bytes, spec)
+    let params = load_tensors(path, &spec.tensors(), spec.param_count())?;
+    Ok(ResidualMlp::from_params(spec, params))
 }
 
 /// Parses safetensors bytes (named `path` in errors) for the architecture `spec`.
@@ -124,11 +134,35 @@ pub fn mlp_from_bytes(
     bytes: &[u8],
     spec: MlpSpec,
 ) -> Result<ResidualMlp, WeightsError> {
+    let params = tensors_from_bytes(path, bytes, &spec.tensors(), spec.param_count())?;
+    Ok(ResidualMlp::from_params(spec, params))
+}
+
+/// Reads a weight file into a flat buffer of `param_count` values laid out as `slots`, checking
+/// that the file holds exactly these tensors (names, F32, shapes) and only finite values.
+pub fn load_tensors(
+    path: &Path,
+    slots: &[TensorSlot],
+    param_count: usize,
+) -> Result<Vec<f32>, WeightsError> {
+    let bytes = std::fs::read(path).map_err(|error| WeightsError::Io {
+        path: path.to_owned(),
+        error,
+    })?;
+    tensors_from_bytes(path, &bytes, slots, param_count)
+}
+
+/// [`load_tensors`] on bytes already read (named `path` in errors).
+pub fn tensors_from_bytes(
+    path: &Path,
+    bytes: &[u8],
+    slots: &[TensorSlot],
+    param_count: usize,
+) -> Result<Vec<f32>, WeightsError> {
     let file = SafeTensors::deserialize(bytes).map_err(|e| WeightsError::Format {
         path: path.to_owned(),
         message: e.to_string(),
     })?;
-    let slots = spec.tensors();
     for name in file.names() {
         if !slots.iter().any(|s| s.name == *name) {
             return Err(WeightsError::Unexpected {
@@ -137,8 +171,8 @@ pub fn mlp_from_bytes(
             });
         }
     }
-    let mut params = vec![0.0f32; spec.param_count()];
-    for slot in &slots {
+    let mut params = vec![0.0f32; param_count];
+    for slot in slots {
         let err_path = || path.to_owned();
         let view = file.tensor(&slot.name).map_err(|_| WeightsError::Missing {
             path: err_path(),
@@ -172,7 +206,7 @@ pub fn mlp_from_bytes(
             *d = v;
         }
     }
-    Ok(ResidualMlp::from_params(spec, params))
+    Ok(params)
 }
 
 #[cfg(test)]

@@ -1,0 +1,212 @@
+//! The JSON model card beside every classifier's weights: the network, what it reads, the
+//! class lists in order, the standardization, the split and provenance, the metrics reached.
+
+use super::classes::ClassList;
+use super::input::{InputFeatures, Standardization};
+use super::slurp::SlurpSpec;
+use super::split::SplitKind;
+use super::CLOSING_SAMPLES;
+use crate::dataset::ELECTRODES;
+use crate::nn::MlpSpec;
+use crate::pwp::{TrainingInfo, CARD_FORMAT};
+use serde::{Deserialize, Serialize};
+
+/// `model` field of a classifier card (RoboCAP and SLURP alike; `network.kind` tells them apart).
+pub const CLASSIFIER_MODEL: &str = "classifier";
+
+/// The network of a classifier.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum ClassifierNetwork {
+    /// RoboCAP: the residual MLP on the counts, one logit per container x substance.
+    Robocap {
+        /// The residual MLP.
+        architecture: MlpSpec,
+    },
+    /// The SLURP baseline: a container MLP and a substance MLP on `[f, f']`.
+    Slurp(SlurpSpec),
+}
+
+impl ClassifierNetwork {
+    /// What the network reads.
+    pub fn input(&self) -> InputFeatures {
+        match self {
+            ClassifierNetwork::Robocap { .. } => InputFeatures::Values,
+            ClassifierNetwork::Slurp(_) => InputFeatures::ValuesAndGradient,
+        }
+    }
+
+    /// Name in tables and on the command line.
+    pub fn name(&self) -> &'static str {
+        match self {
+            ClassifierNetwork::Robocap { .. } => "RoboCAP",
+            ClassifierNetwork::Slurp(_) => "SLURP",
+        }
+    }
+}
+
+/// Which closings were held out for testing, and how they were chosen.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SplitInfo {
+    /// The kind of split.
+    pub kind: SplitKind,
+    /// Seed the split was drawn with.
+    pub seed: u64,
+    /// Share of every combination held out ([`SplitKind::Random`]).
+    pub test_fraction: Option<f64>,
+    /// The day held out ([`SplitKind::Day`]).
+    pub held_out_day: Option<u32>,
+    /// Ids of the test closings (`robocap eval-classify` judges the model on these only).
+    pub test_trials: Vec<String>,
+}
+
+/// The model card of a container and substance classifier.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ClassifierCard {
+    /// Always [`CARD_FORMAT`].
+    pub format: String,
+    /// Always [`CLASSIFIER_MODEL`].
+    pub model: String,
+    /// The network.
+    pub network: ClassifierNetwork,
+    /// Samples per closing (200 = 2 s at 100 Hz).
+    pub samples: usize,
+    /// Electrodes per sample.
+    pub electrodes: usize,
+    /// Capacitance sample rate the model was trained at.
+    pub sample_rate_hz: f64,
+    /// How the input is laid out (documentation for other tools).
+    pub input_layout: String,
+    /// Container and substance names in class order.
+    pub classes: ClassList,
+    /// Standardization of every input feature, fitted on the training split.
+    pub normalization: Standardization,
+    /// The test closings.
+    pub split: SplitInfo,
+    /// Provenance.
+    pub training: TrainingInfo,
+    /// Metrics reached.
+    pub metrics: serde_json::Map<String, serde_json::Value>,
+    /// Version of the trainer that wrote it.
+    pub trainer_version: String,
+}
+
+impl ClassifierCard {
+    /// A card for closings of [`CLOSING_SAMPLES`] x 10 electrodes at 100 Hz, no metrics yet.
+    pub fn new(
+        network: ClassifierNetwork,
+        classes: ClassList,
+        normalization: Standardization,
+        split: SplitInfo,
+        training: TrainingInfo,
+    ) -> Self {
+        let input_layout = match network.input() {
+            InputFeatures::Values => {
+                "counts, sample-major: feature k*10+e is electrode e at sample k (capacitance.csv rows)"
+            }
+            InputFeatures::ValuesAndGradient => {
+                "[f, f']: the counts sample-major (feature k*10+e), then their time gradient per electrode (numpy.gradient, counts per sample) in the same layout"
+            }
+        };
+        ClassifierCard {
+            format: CARD_FORMAT.into(),
+            model: CLASSIFIER_MODEL.into(),
+            network,
+            samples: CLOSING_SAMPLES,
+            electrodes: ELECTRODES,
+            sample_rate_hz: 100.0,
+            input_layout: input_layout.into(),
+            classes,
+            normalization,
+            split,
+            training,
+            metrics: serde_json::Map::new(),
+            trainer_version: env!("CARGO_PKG_VERSION").into(),
+        }
+    }
+
+    /// Number of input features.
+    pub fn input_len(&self) -> usize {
+        match self.network.input() {
+            InputFeatures::Values => self.samples * self.electrodes,
+            InputFeatures::ValuesAndGradient => 2 * self.samples * self.electrodes,
+        }
+    }
+
+    /// Checks the card's internal consistency; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.format != CARD_FORMAT {
+            return Err(format!(
+                "format is `{}`, expected `{CARD_FORMAT}`",
+                self.format
+            ));
+        }
+        if self.model != CLASSIFIER_MODEL {
+            return Err(format!(
+                "model is `{}`, expected `{CLASSIFIER_MODEL}`",
+                self.model
+            ));
+        }
+        if self.electrodes != ELECTRODES {
+            return Err(format!(
+                "electrodes is {}, the gripper has {ELECTRODES}",
+                self.electrodes
+            ));
+        }
+        if self.samples == 0 {
+            return Err("samples must be positive".into());
+        }
+        if !(self.sample_rate_hz.is_finite() && self.sample_rate_hz > 0.0) {
+            return Err("sample_rate_hz must be positive".into());
+        }
+        self.classes
+            .validate()
+            .map_err(|e| format!("classes.{e}"))?;
+        let (nc, ns) = (self.classes.containers.len(), self.classes.substances.len());
+        let inputs = self.input_len();
+        match &self.network {
+            ClassifierNetwork::Robocap { architecture: a } => {
+                if a.inputs != inputs {
+                    return Err(format!(
+                        "network.architecture.inputs is {}, but samples x electrodes is {inputs}",
+                        a.inputs
+                    ));
+                }
+                if a.embedding.is_some() {
+                    return Err("network.architecture.embedding must be null".into());
+                }
+                if a.outputs != nc * ns {
+                    return Err(format!(
+                        "network.architecture.outputs is {}, but {nc} containers x {ns} substances is {}",
+                        a.outputs,
+                        nc * ns
+                    ));
+                }
+                if a.output_relu {
+                    return Err(
+                        "network.architecture.output_relu must be false: the outputs are logits"
+                            .into(),
+                    );
+                }
+            }
+            ClassifierNetwork::Slurp(s) => {
+                if s.inputs != inputs {
+                    return Err(format!(
+                        "network.inputs is {}, but [f, f'] of samples x electrodes is {inputs}",
+                        s.inputs
+                    ));
+                }
+                if s.containers != nc || s.substances != ns {
+                    return Err(format!(
+                        "network has {} containers and {} substances, the class lists {nc} and {ns}",
+                        s.containers, s.substances
+                    ));
+                }
+                if s.hidden.contains(&0) {
+                    return Err("network.hidden holds a zero width".into());
+                }
+            }
+        }
+        self.normalization.validate(inputs)
+    }
+}

@@ -1,0 +1,145 @@
+//! Hyperparameters of `robocap-train classify`, readable from TOML, every default with its
+//! reason. The same run shapes the RoboCAP classifier and the SLURP baseline, so the two are
+//! compared under one recipe.
+
+use crate::classify::StandardizationScope;
+use serde::{Deserialize, Serialize};
+
+/// Learning-rate schedule over the epochs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LrSchedule {
+    /// `lr` throughout (the paper's recipe).
+    Constant,
+    /// Half a cosine from `lr` down to 0 over the epochs.
+    Cosine,
+}
+
+/// Which training closings validate (choose the epoch to keep).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Validation {
+    /// `val_fraction` of every combination of the training split, at random.
+    Random,
+    /// Every closing of the last day of the training split: validation on a day the fit has
+    /// not seen, as the day split's test (costs that day's closings for fitting).
+    LastDay,
+}
+
+/// Everything that shapes a classifier training run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ClassifyTrainConfig {
+    /// Full-batch steps (one per epoch); the epoch most accurate on validation is kept.
+    /// 2000: the validation loss and accuracy still improve at 1000 (docs/classify.md).
+    pub epochs: usize,
+    /// Adam's learning rate (the paper: 1e-3).
+    pub lr: f32,
+    /// Adam's L2 weight decay (the paper: 1e-2).
+    pub weight_decay: f32,
+    /// Learning-rate schedule. Cosine by default: at a constant 1e-3 full-batch Adam on this
+    /// set keeps jumping out of its minimum (the training loss spikes every few hundred
+    /// epochs), and the decay lets it settle (docs/classify.md).
+    pub schedule: LrSchedule,
+    /// How the input's means and stds are pooled. Per electrode by default: per feature,
+    /// the samples before the jaws touch the container (whose spread is only sensor noise)
+    /// are scaled up until a day's offset of a few counts dominates the input, and the
+    /// leave-a-day-out accuracy collapses (docs/classify.md).
+    pub standardization: StandardizationScope,
+    /// Dropout inside the residual blocks (RoboCAP only; the paper's classifier has none).
+    pub dropout: f32,
+    /// Standard deviation, in counts, of a random offset added to each electrode of every
+    /// training closing at every epoch (the same over its samples): trains invariance to the
+    /// offsets a board's counts shift by from one day to the next. 0 = off.
+    pub offset_augmentation_counts: f32,
+    /// Share of every combination held out for testing by the random split (the paper: 25 %).
+    pub test_fraction: f64,
+    /// Which training closings validate (early stopping only; never the test split).
+    pub validation: Validation,
+    /// Share of every combination of the training split held out by `validation = random`
+    /// (0: no validation, the last epoch is kept).
+    pub val_fraction: f64,
+    /// Validation every this many epochs (and at the last).
+    pub eval_every: usize,
+    /// Stop when validation has not improved for this many epochs (None: run all).
+    pub patience: Option<usize>,
+    /// Seed of everything random: split, validation, init, dropout.
+    pub seed: u64,
+    /// Worker threads for a step (RoboCAP: data-parallel, summed in a fixed order).
+    pub threads: usize,
+}
+
+impl Default for ClassifyTrainConfig {
+    fn default() -> Self {
+        ClassifyTrainConfig {
+            epochs: 2000,
+            lr: 1e-3,
+            weight_decay: 1e-2,
+            schedule: LrSchedule::Cosine,
+            standardization: StandardizationScope::PerElectrode,
+            dropout: 0.0,
+            offset_augmentation_counts: 0.0,
+            test_fraction: 0.25,
+            validation: Validation::Random,
+            val_fraction: 0.15,
+            eval_every: 10,
+            patience: None,
+            seed: 6,
+            threads: 2,
+        }
+    }
+}
+
+impl ClassifyTrainConfig {
+    /// Reads a TOML file; unknown keys are an error that names them.
+    pub fn from_toml_file(path: &std::path::Path) -> anyhow::Result<Self> {
+        crate::train::read_toml_config(path)
+    }
+
+    /// Learning rate of epoch `epoch` (0-based).
+    pub fn lr_at(&self, epoch: usize) -> f32 {
+        match self.schedule {
+            LrSchedule::Constant => self.lr,
+            LrSchedule::Cosine => {
+                let t = epoch as f64 / self.epochs.max(1) as f64;
+                (f64::from(self.lr) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos())) as f32
+            }
+        }
+    }
+
+    /// Refuses settings no run can use; the message names the key.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        anyhow::ensure!(self.epochs > 0, "epochs must be positive");
+        anyhow::ensure!(self.threads > 0, "threads must be positive");
+        anyhow::ensure!(self.eval_every > 0, "eval_every must be positive");
+        anyhow::ensure!(
+            self.lr.is_finite() && self.lr > 0.0,
+            "lr must be positive, got {}",
+            self.lr
+        );
+        anyhow::ensure!(
+            self.weight_decay.is_finite() && self.weight_decay >= 0.0,
+            "weight_decay must be non-negative"
+        );
+        anyhow::ensure!(
+            (0.0..1.0).contains(&self.dropout),
+            "dropout must lie in [0, 1), got {}",
+            self.dropout
+        );
+        anyhow::ensure!(
+            self.offset_augmentation_counts.is_finite() && self.offset_augmentation_counts >= 0.0,
+            "offset_augmentation_counts must be non-negative"
+        );
+        anyhow::ensure!(
+            self.test_fraction > 0.0 && self.test_fraction < 1.0,
+            "test_fraction must lie in (0, 1), got {}",
+            self.test_fraction
+        );
+        anyhow::ensure!(
+            (0.0..1.0).contains(&self.val_fraction),
+            "val_fraction must lie in [0, 1), got {}",
+            self.val_fraction
+        );
+        Ok(())
+    }
+}

@@ -1,0 +1,169 @@
+//! `robocap-train classify` and `robocap eval-classify` as processes on a tiny simulated grasp
+//! set: the files they promise, Table I on stdout, and clear refusals.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn run(bin: &str, args: &[&str]) -> Output {
+    let out = Command::new(bin).args(args).output().unwrap();
+    println!(
+        "$ {bin} {}\n{}{}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn robocap(args: &[&str]) -> Output {
+    run(env!("CARGO_BIN_EXE_robocap"), args)
+}
+
+fn train(args: &[&str]) -> Output {
+    run(env!("CARGO_BIN_EXE_robocap-train"), args)
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn train_then_eval_classify_writes_table_one_and_confusion_matrices() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("grasps");
+    let models = dir.path().join("models");
+    let out = dir.path().join("eval");
+    let sim = robocap(&[
+        "sim",
+        "grasps",
+        "--days",
+        "2",
+        "--iterations",
+        "4",
+        "--containers",
+        "glass,pp",
+        "--substances",
+        "rice,water",
+        "--out",
+        s(&data),
+    ]);
+    assert!(sim.status.success());
+
+    let t = train(&[
+        "classify",
+        "--dataset",
+        s(&data),
+        "--split",
+        "random,day",
+        "--model",
+        "both",
+        "--epochs",
+        "20",
+        "--out",
+        s(&models),
+        "--quiet",
+    ]);
+    assert!(t.status.success());
+    for stem in ["robocap-random", "robocap-day", "slurp-random", "slurp-day"] {
+        for ext in [".safetensors", ".json", ".train.jsonl", ".loss.png"] {
+            let p = models.join(format!("{stem}{ext}"));
+            assert!(p.is_file(), "missing {}", p.display());
+        }
+    }
+    let log = std::fs::read_to_string(models.join("robocap-day.train.jsonl")).unwrap();
+    assert_eq!(log.lines().count(), 2, "epochs 10 and 20 are validated");
+
+    let e = robocap(&[
+        "eval-classify",
+        "--dataset",
+        s(&data),
+        "--model",
+        s(&models),
+        "--out",
+        s(&out),
+        "--combined",
+    ]);
+    assert!(e.status.success());
+    let stdout = String::from_utf8_lossy(&e.stdout);
+    let table: Vec<&str> = stdout
+        .lines()
+        .filter(|l| l.starts_with("RoboCAP") || l.starts_with("SLURP"))
+        .collect();
+    assert_eq!(table.len(), 4, "{stdout}");
+    assert!(table
+        .iter()
+        .any(|l| l.contains("day") && l.contains("RoboCAP")));
+    // The day split's test set is day 1 (2 x 2 combinations x 4 closings), the random
+    // split's a quarter of each combination's 8 closings.
+    for l in &table {
+        let closings = l.split_whitespace().nth(2);
+        let want = if l.contains(" day ") { "16" } else { "8" };
+        assert_eq!(closings, Some(want), "{l}");
+    }
+    for stem in ["robocap-random", "slurp-day"] {
+        for what in ["containers", "substances", "combined"] {
+            let p = out.join(format!("{stem}-{what}.png"));
+            assert!(p.is_file(), "missing {}", p.display());
+        }
+    }
+    assert!(out.join("table1.txt").is_file() && out.join("eval.json").is_file());
+
+    // A model trained on everything has no test closings: refused, saying what to do.
+    let all = models.join("all.safetensors");
+    let t = train(&[
+        "classify",
+        "--dataset",
+        s(&data),
+        "--split",
+        "all",
+        "--epochs",
+        "3",
+        "--out",
+        s(&all),
+        "--quiet",
+    ]);
+    assert!(t.status.success());
+    let e = robocap(&[
+        "eval-classify",
+        "--dataset",
+        s(&data),
+        "--model",
+        s(&all),
+        "--out",
+        s(&out),
+    ]);
+    assert!(!e.status.success());
+    let err = String::from_utf8_lossy(&e.stderr);
+    assert!(
+        err.contains("no test closings") && err.contains("--all-trials"),
+        "{err}"
+    );
+    let e = robocap(&[
+        "eval-classify",
+        "--dataset",
+        s(&data),
+        "--model",
+        s(&all),
+        "--out",
+        s(&out),
+        "--all-trials",
+        "--no-plots",
+    ]);
+    assert!(e.status.success());
+
+    // One weight file cannot hold two models.
+    let t = train(&[
+        "classify",
+        "--dataset",
+        s(&data),
+        "--model",
+        "both",
+        "--epochs",
+        "1",
+        "--out",
+        s(&all),
+        "--quiet",
+    ]);
+    assert!(!t.status.success());
+    assert!(String::from_utf8_lossy(&t.stderr).contains("give a folder"));
+}
