@@ -11,10 +11,14 @@ use std::process::ExitCode;
 
 #[path = "robocap/bench_loop.rs"]
 mod bench_loop;
+#[path = "robocap/classify.rs"]
+mod classify;
 #[path = "robocap/collect_owe.rs"]
 mod collect_owe;
 #[path = "robocap/common.rs"]
 mod common;
+#[path = "robocap/eval_classify.rs"]
+mod eval_classify;
 #[path = "robocap/eval_pour.rs"]
 mod eval_pour;
 #[path = "robocap/eval_pwp.rs"]
@@ -65,6 +69,8 @@ enum Command {
     EvalReplay(eval_replay::EvalReplayArgs),
     #[command(name = "eval-pour", about = eval_pour::ABOUT, long_about = eval_pour::LONG_ABOUT)]
     EvalPour(eval_pour::EvalPourArgs),
+    #[command(name = "eval-classify", about = eval_classify::ABOUT, long_about = eval_classify::LONG_ABOUT)]
+    EvalClassify(eval_classify::EvalClassifyArgs),
     #[command(about = rig::ABOUT, long_about = rig::LONG_ABOUT)]
     Rig(Box<rig::RigArgs>),
     #[command(about = sim::ABOUT, long_about = sim::LONG_ABOUT)]
@@ -73,6 +79,8 @@ enum Command {
     CollectOwe(collect_owe::CollectOweArgs),
     #[command(about = pour::ABOUT, long_about = pour::LONG_ABOUT)]
     Pour(pour::PourArgs),
+    #[command(about = classify::ABOUT, long_about = classify::LONG_ABOUT)]
+    Classify(classify::ClassifyArgs),
     #[command(name = "bench-loop", about = bench_loop::ABOUT, long_about = bench_loop::LONG_ABOUT)]
     BenchLoop(bench_loop::BenchLoopArgs),
 }
@@ -85,10 +93,12 @@ fn main() -> ExitCode {
         Command::EvalPwp(args) => eval_pwp::run(args),
         Command::EvalReplay(args) => eval_replay::run(args),
         Command::EvalPour(args) => eval_pour::run(args),
+        Command::EvalClassify(args) => eval_classify::run(args),
         Command::Rig(args) => rig::run(*args),
         Command::Sim(args) => sim::run(args),
         Command::CollectOwe(args) => collect_owe::run(args),
         Command::Pour(args) => pour::run(args),
+        Command::Classify(args) => classify::run(args),
         Command::BenchLoop(args) => bench_loop::run(args),
     };
     match result {

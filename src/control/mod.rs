@@ -13,6 +13,7 @@ pub mod config;
 pub mod deploy;
 pub mod fault;
 pub mod frames;
+pub mod grasp;
 pub mod lockstep;
 pub mod owe;
 pub mod phase;

@@ -131,3 +131,13 @@ pub fn parse_stops(s: &str) -> Result<Stops, String> {
     };
     Ok(Stops(stops))
 }
+
+/// The shipped models' folder: here, or where robocap was built from.
+pub fn project_dir() -> Result<PathBuf> {
+    let here = std::env::current_dir()?;
+    Ok(if here.join("models/pwp.safetensors").exists() {
+        here
+    } else {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+    })
+}

@@ -1,12 +1,18 @@
 //! `robocap pour`: one pour of a requested weight, on the lab's arm or on the virtual rig.
 
+use crate::classify::print_report as print_grasp;
+use crate::common::project_dir;
 use anyhow::{Context, Result};
 use clap::Args;
+use robocap::bc::BcModel;
 use robocap::control::deploy::load_setup;
+use robocap::control::grasp::{run_grasp, substance_to_pour, GraspJob, GraspSetup};
 use robocap::control::session::{
-    run_pour_with, virtual_rig_setup, PourJob, PourPolicy, PourReport,
+    run_pour_with, virtual_rig_setup, PourJob, PourPolicy, PourReport, PourSetup,
 };
+use robocap::pwp::PwpModel;
 use robocap::rig::{Rig, RigConfig, WorldSettings};
+use robocap::sim::gripper::MAX_OPENING_MM;
 use robocap_rt::{write_table, RtRequest};
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
@@ -52,9 +58,20 @@ pub struct PourArgs {
     /// Grams to pour.
     #[arg(long, value_name = "G")]
     pub target: f64,
-    /// What is in the container (a substance the PWP knows and calibration/ has a file for).
-    #[arg(long, value_name = "S")]
+    /// What is in the container (a substance the PWP knows and calibration/ has a file for), or
+    /// `auto`: close the gripper first, classify (as `robocap classify`), and pour the
+    /// recognized substance; robocap refuses to pour when the classifier's probability for it
+    /// is below the setup's classify.min_probability (default 0.9) or the PWP does not know it.
+    #[arg(long, value_name = "S|auto")]
     pub substance: String,
+    /// Virtual rig with --substance auto: what the container really holds (the rig starts
+    /// with the gripper open around it; the classifier has to find out).
+    #[arg(long, value_name = "S", default_value = "water")]
+    pub rig_substance: String,
+    /// With --substance auto: the least probability of the recognized substance that robocap
+    /// pours on (default: the config's classify.min_probability, 0.9).
+    #[arg(long, value_name = "P", value_parser = parse_probability)]
+    pub min_probability: Option<f64>,
     /// The lab's robocap.toml (devices, real-time settings, model, calibration). Without it the
     /// pour runs on the virtual rig.
     #[arg(long, value_name = "FILE")]
@@ -99,16 +116,6 @@ pub enum Policy {
     Bc,
 }
 
-/// The shipped models' folder: here, or where robocap was built from.
-fn project_dir() -> Result<PathBuf> {
-    let here = std::env::current_dir()?;
-    Ok(if here.join("models/pwp.safetensors").exists() {
-        here
-    } else {
-        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-    })
-}
-
 fn pour_policy(args: &PourArgs) -> Result<PourPolicy> {
     Ok(match args.policy {
         Policy::Owe => {
@@ -135,7 +142,7 @@ pub fn run(args: PourArgs) -> Result<()> {
         signal_hook::flag::register(sig, interrupt.clone()).context("installing Ctrl-C")?;
     }
     let policy = pour_policy(&args)?;
-    let job = PourJob {
+    let mut job = PourJob {
         target_g: args.target,
         substance: args.substance.clone(),
         fill_g: args.fill,
@@ -148,24 +155,88 @@ pub fn run(args: PourArgs) -> Result<()> {
             if let Some(out) = &args.out {
                 setup.out_dir = out.clone();
             }
+            if let Some(p) = args.min_probability {
+                setup.classify.min_probability = p;
+            }
             println!(
                 "robocap pour: {} g of {} on the arm at {} (policy {})",
                 args.target,
-                args.substance,
+                substance_label(&args.substance),
                 setup.devices.arm.command_addr,
                 policy.name()
             );
+            if job.substance == AUTO {
+                job.substance = classify_first(&setup, &policy, &interrupt, None)?;
+            }
             run_pour_with(&setup, &job, &policy, interrupt, None)?
         }
-        None => pour_on_virtual_rig(&args, &job, &policy, interrupt)?,
+        None => pour_on_virtual_rig(&args, &mut job, &policy, interrupt)?,
     };
     print_report(&report);
     Ok(())
 }
 
+/// `--substance auto`.
+const AUTO: &str = "auto";
+
+fn parse_probability(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(p) if (0.0..=1.0).contains(&p) => Ok(p),
+        _ => Err(format!("`{s}`: expected a probability between 0 and 1")),
+    }
+}
+
+/// The substance as the first line names it.
+fn substance_label(substance: &str) -> &str {
+    if substance == AUTO {
+        "whatever the classifier finds"
+    } else {
+        substance
+    }
+}
+
+/// Closes the gripper, classifies, and names the substance to pour, or refuses (an error that
+/// says why). `truth` is the virtual rig's (container, substance).
+fn classify_first(
+    setup: &PourSetup,
+    policy: &PourPolicy,
+    interrupt: &AtomicBool,
+    truth: Option<(&str, &str)>,
+) -> Result<String> {
+    let grasp = GraspSetup::new(
+        setup.devices.clone(),
+        setup.classify.model.clone(),
+        setup.out_dir.join("grasps"),
+    );
+    println!("  classifying first (--substance auto):");
+    let report = run_grasp(&grasp, &GraspJob::default(), interrupt)?;
+    print_grasp(&report, truth);
+    // The substances the stop rule's model was trained on.
+    let known = match policy {
+        PourPolicy::Owe => {
+            PwpModel::load(&setup.model)
+                .with_context(|| format!("loading {}", setup.model.display()))?
+                .card
+                .substances
+        }
+        PourPolicy::Bc { model } => {
+            BcModel::load(model)
+                .with_context(|| format!("loading {}", model.display()))?
+                .card
+                .substances
+        }
+    };
+    let substance = substance_to_pour(&report, &known, setup.classify.min_probability)?;
+    println!(
+        "  pouring {substance} ({:.1} % sure)",
+        100.0 * report.substance_probability
+    );
+    Ok(substance)
+}
+
 fn pour_on_virtual_rig(
     args: &PourArgs,
-    job: &PourJob,
+    job: &mut PourJob,
     policy: &PourPolicy,
     interrupt: Arc<AtomicBool>,
 ) -> Result<PourReport> {
@@ -178,10 +249,19 @@ fn pour_on_virtual_rig(
         None => RigConfig::default(),
     };
     cfg.seed = args.seed;
+    let auto = job.substance == AUTO;
     cfg.world = WorldSettings {
-        substance: Some(args.substance.clone()),
+        substance: Some(if auto {
+            args.rig_substance.clone()
+        } else {
+            args.substance.clone()
+        }),
         fill_g: args.fill.or(cfg.world.fill_g),
         seed: Some(args.seed),
+        // To classify, the gripper starts open around the standing container.
+        initial_opening_mm: auto
+            .then_some(MAX_OPENING_MM)
+            .or(cfg.world.initial_opening_mm),
         ..cfg.world
     };
     let last_core = core_affinity::get_core_ids().and_then(|ids| ids.last().map(|c| c.id));
@@ -193,10 +273,14 @@ fn pour_on_virtual_rig(
     if let Some(c) = control_core.filter(|_| cores >= 3) {
         robocap_rt::keep_off_core(c);
     }
+    let container = cfg.world.container.clone();
     let rig = Rig::start(cfg).context("starting the virtual rig")?;
     // The shipped model and calibration: here, or where robocap was built from.
     let project = project_dir()?;
     let mut setup = virtual_rig_setup(&rig, &project, args.out.clone().unwrap_or("runs".into()));
+    if let Some(p) = args.min_probability {
+        setup.classify.min_probability = p;
+    }
     setup.realtime.rt = RtRequest {
         core: control_core,
         priority: (args.priority > 0).then_some(args.priority),
@@ -205,12 +289,28 @@ fn pour_on_virtual_rig(
     println!(
         "robocap pour: {} g of {} on the virtual rig (teensy {} and {}, arm {}; policy {})",
         args.target,
-        args.substance,
+        substance_label(&args.substance),
         rig.teensy_path(0).display(),
         rig.teensy_path(1).display(),
         rig.command_addr(),
         policy.name()
     );
+    if auto {
+        let container = container.as_deref().unwrap_or("pp");
+        let classified = classify_first(
+            &setup,
+            policy,
+            &interrupt,
+            Some((container, &args.rig_substance)),
+        );
+        match classified {
+            Ok(s) => job.substance = s,
+            Err(e) => {
+                rig.stop().context("stopping the virtual rig")?;
+                return Err(e);
+            }
+        }
+    }
     let truth = || {
         let t = rig.truth();
         t.poured_g + t.in_flight_g
