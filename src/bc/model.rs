@@ -140,23 +140,8 @@ impl BcCard {
             }
             None => return Err("architecture.embedding is missing".into()),
         }
-        let n = &self.normalization;
-        if n.mean.len() != self.electrodes || n.std.len() != self.electrodes {
-            return Err(format!(
-                "normalization has {} means and {} stds, expected {} each",
-                n.mean.len(),
-                n.std.len(),
-                self.electrodes
-            ));
-        }
-        if let Some(i) = n.mean.iter().position(|v| !v.is_finite()) {
-            return Err(format!("normalization.mean[{i}] is not finite"));
-        }
-        if let Some(i) = n.std.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
-            return Err(format!(
-                "normalization.std[{i}] must be finite and positive"
-            ));
-        }
+        self.normalization
+            .validate("normalization", self.electrodes)?;
         if !(self.target_scale_g.is_finite() && self.target_scale_g > 0.0) {
             return Err("target_scale_g must be positive".into());
         }

@@ -16,6 +16,26 @@ pub struct Normalization {
     pub std: Vec<f32>,
 }
 
+impl Normalization {
+    /// Checks `electrodes` finite means and positive stds; the message names `field`.
+    pub fn validate(&self, field: &str, electrodes: usize) -> Result<(), String> {
+        if self.mean.len() != electrodes || self.std.len() != electrodes {
+            return Err(format!(
+                "{field} has {} means and {} stds, expected {electrodes} each",
+                self.mean.len(),
+                self.std.len(),
+            ));
+        }
+        if let Some(i) = self.mean.iter().position(|v| !v.is_finite()) {
+            return Err(format!("{field}.mean[{i}] is not finite"));
+        }
+        if let Some(i) = self.std.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+            return Err(format!("{field}.std[{i}] must be finite and positive"));
+        }
+        Ok(())
+    }
+}
+
 /// What the counts of a window are taken relative to, and what else the network reads
 /// ([`super::input`] encodes it).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -189,24 +209,7 @@ impl PwpCard {
             ));
         }
         if let InputReference::Rest { levels } = &self.input_reference {
-            if levels.mean.len() != self.electrodes || levels.std.len() != self.electrodes {
-                return Err(format!(
-                    "input_reference.levels has {} means and {} stds, expected {} each",
-                    levels.mean.len(),
-                    levels.std.len(),
-                    self.electrodes
-                ));
-            }
-            if let Some(i) = levels
-                .mean
-                .iter()
-                .zip(&levels.std)
-                .position(|(m, s)| !(m.is_finite() && s.is_finite() && *s > 0.0))
-            {
-                return Err(format!(
-                    "input_reference.levels: electrode {i} needs a finite mean and a positive std"
-                ));
-            }
+            levels.validate("input_reference.levels", self.electrodes)?;
         }
         if a.outputs != 3 {
             return Err(format!("architecture.outputs is {}, expected 3", a.outputs));
@@ -222,23 +225,8 @@ impl PwpCard {
             }
             None => return Err("architecture.embedding is missing".into()),
         }
-        let n = &self.normalization;
-        if n.mean.len() != self.electrodes || n.std.len() != self.electrodes {
-            return Err(format!(
-                "normalization has {} means and {} stds, expected {} each",
-                n.mean.len(),
-                n.std.len(),
-                self.electrodes
-            ));
-        }
-        if let Some(i) = n.mean.iter().position(|v| !v.is_finite()) {
-            return Err(format!("normalization.mean[{i}] is not finite"));
-        }
-        if let Some(i) = n.std.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
-            return Err(format!(
-                "normalization.std[{i}] must be finite and positive"
-            ));
-        }
+        self.normalization
+            .validate("normalization", self.electrodes)?;
         if !(self.sample_rate_hz.is_finite() && self.sample_rate_hz > 0.0) {
             return Err("sample_rate_hz must be positive".into());
         }
