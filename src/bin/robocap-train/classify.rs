@@ -34,7 +34,8 @@ validation (--validation last-day holds out the last training day instead), and 
 accurate on validation is kept; the test split is scored once at the end. For a model that must
 work on a day it has not seen (the day split, live use), --offset-augmentation 3 adds a random
 offset per electrode to every training closing at every epoch, as boards shift from day to day:
-validated on a held-out training day it was the better choice (docs/classify.md).
+validated on a held-out training day it was the better choice for RoboCAP, no better for SLURP
+(docs/classify.md).
 
 Each model goes to OUT/<model>-<split>.safetensors with its card (.json: network, class lists
 in order, normalization, split and test trials, seed, data hash, metrics reached, trainer
@@ -45,7 +46,8 @@ model and one split, OUT may name the .safetensors file itself. Judge them with
 Examples (Table I and the shipped model, docs/classify.md):
   robocap sim grasps --days 4 --iterations 10 --out out/sim-grasps
   robocap-train classify --dataset out/sim-grasps --split random --model both
-  robocap-train classify --dataset out/sim-grasps --split day --model both --offset-augmentation 3
+  robocap-train classify --dataset out/sim-grasps --split day --offset-augmentation 3
+  robocap-train classify --dataset out/sim-grasps --split day --model slurp
   robocap-train classify --dataset out/sim-grasps --split all --val-fraction 0 \\
       --offset-augmentation 3 --out models/classifier.safetensors";
 
