@@ -18,6 +18,10 @@
 //!   the arm is not ready for, or one in the wrong mode, is ignored.
 //! * **Errors**: the error fault raises its code once joint motion has lasted long enough; the
 //!   arm stops (state 4) until `clean_error`, then needs `motion_enable` and `set_state(0)`.
+//! * **Protective stop**: the stop fault halts the joints where they stand once joint motion
+//!   has lasted long enough and puts the arm in state 4 without an error code (as a
+//!   protective stop or an emergency stop released at once): replies carry 0x10 (not ready),
+//!   reports go on, and `set_state(0)` makes it ready again.
 //! * **Gripper**: Modbus registers of the xArm gripper (id 8, [`gripper_reg`]): enable
 //!   0x0100, mode 0x0101, speed 0x0303, target 0x0700 (32-bit pulses), position 0x0702,
 //!   status 0x0000, error 0x000F, reset 0x0109, version 0x0801-0x0803. One pulse is
@@ -90,6 +94,9 @@ pub struct ArmModel {
     motion_s: f64,
     error_fault: Option<(u8, f64)>,
     error_fired: bool,
+    /// Seconds of motion after which the arm stops (the protective-stop fault).
+    stop_after_s: Option<f64>,
+    stop_fired: bool,
     gripper: Gripper,
     /// Count of motion commands accepted (not a queue: velocity commands do not queue).
     accepted_motion: u64,
@@ -124,6 +131,8 @@ impl ArmModel {
                 .error_code
                 .map(|code| (code, faults.error_after_motion_s)),
             error_fired: false,
+            stop_after_s: faults.stop_after_motion_s,
+            stop_fired: false,
             gripper: Gripper {
                 enabled: false,
                 mode: 0,
@@ -323,6 +332,14 @@ impl ArmModel {
                     tracing::info!(t_s, code, "rig fault: arm error raised mid-motion");
                 }
             }
+            if let Some(after_s) = self.stop_after_s {
+                if !self.stop_fired && self.motion_s >= after_s && self.moving() {
+                    self.stop_fired = true;
+                    self.halt();
+                    self.state = state::STOPPED;
+                    tracing::info!(t_s, wrist_rad, "rig fault: arm stopped mid-motion");
+                }
+            }
         }
         for i in 0..6 {
             self.joints[i] += self.cmd_vel[i] * dt_s;
@@ -505,6 +522,42 @@ mod tests {
             a.step(t, 0.001, 0.0);
         }
         assert_eq!(a.err_warn(), (0, 0), "fires once");
+    }
+
+    #[test]
+    fn stop_fault_halts_mid_motion_without_an_error() {
+        let faults = ArmFaults {
+            stop_after_motion_s: Some(0.2),
+            ..ArmFaults::default()
+        };
+        let mut a = ready_arm(&faults);
+        let mut v = [0.0; 7];
+        v[6] = 0.3;
+        a.set_joint_velocity(0.0, v, None).unwrap();
+        let mut t = 0.0;
+        let mut wrist = 0.0;
+        for _ in 0..150 {
+            t += 0.001;
+            wrist += a.step(t, 0.001, wrist) * 0.001;
+        }
+        assert_eq!(a.state(), state::MOVING);
+        for _ in 0..100 {
+            t += 0.001;
+            wrist += a.step(t, 0.001, wrist) * 0.001;
+        }
+        assert_eq!(a.state(), state::STOPPED);
+        assert_eq!(a.err_warn(), (0, 0), "a stop, not an error");
+        assert!((wrist - 0.06).abs() < 0.002, "stopped at {wrist} rad");
+        assert_ne!(a.status_byte() & status::NOT_READY, 0);
+        assert_eq!(a.status_byte() & status::ERROR, 0);
+        assert_eq!(a.set_joint_velocity(t, v, None), Err(status::NOT_READY));
+        a.set_state(0).unwrap();
+        a.set_joint_velocity(t, v, None).unwrap();
+        for _ in 0..500 {
+            t += 0.001;
+            a.step(t, 0.001, wrist);
+        }
+        assert_eq!(a.state(), state::MOVING, "fires once");
     }
 
     #[test]

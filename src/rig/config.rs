@@ -13,11 +13,19 @@
 //! substance = "water"
 //! container = "pp"
 //! fill_g = 150.0
+//! initial_wrist_deg = 0.0       # the wrist starts tilted this far off upright
 //!
 //! [faults.teensy0]              # also teensy1, scale
 //! drop_p = 0.001                # per byte
 //! corrupt_p = 0.001             # per byte
 //! vanish = [{ at_s = 5.0, for_s = 2.0 }]
+//!
+//! [faults.teensy1]              # (Teensys only) delivery stalls and garbage bursts
+//! stall_per_s = 0.2             # random stalls per second ...
+//! stall_ms = [50.0, 300.0]      # ... each lasting a uniform draw in this range (the default)
+//! stall = [{ at_s = 3.0, for_s = 0.2 }]   # and fixed ones
+//! garbage_frame_p = 0.01        # per frame: a burst of 1-16 0xFF-rich random bytes ...
+//! garbage_mode = "insert"       # ... inserted into it, or "overwrite" in place
 //!
 //! [faults.electrodes]           # e0-e4 first jaw, e5-e9 second
 //! stuck = [3]
@@ -27,6 +35,8 @@
 //! [faults.scale]
 //! garbage_p = 0.05              # per line
 //! overload = [{ at_s = 10.0, for_s = 1.0 }]
+//! batch_lines = 3               # lines held and written 3 at a time (one read gets them all)
+//! batch_p = 1.0                 # probability that a group is batched (default 1)
 //!
 //! [faults.arm]
 //! reply_delay_ms = 2.0
@@ -37,6 +47,7 @@
 //! error_after_motion_s = 1.0
 //! drop_after_s = 20.0
 //! drop_count = 1
+//! stop_after_motion_s = 2.5     # a protective stop: the arm halts where it stands, state 4
 //! ```
 
 use std::net::{IpAddr, Ipv4Addr};
@@ -44,7 +55,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-pub use super::link::Window;
+pub use super::link::{GarbageMode, Window};
 
 /// Everything [`super::Rig::start`] needs. `Default` is a fault-free rig on 127.0.0.1 with
 /// free ports and a private symlink folder.
@@ -100,6 +111,11 @@ pub struct WorldSettings {
     /// (a pour), a value starts open with the container standing between the jaws (a grasp
     /// for `robocap classify`; 90 is fully open).
     pub initial_opening_mm: Option<f64>,
+    /// The wrist's (joint 7's) tilt at the start, degrees off upright (0..=180, towards the
+    /// lip): the rig tilts the world there and lets the content settle for 1 s before it
+    /// starts (so world time, [`super::Truth::t_s`], runs that much ahead of rig time; a tilt
+    /// past the lip angle spills before the start). Unset: upright.
+    pub initial_wrist_deg: Option<f64>,
 }
 
 /// The fault schedule of every device.
@@ -133,8 +149,8 @@ impl Faults {
     }
 }
 
-/// Byte-level faults and vanishing of one serial device.
-#[derive(Debug, Clone, Default, PartialEq, Deserialize, Serialize)]
+/// Byte-level faults, vanishing, delivery stalls and garbage bursts of one Teensy.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SerialFaults {
     /// Probability that a byte is lost.
@@ -145,6 +161,34 @@ pub struct SerialFaults {
     pub vanish: Vec<Window>,
     /// Windows during which every byte it sends is random (a wrong baud rate, a noisy cable).
     pub garbage: Vec<Window>,
+    /// Random delivery stalls per second of rig time (Teensys only): frames are held back,
+    /// then written all at once, each with the `micros()` of when it was sampled.
+    pub stall_per_s: f64,
+    /// A random stall's length is drawn uniformly in `[min, max]` milliseconds.
+    pub stall_ms: [f64; 2],
+    /// Fixed delivery stalls: frames sampled inside a window are written at its end.
+    pub stall: Vec<Window>,
+    /// Probability per frame of a garbage burst (Teensys only): 1-16 random bytes, each 0xFF
+    /// with probability 1/2, at a uniform offset inside the frame.
+    pub garbage_frame_p: f64,
+    /// How a burst goes in: inserted (the stream grows) or written over the frame's bytes.
+    pub garbage_mode: GarbageMode,
+}
+
+impl Default for SerialFaults {
+    fn default() -> Self {
+        SerialFaults {
+            drop_p: 0.0,
+            corrupt_p: 0.0,
+            vanish: Vec::new(),
+            garbage: Vec::new(),
+            stall_per_s: 0.0,
+            stall_ms: [50.0, 300.0],
+            stall: Vec::new(),
+            garbage_frame_p: 0.0,
+            garbage_mode: GarbageMode::Insert,
+        }
+    }
 }
 
 /// Electrode faults (indices e0-e9: e0-e4 the first jaw's Teensy, e5-e9 the second's).
@@ -160,7 +204,7 @@ pub struct ElectrodeFaults {
 }
 
 /// Faults of the scale's serial line.
-#[derive(Debug, Clone, Default, PartialEq, Deserialize, Serialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ScaleFaults {
     pub drop_p: f64,
@@ -171,6 +215,25 @@ pub struct ScaleFaults {
     /// Windows during which the load cell is overloaded and the sketch prints its saturated
     /// reading ([`super::scale::OVERLOAD_G`]).
     pub overload: Vec<Window>,
+    /// Lines held and written this many at a time, so a reader completes several lines in one
+    /// read (0 or 1: off).
+    pub batch_lines: usize,
+    /// Probability that a group of lines is batched (otherwise one line goes alone).
+    pub batch_p: f64,
+}
+
+impl Default for ScaleFaults {
+    fn default() -> Self {
+        ScaleFaults {
+            drop_p: 0.0,
+            corrupt_p: 0.0,
+            vanish: Vec::new(),
+            garbage_p: 0.0,
+            overload: Vec::new(),
+            batch_lines: 0,
+            batch_p: 1.0,
+        }
+    }
 }
 
 /// Faults of the simulated arm controller.
@@ -195,6 +258,10 @@ pub struct ArmFaults {
     pub drop_after_s: Option<f64>,
     /// How many connections per port are dropped (then the rig lets clients reconnect).
     pub drop_count: u32,
+    /// A protective stop once joint motion has lasted this long, seconds: the arm halts where
+    /// it stands and goes to state 4 (stopped) without an error code, still answering and
+    /// reporting; `set_state(0)` makes it ready again. Fires once.
+    pub stop_after_motion_s: Option<f64>,
 }
 
 impl Default for ArmFaults {
@@ -209,6 +276,7 @@ impl Default for ArmFaults {
             error_after_motion_s: 0.5,
             drop_after_s: None,
             drop_count: 1,
+            stop_after_motion_s: None,
         }
     }
 }
@@ -252,6 +320,20 @@ impl RigConfig {
             }
             windows(&format!("faults.{name}.vanish"), &f.vanish)?;
             windows(&format!("faults.{name}.garbage"), &f.garbage)?;
+            windows(&format!("faults.{name}.stall"), &f.stall)?;
+            if !(f.stall_per_s.is_finite() && f.stall_per_s >= 0.0) {
+                return Err(format!(
+                    "faults.{name}.stall_per_s = {}: must be >= 0",
+                    f.stall_per_s
+                ));
+            }
+            let [lo, hi] = f.stall_ms;
+            if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi) {
+                return Err(format!(
+                    "faults.{name}.stall_ms = [{lo}, {hi}]: needs 0 < min <= max"
+                ));
+            }
+            prob(&format!("faults.{name}.garbage_frame_p"), f.garbage_frame_p)?;
         }
         let s = &self.faults.scale;
         prob("faults.scale.drop_p", s.drop_p)?;
@@ -262,6 +344,13 @@ impl RigConfig {
         prob("faults.scale.garbage_p", s.garbage_p)?;
         windows("faults.scale.vanish", &s.vanish)?;
         windows("faults.scale.overload", &s.overload)?;
+        prob("faults.scale.batch_p", s.batch_p)?;
+        if s.batch_lines > 64 {
+            return Err(format!(
+                "faults.scale.batch_lines = {}: at most 64",
+                s.batch_lines
+            ));
+        }
         let e = &self.faults.electrodes;
         for &i in e.stuck.iter().chain(&e.saturated) {
             if i >= 10 {
@@ -295,6 +384,20 @@ impl RigConfig {
         if let Some(d) = a.drop_after_s {
             if !(d.is_finite() && d >= 0.0) {
                 return Err(format!("faults.arm.drop_after_s = {d}: must be >= 0"));
+            }
+        }
+        if let Some(d) = a.stop_after_motion_s {
+            if !(d.is_finite() && d >= 0.0) {
+                return Err(format!(
+                    "faults.arm.stop_after_motion_s = {d}: must be >= 0"
+                ));
+            }
+        }
+        if let Some(d) = self.world.initial_wrist_deg {
+            if !(d.is_finite() && (0.0..=180.0).contains(&d)) {
+                return Err(format!(
+                    "world.initial_wrist_deg = {d}: must lie in 0..=180"
+                ));
             }
         }
         if !(self.scale_boot_s.is_finite() && (0.0..=10.0).contains(&self.scale_boot_s)) {
@@ -339,6 +442,35 @@ mod tests {
         assert_eq!(cfg.faults.electrodes.saturated, vec![7]);
         assert_eq!(cfg.faults.arm.error_code, Some(31));
         assert_eq!(cfg.world.substance.as_deref(), Some("water"));
+        assert_eq!(cfg.faults.teensy1.stall_ms, [50.0, 300.0]);
+        assert_eq!(cfg.faults.teensy1.garbage_mode, GarbageMode::Insert);
+        assert_eq!(cfg.faults.scale.batch_lines, 3);
+        assert_eq!(cfg.faults.arm.stop_after_motion_s, Some(2.5));
+    }
+
+    #[test]
+    fn new_fault_keys_parse_and_are_checked() {
+        let cfg = RigConfig::from_toml(
+            "[faults.teensy0]\nstall_per_s = 1\nstall_ms = [10, 20]\ngarbage_mode = \"overwrite\"\n\
+             [world]\ninitial_wrist_deg = 25",
+        )
+        .unwrap();
+        assert_eq!(cfg.faults.teensy0.stall_ms, [10.0, 20.0]);
+        assert_eq!(cfg.faults.teensy0.garbage_mode, GarbageMode::Overwrite);
+        assert_eq!(cfg.world.initial_wrist_deg, Some(25.0));
+        assert_eq!(
+            cfg.faults.teensy1.stall_ms,
+            [50.0, 300.0],
+            "the default range"
+        );
+        let e = RigConfig::from_toml("[faults.teensy1]\nstall_ms = [300, 50]").unwrap_err();
+        assert!(e.contains("faults.teensy1.stall_ms"), "{e}");
+        let e = RigConfig::from_toml("[faults.teensy0]\ngarbage_mode = \"shuffle\"").unwrap_err();
+        assert!(e.contains("shuffle"), "{e}");
+        let e = RigConfig::from_toml("[world]\ninitial_wrist_deg = -5").unwrap_err();
+        assert!(e.contains("world.initial_wrist_deg"), "{e}");
+        let e = RigConfig::from_toml("[faults.scale]\nbatch_p = 3").unwrap_err();
+        assert!(e.contains("faults.scale.batch_p"), "{e}");
     }
 
     #[test]

@@ -16,7 +16,9 @@
 //!
 //! * Every wire format comes from [`crate::proto`]; the rig adds no encoder of its own.
 //! * Every device writes through the [`link::Link`] trait; faults are decorators over it
-//!   ([`link`]), each seeded from [`RigConfig::seed`], so a fault schedule is reproducible.
+//!   ([`link`]), each seeded from [`RigConfig::seed`], so a fault schedule is reproducible:
+//!   `Tracer → GarbageBursts → ByteFaults → Stall → Vanishing → pty` for a Teensy,
+//!   `Tracer → ByteFaults → Batch → Vanishing → pty` for the scale.
 //! * The world is stepped by one thread on absolute 1 ms deadlines (`clock_nanosleep`
 //!   `TIMER_ABSTIME`); it catches up in bursts when it was late, so world time tracks the wall
 //!   clock. The devices run on their own threads, fed by bounded channels.
@@ -50,13 +52,14 @@ use crate::rng::Rng;
 use crate::sim::{Container, Substance, World, WorldConfig};
 
 pub use config::{
-    ArmFaults, ElectrodeFaults, Faults, RigConfig, ScaleFaults, SerialFaults, Window, WorldSettings,
+    ArmFaults, ElectrodeFaults, Faults, GarbageMode, RigConfig, ScaleFaults, SerialFaults, Window,
+    WorldSettings,
 };
-pub use link::LinkCounts;
+pub use link::{LinkCounts, LinkStats};
 
 use arm::ArmModel;
 use clock::RigClock;
-use link::{ByteFaults, LinkStats, Tracer, Vanishing};
+use link::{Batch, ByteFaults, GarbageBursts, Stall, StallSchedule, Tracer, Vanishing};
 use plant::Plant;
 use pty::{OnOpen, PtyLink};
 
@@ -175,6 +178,9 @@ mod stream {
     pub const TEENSY_CLOCK: [u64; 2] = [0x7E_1001, 0x7E_1002];
     pub const SCALE_BYTES: u64 = 0x5C_0001;
     pub const SCALE_LINES: u64 = 0x5C_0002;
+    pub const TEENSY_STALL: [u64; 2] = [0x7E_2001, 0x7E_2002];
+    pub const TEENSY_GARBAGE: [u64; 2] = [0x7E_3001, 0x7E_3002];
+    pub const SCALE_BATCH: u64 = 0x5C_0003;
     pub const ARM_COMMAND: u64 = 0xA7_0000;
 }
 
@@ -210,25 +216,72 @@ fn world_config(s: &WorldSettings) -> Result<WorldConfig, RigError> {
     Ok(cfg)
 }
 
-/// A serial device's link chain: tracer over byte faults over vanishing over the pty.
-fn serial_chain(
+/// A Teensy's link chain: tracer over garbage bursts over byte faults over stalls over
+/// vanishing over the pty.
+type TeensyChain = Tracer<GarbageBursts<ByteFaults<Stall<Vanishing<PtyLink>>>>>;
+
+fn teensy_chain(
     name: &'static str,
     pty: PtyLink,
-    rng: Rng,
-    faults: (f64, f64, &[Window], &[Window]),
+    rngs: [Rng; 3],
+    f: &SerialFaults,
     stats: &Arc<LinkStats>,
-) -> Tracer<ByteFaults<Vanishing<PtyLink>>> {
-    let (drop_p, corrupt_p, vanish, garbage) = faults;
+) -> TeensyChain {
+    let [bytes_rng, stall_rng, garbage_rng] = rngs;
+    let stall = StallSchedule {
+        per_s: f.stall_per_s,
+        min_s: f.stall_ms[0] * 1e-3,
+        max_s: f.stall_ms[1] * 1e-3,
+        windows: f.stall.clone(),
+    };
+    Tracer::new(
+        GarbageBursts::new(
+            ByteFaults::new(
+                Stall::new(
+                    Vanishing::new(pty, f.vanish.clone(), stats.clone()),
+                    stall_rng,
+                    stall,
+                    stats.clone(),
+                ),
+                bytes_rng,
+                f.drop_p,
+                f.corrupt_p,
+                stats.clone(),
+            )
+            .with_garbage(f.garbage.clone()),
+            garbage_rng,
+            f.garbage_frame_p,
+            f.garbage_mode,
+            stats.clone(),
+        ),
+        name,
+        stats.clone(),
+    )
+}
+
+/// The scale's link chain: tracer over byte faults over batching over vanishing over the pty.
+fn scale_chain(
+    pty: PtyLink,
+    rngs: [Rng; 2],
+    f: &ScaleFaults,
+    stats: &Arc<LinkStats>,
+) -> Tracer<ByteFaults<Batch<Vanishing<PtyLink>>>> {
+    let [bytes_rng, batch_rng] = rngs;
     Tracer::new(
         ByteFaults::new(
-            Vanishing::new(pty, vanish.to_vec(), stats.clone()),
-            rng,
-            drop_p,
-            corrupt_p,
+            Batch::new(
+                Vanishing::new(pty, f.vanish.clone(), stats.clone()),
+                batch_rng,
+                f.batch_lines,
+                f.batch_p,
+                stats.clone(),
+            ),
+            bytes_rng,
+            f.drop_p,
+            f.corrupt_p,
             stats.clone(),
-        )
-        .with_garbage(garbage.to_vec()),
-        name,
+        ),
+        "scale",
         stats.clone(),
     )
 }
@@ -237,8 +290,11 @@ impl Rig {
     /// Starts the world, the devices and the servers (see the module docs).
     pub fn start(cfg: RigConfig) -> Result<RigHandle, RigError> {
         cfg.validate().map_err(RigError::Config)?;
-        let world = World::try_new(world_config(&cfg.world)?)
+        let mut world = World::try_new(world_config(&cfg.world)?)
             .map_err(|e| RigError::Config(format!("world: {e}")))?;
+        if let Some(deg) = cfg.world.initial_wrist_deg {
+            plant::tilt_at_rest(&mut world, deg.to_radians());
+        }
 
         let (link_dir, remove_link_dir) = match &cfg.link_dir {
             Some(d) => (d.clone(), false),
@@ -317,36 +373,33 @@ impl Rig {
         let fork = |s: u64| master.clone().fork(s);
         let f = &cfg.faults;
         let links = [
-            serial_chain(
+            teensy_chain(
                 "teensy0",
                 pty0,
-                fork(stream::TEENSY_BYTES[0]),
-                (
-                    f.teensy0.drop_p,
-                    f.teensy0.corrupt_p,
-                    &f.teensy0.vanish,
-                    &f.teensy0.garbage,
-                ),
+                [
+                    fork(stream::TEENSY_BYTES[0]),
+                    fork(stream::TEENSY_STALL[0]),
+                    fork(stream::TEENSY_GARBAGE[0]),
+                ],
+                &f.teensy0,
                 &stats[0],
             ),
-            serial_chain(
+            teensy_chain(
                 "teensy1",
                 pty1,
-                fork(stream::TEENSY_BYTES[1]),
-                (
-                    f.teensy1.drop_p,
-                    f.teensy1.corrupt_p,
-                    &f.teensy1.vanish,
-                    &f.teensy1.garbage,
-                ),
+                [
+                    fork(stream::TEENSY_BYTES[1]),
+                    fork(stream::TEENSY_STALL[1]),
+                    fork(stream::TEENSY_GARBAGE[1]),
+                ],
+                &f.teensy1,
                 &stats[1],
             ),
         ];
-        let scale_link = serial_chain(
-            "scale",
+        let scale_link = scale_chain(
             pty_scale,
-            fork(stream::SCALE_BYTES),
-            (f.scale.drop_p, f.scale.corrupt_p, &f.scale.vanish, &[]),
+            [fork(stream::SCALE_BYTES), fork(stream::SCALE_BATCH)],
+            &f.scale,
             &stats[2],
         );
 
@@ -533,6 +586,13 @@ impl RigHandle {
 
     /// What a device's link chain did so far.
     pub fn link_stats(&self, device: Device) -> LinkCounts {
+        self.live_link_stats(device).counts()
+    }
+
+    /// A device's counters themselves: they outlive the rig, so reading them after
+    /// [`RigHandle::stop`] gives final numbers that no send in flight can skew (byte-for-byte
+    /// accounting in tests).
+    pub fn live_link_stats(&self, device: Device) -> Arc<LinkStats> {
         let i = match device {
             Device::Teensy0 => 0,
             Device::Teensy1 => 1,
@@ -540,7 +600,7 @@ impl RigHandle {
             Device::ArmCommand => 3,
             Device::ArmReport => 4,
         };
-        self.stats[i].counts()
+        self.stats[i].clone()
     }
 
     /// What the world thread did so far.

@@ -17,6 +17,28 @@ pub const SCALE_EVERY: u64 = (super::scale::PERIOD_S / DT_S) as u64;
 /// coincide with a sample instant).
 const SCALE_PHASE: u64 = SCALE_EVERY / 2;
 
+/// How fast [`tilt_at_rest`] turns the wrist, rad/s (about 29 deg/s).
+const PRE_TILT_RAD_S: f64 = 0.5;
+/// How long [`tilt_at_rest`] lets the content settle afterwards, s.
+const PRE_TILT_SETTLE_S: f64 = 1.0;
+
+/// Turns the world's wrist to `rad` before a run (at [`PRE_TILT_RAD_S`], then 1 s still so
+/// the content's surface settles), as if the arm had been left tilted: the world's clock
+/// advances by that time. Content above the lip spills meanwhile, as it would.
+pub fn tilt_at_rest(world: &mut World, rad: f64) {
+    let rad = rad.clamp(0.0, std::f64::consts::PI);
+    if rad <= 0.0 {
+        return;
+    }
+    let steps = (rad / PRE_TILT_RAD_S / DT_S).ceil().max(1.0) as u64;
+    world.set_wrist_velocity(rad / (steps as f64 * DT_S));
+    for _ in 0..steps {
+        world.step(DT_S);
+    }
+    world.set_wrist_velocity(0.0);
+    world.step(PRE_TILT_SETTLE_S);
+}
+
 /// The world and the arm's controller.
 pub struct Plant {
     /// The simulated cup, content, gripper, electrodes and scale.

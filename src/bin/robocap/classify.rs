@@ -163,6 +163,7 @@ pub fn start_grasp_rig(
             day: Some(day),
             seed: Some(seed),
             initial_opening_mm: Some(MAX_OPENING_MM),
+            ..WorldSettings::default()
         },
         ..RigConfig::default()
     };
