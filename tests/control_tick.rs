@@ -164,6 +164,8 @@ struct Feed {
     counts: [u16; 10],
     /// Last tick's velocity command, acknowledged with the next tick's events.
     unacked: Option<u64>,
+    /// Recorded frames to deliver instead of the synthetic counts (one per tick).
+    rows: Option<Vec<[u16; 10]>>,
 }
 
 impl Feed {
@@ -174,7 +176,33 @@ impl Feed {
             velocity: 0.0,
             counts: [600, 760, 790, 630, 860, 680, 700, 720, 560, 680],
             unacked: None,
+            rows: None,
         }
+    }
+
+    /// A feed that delivers a real recorded pour's frames, if the recordings are here.
+    fn recorded(trial: &str) -> Option<Feed> {
+        let root = std::env::var_os("ROBOCAP_REAL_DATA")
+            .map(std::path::PathBuf::from)
+            .unwrap_or_else(|| {
+                Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/robocap-pours-2023")
+            });
+        if !root.join("dataset.json").is_file() {
+            assert!(std::env::var_os("CI").is_none(), "real dataset not found");
+            eprintln!("SKIPPED: real dataset not found");
+            return None;
+        }
+        let t = robocap::dataset::Trial::load(&root.join("trials").join(trial)).unwrap();
+        let rows = t
+            .capacitance
+            .counts
+            .iter()
+            .map(|r| r.map(|c| c as u16))
+            .collect();
+        Some(Feed {
+            rows: Some(rows),
+            ..Feed::new()
+        })
     }
 
     fn jaw(&self, jaw: usize, now: u64) -> JawSample {
@@ -182,7 +210,10 @@ impl Feed {
             jaw: jaw as u8,
             counts: core::array::from_fn(|i| {
                 let e = jaw * 5 + i;
-                self.counts[e] + ((self.k * 7 + e as u64 * 3) % 5) as u16
+                match &self.rows {
+                    Some(rows) => rows[(self.k as usize).min(rows.len() - 1)][e],
+                    None => self.counts[e] + ((self.k * 7 + e as u64 * 3) % 5) as u16,
+                }
             }),
             micros: (now / 1000) as u32,
             received_ns: now,
@@ -286,7 +317,9 @@ fn a_silent_jaw_rotates_back_and_aborts_with_the_jaw_named() {
     let o = c.outcome();
     assert_eq!(o.phase, Phase::Aborted);
     match o.fault {
-        Some(Fault::JawSilent { jaw: 1, silent_ms }) => assert!((50.0..=70.0).contains(&silent_ms)),
+        Some(Fault::JawSilent { jaw: 1, silent_ms }) => {
+            assert!((400.0..=420.0).contains(&silent_ms), "{silent_ms}")
+        }
         other => panic!("{other:?}"),
     }
     // It rotated back (negative velocity) and never stopped the arm by set_state(4).
@@ -334,7 +367,7 @@ fn implausible_counts_abort_the_pour() {
 fn arm_faults_stop_the_arm_at_once() {
     type Edit = fn(&mut Vec<ArmEvent>, u64);
     type Expected = fn(Fault) -> bool;
-    let cases: [(&str, Edit, Expected); 6] = [
+    let cases: [(&str, Edit, Expected); 5] = [
         (
             "stalled",
             |a, _| a.retain(|e| !matches!(e, ArmEvent::Sent { .. })),
@@ -362,11 +395,6 @@ fn arm_faults_stop_the_arm_at_once() {
                 }
             },
             |f| f == Fault::ArmState { state: 4 },
-        ),
-        (
-            "silent",
-            |a, _| a.clear(),
-            |f| matches!(f, Fault::ArmSilent { silent_ms } if (100.0..=120.0).contains(&silent_ms)),
         ),
         (
             "disconnected",
@@ -466,6 +494,35 @@ fn a_model_that_outputs_nan_is_a_fault_not_a_zero() {
 }
 
 #[test]
+fn a_nan_inside_a_residual_block_faults_the_tick() {
+    // Inference's ReLU must keep a NaN (as training's does), not read it as 0.
+    let mut model = model();
+    let offset = model
+        .mlp
+        .spec()
+        .tensors()
+        .into_iter()
+        .find(|t| t.name == "linears.3.bias")
+        .expect("a residual block")
+        .offset;
+    model.mlp.params_mut()[offset + 7] = f32::NAN;
+    let row = model.card.substance_row("water").unwrap();
+    let plan = OweCalibration::new("water", [0.0; 3]).plan(500.0).unwrap();
+    let mut c = Controller::new(
+        ControlConfig::default(),
+        plan,
+        PwpPredictor::new(model, 1),
+        row,
+    )
+    .unwrap();
+    let mut f = Feed::new();
+    for _ in 0..80 {
+        f.tick(&mut c, |_, _, _| {});
+    }
+    assert_eq!(c.outcome().fault, Some(Fault::ModelNotFinite));
+}
+
+#[test]
 fn sensors_that_never_arrive_end_in_not_ready() {
     let mut c = controller(ControlConfig::default(), "water", 60.0);
     let mut f = Feed::new();
@@ -546,4 +603,230 @@ fn a_rest_referenced_pwp_reads_every_window_against_the_window_before_the_tilt()
     shifted.set_rest_level(&rest.map(|r| r + 20.0));
     let k = start + 50;
     assert_ne!(shifted.predict(&window(k), row), ticks[k].pwp.unwrap());
+}
+
+#[test]
+fn an_arm_that_stops_reporting_is_rotated_back_by_dead_reckoning() {
+    let (mut c, mut f) = pouring();
+    let tilt_before = f.joint7.to_degrees();
+    assert!(tilt_before > 3.0, "{tilt_before}");
+    let mut commands = Vec::new();
+    for _ in 0..2000 {
+        if c.is_finished() {
+            break;
+        }
+        // Reports stop; acknowledgements go on (the command port is fine).
+        let out = f.tick(&mut c, |_, a, _| {
+            a.retain(|e| !matches!(e, ArmEvent::Report { .. }))
+        });
+        commands.extend(out.command);
+    }
+    assert_eq!(c.phase(), Phase::Aborted);
+    match c.outcome().fault {
+        Some(Fault::ArmSilent { silent_ms }) => {
+            assert!((300.0..=320.0).contains(&silent_ms), "{silent_ms}")
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(!commands
+        .iter()
+        .any(|c| matches!(c, ArmCommand::Stop { .. })));
+    // The feed's wrist integrates exactly what was commanded, so the reckoning brings it back.
+    assert!(
+        f.joint7.to_degrees().abs() <= 1.5,
+        "{}",
+        f.joint7.to_degrees()
+    );
+}
+
+#[test]
+fn a_wrist_off_upright_refuses_the_pour_before_moving() {
+    let mut c = controller(ControlConfig::default(), "water", 60.0);
+    let mut f = Feed::new();
+    f.joint7 = 10f32.to_radians();
+    let mut commands = Vec::new();
+    for _ in 0..400 {
+        let out = f.tick(&mut c, |_, _, _| {});
+        commands.extend(out.command);
+        if c.is_finished() {
+            break;
+        }
+    }
+    assert_eq!(c.phase(), Phase::Aborted);
+    let fault = c.outcome().fault.unwrap();
+    assert!(
+        matches!(fault, Fault::NotUpright { tilt_deg, .. } if (9.9..10.1).contains(&tilt_deg)),
+        "{fault:?}"
+    );
+    assert!(fault.is_refusal());
+    assert!(fault.to_string().contains("robocap home"), "{fault}");
+    assert!(commands
+        .iter()
+        .all(|c| matches!(c, ArmCommand::Wrist { velocity_rad_s, .. } if *velocity_rad_s == 0.0)));
+    // Within the tolerance it pours, and tilts are measured from upright, not from the start.
+    let mut c = controller(ControlConfig::default(), "water", 500.0);
+    let mut f = Feed::new();
+    f.joint7 = 1.5f32.to_radians();
+    f.pour_for(&mut c, 10);
+    let out = f.tick(&mut c, |_, _, _| {});
+    assert!((out.record.tilt_deg - f.joint7.to_degrees() as f64).abs() < 0.2);
+}
+
+/// The estimate after `ticks` forward ticks, with jaw 1's samples from tick `from` on held
+/// back for `hold` ticks and then delivered at once (their stamps as sampled).
+fn estimate_with_stall(from: u64, hold: u64, ticks: u64) -> (f64, robocap::control::Outcome) {
+    let (mut c, mut f) = pouring();
+    let mut held: Vec<JawSample> = Vec::new();
+    let start = f.k;
+    for _ in 0..ticks {
+        let k = f.k + 1 - start;
+        f.tick(&mut c, |j, _, _| {
+            if (from..from + hold).contains(&k) {
+                held.append(&mut j[1]);
+            } else if k == from + hold {
+                held.append(&mut j[1]);
+                j[1] = std::mem::take(&mut held);
+            }
+        });
+        assert_eq!(
+            c.phase(),
+            Phase::Forward,
+            "tick {k}: {:?}",
+            c.outcome().fault
+        );
+    }
+    (c.outcome().final_estimate_g, c.outcome())
+}
+
+#[test]
+fn a_late_but_complete_delivery_is_caught_up_and_costs_no_accuracy() {
+    let (clean, _) = estimate_with_stall(0, 0, 120);
+    // 250 ms of jaw 1's frames held back, then delivered in one burst.
+    let (stalled, o) = estimate_with_stall(20, 25, 120);
+    assert_eq!(o.fault, None);
+    assert_eq!(o.jaws[1].bridged, 0, "every frame arrived, none bridged");
+    assert!(
+        o.max_lag_ms >= 230.0 && o.max_lag_ms <= 260.0,
+        "{}",
+        o.max_lag_ms
+    );
+    assert!(
+        (stalled - clean).abs() < 1e-9,
+        "caught up from the stamps: {stalled} vs {clean}"
+    );
+}
+
+#[test]
+fn garbage_samples_are_bridged_gaps_and_a_run_of_them_is_a_fault() {
+    let (mut c, mut f) = pouring();
+    // Every 20th sample of jaw 0 is garbage: out of range, or in range but far off.
+    for n in 0..200u64 {
+        f.tick(&mut c, |j, _, _| match n % 20 {
+            3 => j[0][0].counts[2] = 65_535,
+            13 => j[0][0].counts[0] += 160,
+            _ => {}
+        });
+        assert!(!c.is_finished(), "tick {n}: {:?}", c.outcome().fault);
+    }
+    let o = c.outcome();
+    assert_eq!(o.jaws[0].rejected, 20);
+    assert_eq!(o.jaws[0].bridged, 20);
+    assert_eq!(c.phase(), Phase::Forward);
+
+    // A jaw that keeps lying for more than 50 ms is a fault.
+    let (mut c, mut f) = pouring();
+    for n in 0..20u64 {
+        f.tick(&mut c, |j, _, _| {
+            if n >= 5 {
+                j[0][0].counts[1] = 9_000 + (n as u16 % 2) * 3_000;
+            }
+        });
+    }
+    assert!(
+        matches!(
+            c.outcome().fault,
+            Some(Fault::CountsImplausible {
+                electrode: 1,
+                frames: 6,
+                ..
+            })
+        ),
+        "{:?}",
+        c.outcome().fault
+    );
+}
+
+/// A real water pour through the tick with `stop_g`, jaw 1 stalled over ticks `stall` (its
+/// samples held and delivered at once when it ends): the tick that left Forward, and why.
+fn recorded_pour(stop_g: f64, stall: std::ops::Range<u64>) -> Option<(u64, Reason, Vec<f64>)> {
+    let mut f = Feed::recorded("water-03")?;
+    let mut c = controller(ControlConfig::default(), "water", stop_g);
+    let mut held = Vec::new();
+    let mut estimates = Vec::new();
+    for _ in 0..1500 {
+        let k = f.k + 1;
+        f.tick(&mut c, |j, _, _| {
+            if stall.contains(&k) {
+                held.append(&mut j[1]);
+            } else if k == stall.end {
+                held.append(&mut j[1]);
+                j[1] = std::mem::take(&mut held);
+            }
+        });
+        estimates.push(c.outcome().final_estimate_g);
+        if c.phase() != Phase::Forward && c.phase() != Phase::Ready {
+            let t = *c.transitions().iter().find(|t| t.from == Phase::Forward)?;
+            return Some((k, t.reason, estimates));
+        }
+    }
+    None
+}
+
+#[test]
+fn a_stop_that_falls_inside_a_stall_is_decided_on_the_extrapolated_estimate() {
+    // Without a stall: where the estimate of a real pour crosses 60 g.
+    let Some((clean, _, estimates)) = recorded_pour(60.0, 0..0) else {
+        return;
+    };
+    assert!(estimates.last().unwrap() >= &60.0);
+    // Jaw 1 silent for 300 ms around that moment: the stop does not wait for the data.
+    let stall = clean - 15..clean + 15;
+    let (stopped, reason, _) = recorded_pour(60.0, stall.clone()).expect("rotated back");
+    assert!(
+        stall.contains(&stopped),
+        "decided at tick {stopped}, stall {stall:?}"
+    );
+    assert!(
+        stopped.abs_diff(clean) <= 5,
+        "decided at tick {stopped}, without the stall at {clean}"
+    );
+    match reason {
+        Reason::StopWeight { extrapolated_g, .. } => assert!(extrapolated_g > 0.0),
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn a_sensor_fault_after_rotate_back_is_kept_but_does_not_abort() {
+    let cfg = ControlConfig {
+        max_angle_deg: 3.0,
+        ..ControlConfig::default()
+    };
+    let mut c = controller(cfg, "water", 500.0);
+    let mut f = Feed::new();
+    for _ in 0..200 {
+        f.tick(&mut c, |_, _, _| {});
+        if c.phase() == Phase::Back {
+            break;
+        }
+    }
+    assert_eq!(c.phase(), Phase::Back);
+    finish(&mut c, &mut f, |j| j[1].clear());
+    let o = c.outcome();
+    assert_eq!(o.phase, Phase::Done);
+    assert!(
+        matches!(o.late_fault, Some(Fault::JawSilent { jaw: 1, .. })),
+        "{:?}",
+        o.late_fault
+    );
 }

@@ -27,9 +27,22 @@ pub struct ControlConfig {
     pub ready_min_s: f64,
     /// Longest wait for both jaws, a full window and an arm report before pouring, s.
     pub start_timeout_s: f64,
-    /// A jaw that delivers no frame for this long is a fault, s.
+    /// A jaw that delivers no frame for this long is a fault, s. Late but complete
+    /// deliveries are caught up from their stamps and, while one is stalled, the stop decision
+    /// extrapolates at the flow last seen; so this bounds the grams that flow unseen. In the
+    /// authors' 40 real pours, 0.4 s at the fastest flow is at most 47 g, extrapolated with a
+    /// median error of 3.8 g (p99 15.5 g) should the stop fall inside the silence
+    /// (docs/control.md); host stalls of 50-300 ms are what a loaded PC's tty path produces.
     pub jaw_timeout_s: f64,
-    /// An arm that reports nothing for this long is a fault, s.
+    /// A jaw's stream may have a hole (frames lost on the way, or rejected as implausible) of
+    /// at most this long, s; it is bridged by interpolation. Longer is a fault.
+    pub max_gap_s: f64,
+    /// Largest change of one electrode in one 10 ms frame, counts; a sample that moves more
+    /// (and is not confirmed by the next) is rejected as garbage. The 40 real pours never
+    /// exceed 64.
+    pub max_step_counts: u16,
+    /// An arm that reports nothing for this long is a fault, s: while pouring it is rotated
+    /// back by dead reckoning (it still acknowledges commands), afterwards it is noted.
     pub arm_timeout_s: f64,
     /// While moving, an arm that acknowledges no command issued in this long is stalled, s
     /// (it stops by itself once the last command's duration runs out).
@@ -42,6 +55,11 @@ pub struct ControlConfig {
     pub stuck_s: f64,
     /// Longest rotate-back after a fault before the arm is stopped where it is, s.
     pub abort_back_limit_s: f64,
+    /// Joint 7's angle with the container upright, deg (as the arm reports it). Tilts are
+    /// measured from it, and a pour starts only within `start_tolerance_deg` of it.
+    pub upright_deg: f64,
+    /// How far from upright the wrist may be for a pour to start, deg.
+    pub start_tolerance_deg: f64,
 }
 
 impl Default for ControlConfig {
@@ -56,13 +74,17 @@ impl Default for ControlConfig {
             back_tolerance_deg: 1.0,
             ready_min_s: 0.5,
             start_timeout_s: 3.0,
-            jaw_timeout_s: 0.05,
-            arm_timeout_s: 0.1,
+            jaw_timeout_s: 0.4,
+            max_gap_s: 0.05,
+            max_step_counts: 120,
+            arm_timeout_s: 0.3,
             arm_ack_timeout_s: 0.25,
             counts_min: 1,
             counts_max: 65_000,
             stuck_s: 1.5,
             abort_back_limit_s: 10.0,
+            upright_deg: 0.0,
+            start_tolerance_deg: 2.0,
         }
     }
 }
@@ -83,6 +105,8 @@ impl ControlConfig {
             ("arm_ack_timeout_s", self.arm_ack_timeout_s),
             ("stuck_s", self.stuck_s),
             ("abort_back_limit_s", self.abort_back_limit_s),
+            ("max_gap_s", self.max_gap_s),
+            ("start_tolerance_deg", self.start_tolerance_deg),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -109,6 +133,15 @@ impl ControlConfig {
                 "control.max_angle_deg {} is past upside down (180)",
                 self.max_angle_deg
             ));
+        }
+        if !(self.upright_deg.is_finite() && self.upright_deg.abs() <= 360.0) {
+            return Err(format!(
+                "control.upright_deg must be an angle within +-360 deg, got {}",
+                self.upright_deg
+            ));
+        }
+        if self.max_step_counts == 0 {
+            return Err("control.max_step_counts must be at least 1".into());
         }
         if self.counts_min >= self.counts_max {
             return Err(format!(

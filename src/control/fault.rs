@@ -7,8 +7,21 @@ use std::fmt;
 pub enum Fault {
     /// No frame from a jaw for longer than `jaw_timeout_s`.
     JawSilent { jaw: u8, silent_ms: f64 },
-    /// A count outside `[counts_min, counts_max]`.
+    /// A jaw whose samples read outside `[counts_min, counts_max]` for longer than
+    /// `max_gap_s` (one such sample is a gap, bridged).
     CountsOutOfRange { electrode: u8, count: u16 },
+    /// A jaw whose samples jump implausibly (more than `max_step_counts` per frame) for longer
+    /// than `max_gap_s`.
+    CountsImplausible {
+        electrode: u8,
+        count: u16,
+        frames: u64,
+    },
+    /// A hole in a jaw's stamps longer than `max_gap_s`: frames lost on the way.
+    FramesLost { jaw: u8, frames: u64 },
+    /// The wrist is not upright (within `start_tolerance_deg` of `upright_deg`) before the
+    /// pour: refused before moving.
+    NotUpright { tilt_deg: f64, tolerance_deg: f64 },
     /// An electrode repeating one count for longer than `stuck_s`.
     ElectrodeStuck {
         electrode: u8,
@@ -40,17 +53,23 @@ pub enum Fault {
 
 impl Fault {
     /// Whether the arm itself is unwell, so that the controller must stop it where it is
-    /// (`set_state(4)`) instead of rotating back.
+    /// (`set_state(4)`) instead of rotating back. An arm that only stopped reporting still
+    /// acknowledges commands (or [`Fault::ArmStalled`] follows), so it is rotated back by dead
+    /// reckoning; a lost report connection likewise.
     pub fn stops_the_arm(&self) -> bool {
         matches!(
             self,
             Fault::ArmError { .. }
                 | Fault::ArmState { .. }
-                | Fault::ArmSilent { .. }
                 | Fault::ArmStalled { .. }
-                | Fault::ArmDisconnected { .. }
+                | Fault::ArmDisconnected { command_port: true }
                 | Fault::CommandRejected { .. }
         )
+    }
+
+    /// Whether the pour was refused before the wrist moved (nothing was poured).
+    pub fn is_refusal(&self) -> bool {
+        matches!(self, Fault::NotUpright { .. } | Fault::NotReady { .. })
     }
 
     /// A short machine-friendly name, for logs and trial metadata.
@@ -58,6 +77,9 @@ impl Fault {
         match self {
             Fault::JawSilent { .. } => "jaw_silent",
             Fault::CountsOutOfRange { .. } => "counts_out_of_range",
+            Fault::CountsImplausible { .. } => "counts_implausible",
+            Fault::FramesLost { .. } => "frames_lost",
+            Fault::NotUpright { .. } => "not_upright",
             Fault::ElectrodeStuck { .. } => "electrode_stuck",
             Fault::ArmError { .. } => "arm_error",
             Fault::ArmState { .. } => "arm_state",
@@ -87,6 +109,27 @@ impl fmt::Display for Fault {
                     "electrode e{electrode} read {count}, outside the valid range"
                 )
             }
+            Fault::CountsImplausible {
+                electrode,
+                count,
+                frames,
+            } => write!(
+                f,
+                "electrode e{electrode} read {count}, implausibly far from its last believed \
+                 count, for {frames} frames in a row"
+            ),
+            Fault::FramesLost { jaw, frames } => write!(
+                f,
+                "jaw {jaw} (Teensy {jaw}) lost {frames} frames in a row (its stamps skip them)"
+            ),
+            Fault::NotUpright {
+                tilt_deg,
+                tolerance_deg,
+            } => write!(
+                f,
+                "the wrist is {tilt_deg:.1} deg from upright (tolerance {tolerance_deg:.1} deg); \
+                 bring it back with `robocap home` (the same --config), then pour again"
+            ),
             Fault::ElectrodeStuck {
                 electrode,
                 count,

@@ -68,8 +68,13 @@ impl fmt::Display for Phase {
 pub enum Reason {
     /// Both jaws deliver, the window is full and the arm is ready.
     Ready,
-    /// The estimate reached the stop weight.
-    StopWeight { estimate_g: f64, stop_weight_g: f64 },
+    /// The estimate reached the stop weight (`extrapolated_g` of it added for a stalled
+    /// delivery at the flow last seen; 0 normally).
+    StopWeight {
+        estimate_g: f64,
+        stop_weight_g: f64,
+        extrapolated_g: f64,
+    },
     /// The behaviour-cloning policy's probability of "rotate back" exceeded its threshold.
     PolicyBack { probability: f32 },
     /// The wrist reached the largest tilt.
@@ -93,10 +98,20 @@ impl fmt::Display for Reason {
             Reason::StopWeight {
                 estimate_g,
                 stop_weight_g,
-            } => write!(
-                f,
-                "estimate {estimate_g:.1} g reached the stop weight {stop_weight_g:.1} g"
-            ),
+                extrapolated_g,
+            } => {
+                write!(
+                    f,
+                    "estimate {estimate_g:.1} g reached the stop weight {stop_weight_g:.1} g"
+                )?;
+                if *extrapolated_g > 0.0 {
+                    write!(
+                        f,
+                        " ({extrapolated_g:.1} g of it extrapolated over a stalled delivery)"
+                    )?;
+                }
+                Ok(())
+            }
             Reason::PolicyBack { probability } => write!(
                 f,
                 "the BC policy said rotate back (probability {probability:.3})"

@@ -24,8 +24,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
-/// Samples per jaw one tick takes off its ring (a tick normally finds one; more means the
-/// loop was late, and the oldest beyond this are dropped and counted).
+/// Samples per jaw one tick takes off its ring (a tick normally finds one; after a stalled
+/// delivery it finds many, and what is beyond this stays in the ring for the next tick: every
+/// sample reaches the controller, which catches up from their stamps).
 pub const DRAIN_SAMPLES: usize = 16;
 /// Arm events one tick takes off its ring.
 pub const DRAIN_EVENTS: usize = 32;
@@ -74,7 +75,8 @@ impl Default for LoopConfig {
 /// Counters of what the loop could not pass on.
 #[derive(Debug, Default)]
 pub struct LoopCounters {
-    /// Samples dropped because a tick found more than [`DRAIN_SAMPLES`].
+    /// Samples dropped by the loop: none since samples beyond [`DRAIN_SAMPLES`] wait in their
+    /// ring (kept in the report's schema).
     pub samples_dropped: Counter,
     /// Events dropped because a tick found more than [`DRAIN_EVENTS`].
     pub events_dropped: Counter,
@@ -144,6 +146,22 @@ fn drain<T: Copy, const N: usize>(
     while let Ok(item) = ring.pop() {
         if buf.push(item).is_err() {
             dropped.add(1);
+        }
+    }
+}
+
+/// Takes up to `N` items off a ring into `buf`, oldest first; the rest wait for the next tick.
+fn take_up_to<T: Copy, const N: usize>(
+    ring: &mut rtrb::Consumer<T>,
+    buf: &mut heapless::Vec<T, N>,
+) {
+    buf.clear();
+    while !buf.is_full() {
+        match ring.pop() {
+            Ok(item) => {
+                let _ = buf.push(item);
+            }
+            Err(_) => break,
         }
     }
 }
@@ -249,7 +267,7 @@ pub fn run_loop(
             ..early
         });
         for (ring, buf) in rings.jaws.iter_mut().zip(jaws.iter_mut()) {
-            drain(ring, buf, &counters.samples_dropped);
+            take_up_to(ring, buf);
         }
         drain(&mut rings.arm_events, &mut events, &counters.events_dropped);
         for s in jaws.iter().flat_map(|j| j.iter()) {

@@ -7,10 +7,29 @@
 //! from the serial readers, the lockstep runner ([`super::lockstep`]) calls it in virtual time
 //! with samples from the simulator, and both get the very same decisions.
 //!
-//! Per tick: align the jaws into a frame ([`JawAligner`]), check it ([`ElectrodeHealth`]),
-//! slide the 0.1 s window, run the PWP on it and add the window's grams scaled by
-//! tick / window (0.01 s / 0.1 s, [`crate::predict::accumulate`]), then step the state machine
-//! ([`super::phase`]) and command the wrist.
+//! Per tick: judge each jaw's new samples by their own stamps and plausibility and join the
+//! jaws slot by slot into 10-electrode frames ([`JawStreams`]: late deliveries are caught up,
+//! rejected or lost samples bridged); for every frame completed (at most
+//! [`MAX_FRAMES_PER_TICK`], so a backlog after a stall is caught up over a few ticks with a
+//! bounded cost per tick) slide the 0.1 s window, run the PWP on it and add the window's grams
+//! scaled by sample / window (0.01 s / 0.1 s, [`crate::predict::accumulate`]). While a delivery
+//! is stalled the stop decision adds the grams the current flow pours over the lag
+//! ([`JawStreams::lag_ns`]). Then step the state machine ([`super::phase`]) and command the
+//! wrist.
+//!
+//! Which faults end a pour, and how:
+//! - a jaw silent for `jaw_timeout_s`, a run of rejected samples or a hole in a jaw's stamps
+//!   longer than `max_gap_s`, a stuck electrode, a non-finite model output: rotate back and
+//!   abort, while pouring; after rotate-back began they no longer change the pour (the
+//!   estimate is frozen, the wrist goes back on the arm's reports) and are kept in
+//!   [`Outcome::late_fault`];
+//! - an arm that stops reporting but still acknowledges commands: rotate back on the last
+//!   report plus the commanded motion since (dead reckoning);
+//! - an arm that errs, refuses, changes state, drops its command connection or acknowledges
+//!   nothing: stopped where it stands (`set_state(4)`); the next pour refuses to start until
+//!   the wrist is back upright (`robocap home`).
+//! - before moving: a wrist not within `start_tolerance_deg` of `upright_deg` refuses the pour
+//!   ([`Fault::NotUpright`]).
 //!
 //! What ends the forward tilt is the [`StopRule`] chosen at construction: the PWP's estimate
 //! reaching the overpour plan's stop weight ([`StopRule::Owe`], [`Controller::new`]), or the
@@ -19,7 +38,10 @@
 
 use super::config::ControlConfig;
 use super::fault::Fault;
-use super::frames::{AlignedFrame, ElectrodeHealth, Implausible, JawAligner, SampleWindow};
+use super::frames::{
+    AlignedFrame, ElectrodeHealth, Implausible, JawCounts, JawStreams, Plausibility, SampleWindow,
+    SAMPLE_PERIOD_NS,
+};
 use super::owe::StopPlan;
 use super::phase::{Phase, Reason, Transition};
 use crate::bc::BcPolicy;
@@ -31,8 +53,53 @@ use crate::pwp::{rest_level, PwpOutput, PwpPredictor, WINDOW_SAMPLES};
 
 /// The tick period, ns: one sample of each jaw.
 pub const TICK_NS: u64 = 10_000_000;
-/// Samples per tick (the window slides by one sample).
+/// Samples per frame (the window slides by one sample).
 const STRIDE_SAMPLES: usize = 1;
+/// Frames one tick makes at most: a backlog after a delivery stall is caught up at this rate
+/// (8 forwards of the PWP, about 0.4 ms), so that no tick overruns its period.
+pub const MAX_FRAMES_PER_TICK: usize = 8;
+
+/// One frame as the window received it, with what the PWP made of it.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FrameRecord {
+    /// Slot number on the boards' 10 ms grid, from the pour's first frame.
+    pub slot: u64,
+    /// e0-e9.
+    pub counts: [u16; ELECTRODES],
+    /// Which jaws' samples are real (not bridged over a gap).
+    pub fresh: [bool; 2],
+    /// Arrival of the newest sample in the frame, ns.
+    pub newest_ns: u64,
+    /// The PWP's output on the window ending with this frame, if it ran.
+    pub pwp: Option<PwpOutput>,
+    /// The estimate after this frame, g.
+    pub estimate_g: f64,
+}
+
+/// The frames one tick made, in a fixed buffer (so that records stay `Copy`).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FrameBatch {
+    frames: [FrameRecord; MAX_FRAMES_PER_TICK],
+    /// Frames in use: `0..=MAX_FRAMES_PER_TICK`.
+    len: u8,
+}
+
+impl FrameBatch {
+    /// The frames, oldest first.
+    pub fn as_slice(&self) -> &[FrameRecord] {
+        &self.frames[..usize::from(self.len)]
+    }
+
+    fn push(&mut self, f: FrameRecord) {
+        debug_assert!(usize::from(self.len) < MAX_FRAMES_PER_TICK);
+        self.frames[usize::from(self.len)] = f;
+        self.len += 1;
+    }
+
+    fn is_full(&self) -> bool {
+        usize::from(self.len) == MAX_FRAMES_PER_TICK
+    }
+}
 
 /// What arrived since the last tick.
 #[derive(Debug, Clone, Copy)]
@@ -65,16 +132,23 @@ pub struct TickRecord {
     pub at_ns: u64,
     /// Phase after the tick.
     pub phase: Phase,
-    /// The frame the window received (zeros before both jaws spoke).
+    /// Every frame this tick made, oldest first (none while a jaw is stalled, several while
+    /// catching up): what the trial's capacitance rows are made of.
+    pub frames: FrameBatch,
+    /// The newest frame the window received (zeros before both jaws spoke).
     pub counts: [u16; ELECTRODES],
-    /// Which jaws delivered a new sample this tick.
+    /// Which jaws' samples in the newest frame are real.
     pub fresh: [bool; 2],
-    /// Arrival of the frame's newest sample, ns (0 without a frame).
+    /// Arrival of the newest frame's newest sample, ns (0 before the first frame).
     pub newest_sample_ns: u64,
-    /// The PWP's output on this tick's window, if it ran.
+    /// The PWP's output on the newest window, if it ran this tick.
     pub pwp: Option<PwpOutput>,
     /// Estimated grams poured since the forward tilt began.
     pub estimate_g: f64,
+    /// How far the frames lag the boards' present beyond one period, ms (a stalled delivery).
+    pub lag_ms: f64,
+    /// Grams the stop decision added for the lag at the current flow.
+    pub extrapolated_g: f64,
     /// Rotate back once the estimate reaches this.
     pub stop_weight_g: f64,
     /// Wrist tilt from the start angle (the arm's last report), deg; NaN before a report.
@@ -97,6 +171,8 @@ struct ArmView {
     rejected: Option<(u8, u8)>,
     /// Issue time of the newest acknowledged velocity command.
     last_ack_issued_ns: Option<u64>,
+    /// Arrival of the newest acknowledgement of any command.
+    last_ack_ns: Option<u64>,
 }
 
 impl ArmView {
@@ -119,8 +195,10 @@ impl ArmView {
                     register,
                     status,
                     issued_ns,
-                    ..
+                    written_ns,
                 } => {
+                    self.last_ack_ns =
+                        Some(self.last_ack_ns.map_or(written_ns, |t| t.max(written_ns)));
                     if register == reg::VC_SET_JOINTV {
                         self.last_ack_issued_ns = Some(
                             self.last_ack_issued_ns
@@ -167,9 +245,15 @@ pub struct Outcome {
     pub arm_error: u8,
     /// Ticks run.
     pub ticks: u64,
-    /// Frames lost per jaw (decoders' estimate) and ticks a jaw's sample was held.
-    pub jaw_missed: [u64; 2],
-    pub jaw_held: [u64; 2],
+    /// What happened to each jaw's samples: received, rejected as implausible, missing from
+    /// the stamps, bridged, dropped.
+    pub jaws: [JawCounts; 2],
+    /// Ticks at which the frames lagged the boards by more than a period (stalled delivery).
+    pub lagging_ticks: u64,
+    /// The longest lag, ms.
+    pub max_lag_ms: f64,
+    /// A sensor fault after rotate-back began: kept, but it no longer changed the pour.
+    pub late_fault: Option<Fault>,
 }
 
 /// Transitions kept for the outcome (a pour makes at most five).
@@ -197,7 +281,7 @@ pub struct Controller {
     predictor: Option<PwpPredictor>,
     substance_row: usize,
     rule: StopRule,
-    aligner: JawAligner,
+    streams: JawStreams,
     window: SampleWindow,
     health: ElectrodeHealth,
     stuck_samples: u32,
@@ -208,7 +292,19 @@ pub struct Controller {
     /// When the wrist was first commanded (the pour began).
     moving_since_ns: Option<u64>,
     first_ns: Option<u64>,
-    start_joint7_rad: f32,
+    /// Joint 7 at upright, rad: every tilt is measured from it.
+    upright_rad: f32,
+    /// Wrist motion commanded since the arm's newest report, rad (dead reckoning while the
+    /// reports are late), and the velocity in force.
+    reckoned_rad: f32,
+    velocity_rad_s: f32,
+    last_tick_ns: u64,
+    /// The flow of the newest window, g/s (for the stop decision across a stall).
+    flow_g_s: f64,
+    lagging_ticks: u64,
+    max_lag_ns: u64,
+    late_fault: Option<Fault>,
+    max_gap_frames: u64,
     estimate_g: f64,
     estimate_at_stop_g: Option<f64>,
     stop_s: Option<f64>,
@@ -281,14 +377,21 @@ impl Controller {
             Some((p, row)) => (Some(p), row),
             None => (None, 0),
         };
-        let stuck_samples = (cfg.stuck_s * 1e9 / TICK_NS as f64).ceil() as u32;
+        let stuck_samples = (cfg.stuck_s * 1e9 / SAMPLE_PERIOD_NS as f64).ceil() as u32;
+        let max_gap_frames = (cfg.max_gap_s * 1e9 / SAMPLE_PERIOD_NS as f64).round() as u64;
+        let upright_rad = cfg.upright_deg.to_radians() as f32;
+        let limits = Plausibility {
+            counts_min: cfg.counts_min,
+            counts_max: cfg.counts_max,
+            max_step_counts: cfg.max_step_counts,
+        };
         Ok(Controller {
             cfg,
             plan,
             predictor,
             substance_row,
             rule,
-            aligner: JawAligner::default(),
+            streams: JawStreams::new(limits),
             window: SampleWindow::default(),
             health: ElectrodeHealth::default(),
             stuck_samples,
@@ -298,7 +401,15 @@ impl Controller {
             phase_since_ns: 0,
             moving_since_ns: None,
             first_ns: None,
-            start_joint7_rad: 0.0,
+            upright_rad,
+            reckoned_rad: 0.0,
+            velocity_rad_s: 0.0,
+            last_tick_ns: 0,
+            flow_g_s: 0.0,
+            lagging_ticks: 0,
+            max_lag_ns: 0,
+            late_fault: None,
+            max_gap_frames,
             estimate_g: 0.0,
             estimate_at_stop_g: None,
             stop_s: None,
@@ -330,7 +441,6 @@ impl Controller {
 
     /// The result so far.
     pub fn outcome(&self) -> Outcome {
-        let (jaw_missed, jaw_held) = self.aligner.losses();
         Outcome {
             phase: self.phase,
             fault: self.fault,
@@ -340,8 +450,10 @@ impl Controller {
             final_estimate_g: self.estimate_g,
             arm_error: self.arm.error,
             ticks: self.ticks,
-            jaw_missed,
-            jaw_held,
+            jaws: self.streams.counts(),
+            lagging_ticks: self.lagging_ticks,
+            max_lag_ms: self.max_lag_ns as f64 * 1e-6,
+            late_fault: self.late_fault,
         }
     }
 
@@ -366,29 +478,102 @@ impl Controller {
         let first = *self.first_ns.get_or_insert_with(|| {
             // The Ready phase's clock starts at the first tick, on whatever clock `now` is.
             self.phase_since_ns = now;
+            self.last_tick_ns = now;
             now
         });
         let t_s = now.saturating_sub(first) as f64 * 1e-9;
         self.ticks += 1;
+        self.dead_reckon(now, inputs.arm);
         self.arm.update(inputs.arm);
 
-        let frame = self.aligner.update(inputs.jaws);
-        let mut implausible = None;
-        if let Some(f) = &frame {
-            self.window.push(f.counts);
-            implausible = self.health.check(
-                f,
-                (self.cfg.counts_min, self.cfg.counts_max),
-                self.stuck_samples,
-            );
+        self.streams.push(inputs.jaws);
+        let mut frames = FrameBatch::default();
+        let mut stuck = None;
+        let mut model_fault = false;
+        // The BC policy decides in Forward only: its highest probability this tick.
+        let mut back_probability: Option<f32> = None;
+        while !frames.is_full() {
+            let Some(frame) = self.streams.next_frame() else {
+                break;
+            };
+            let (record, verdict, fault, p) = self.take_frame(&frame);
+            stuck = stuck.or(verdict);
+            model_fault |= fault;
+            back_probability = match (back_probability, p) {
+                (Some(a), Some(b)) => Some(a.max(b)),
+                (a, b) => a.or(b),
+            };
+            frames.push(record);
         }
 
+        // While a delivery is stalled, the decision carries on at the flow last seen.
+        let lag_ns = self.streams.lag_ns(now);
+        if lag_ns > 0 {
+            self.lagging_ticks += 1;
+            self.max_lag_ns = self.max_lag_ns.max(lag_ns);
+        }
+        let extrapolated_g = if self.phase == Phase::Forward {
+            self.flow_g_s * lag_ns as f64 * 1e-9
+        } else {
+            0.0
+        };
+
+        let fault = self.detect_fault(now, inputs.interrupt, stuck, model_fault);
+        let (transition, command) =
+            self.step_phase(now, t_s, fault, extrapolated_g, back_probability);
+        if let Some(ArmCommand::Wrist { velocity_rad_s, .. }) = command {
+            self.velocity_rad_s = velocity_rad_s;
+        } else if matches!(command, Some(ArmCommand::Stop { .. })) {
+            self.velocity_rad_s = 0.0;
+        }
+
+        let tilt_deg = if self.arm.last_report_ns.is_some() {
+            self.tilt_deg()
+        } else {
+            f64::NAN
+        };
+        let command_deg_s = match command {
+            Some(ArmCommand::Wrist { velocity_rad_s, .. }) => {
+                f64::from(velocity_rad_s).to_degrees()
+            }
+            _ => 0.0,
+        };
+        let newest = frames.as_slice().last().copied();
+        TickOutputs {
+            command,
+            record: TickRecord {
+                t_s,
+                at_ns: now,
+                phase: self.phase,
+                frames,
+                counts: newest.map_or([0; ELECTRODES], |f| f.counts),
+                fresh: newest.map_or([false; 2], |f| f.fresh),
+                newest_sample_ns: newest.map_or(0, |f| f.newest_ns),
+                pwp: newest.and_then(|f| f.pwp),
+                estimate_g: self.estimate_g,
+                lag_ms: lag_ns as f64 * 1e-6,
+                extrapolated_g,
+                stop_weight_g: self.plan.stop_weight_g,
+                tilt_deg,
+                command_deg_s,
+                transition,
+            },
+        }
+    }
+
+    /// One frame into the window, the PWP and the estimate: its record, whether an electrode
+    /// is stuck, whether the model's output was not finite, and the BC policy's probability.
+    fn take_frame(
+        &mut self,
+        frame: &AlignedFrame,
+    ) -> (FrameRecord, Option<Implausible>, bool, Option<f32>) {
+        self.window.push(frame.counts);
+        let stuck = self.health.check(frame, self.stuck_samples);
         // The PWP runs while the wrist moves; the estimate grows in Forward only. It is the
         // stop decision's variable, and what flows after rotate-back is the overpour
         // calibration's business (the model never saw a cup rotating back).
         let mut pwp = None;
         let mut model_fault = false;
-        // The BC policy decides in Forward only: its probability if it ran this tick.
         let mut back_probability = None;
         if self.phase.is_moving() && self.window.is_full() {
             self.window.write_to(&mut self.input);
@@ -399,6 +584,8 @@ impl Controller {
                 } else if self.phase == Phase::Forward {
                     self.estimate_g =
                         accumulate(self.estimate_g, out.dw_g, STRIDE_SAMPLES, WINDOW_SAMPLES);
+                    let window_s = (WINDOW_SAMPLES as u64 * SAMPLE_PERIOD_NS) as f64 * 1e-9;
+                    self.flow_g_s = f64::from(out.dw_g).max(0.0) / window_s;
                 }
                 pwp = Some(out);
             }
@@ -422,47 +609,41 @@ impl Controller {
                 }
             }
         }
-
-        let fault = self.detect_fault(now, inputs.interrupt, implausible, model_fault);
-        let (transition, command) =
-            self.step_phase(now, t_s, fault, frame.as_ref(), back_probability);
-
-        let tilt_deg = if self.arm.last_report_ns.is_some() {
-            f64::from(self.arm.joint7_rad - self.start_joint7_rad).to_degrees()
-        } else {
-            f64::NAN
+        let record = FrameRecord {
+            slot: frame.slot,
+            counts: frame.counts,
+            fresh: frame.fresh,
+            newest_ns: frame.newest_ns,
+            pwp,
+            estimate_g: self.estimate_g,
         };
-        let command_deg_s = match command {
-            Some(ArmCommand::Wrist { velocity_rad_s, .. }) => {
-                f64::from(velocity_rad_s).to_degrees()
-            }
-            _ => 0.0,
-        };
-        TickOutputs {
-            command,
-            record: TickRecord {
-                t_s,
-                at_ns: now,
-                phase: self.phase,
-                counts: frame.map_or([0; ELECTRODES], |f| f.counts),
-                fresh: frame.map_or([false; 2], |f| f.fresh),
-                newest_sample_ns: frame.map_or(0, |f| f.newest_ns),
-                pwp,
-                estimate_g: self.estimate_g,
-                stop_weight_g: self.plan.stop_weight_g,
-                tilt_deg,
-                command_deg_s,
-                transition,
-            },
+        (record, stuck, model_fault, back_probability)
+    }
+
+    /// Keeps the wrist's angle known between the arm's reports: the motion commanded since
+    /// the newest report, at the velocity in force (a report resets it).
+    fn dead_reckon(&mut self, now: u64, events: &[ArmEvent]) {
+        let dt_s = now.saturating_sub(self.last_tick_ns) as f64 * 1e-9;
+        self.last_tick_ns = now;
+        if events.iter().any(|e| matches!(e, ArmEvent::Report { .. })) {
+            self.reckoned_rad = 0.0;
+        } else if self.arm.last_report_ns.is_some() {
+            self.reckoned_rad += self.velocity_rad_s * dt_s as f32;
         }
+    }
+
+    /// The wrist's tilt from upright, deg: the newest report, plus the motion commanded since
+    /// when reports are late.
+    fn tilt_deg(&self) -> f64 {
+        f64::from(self.arm.joint7_rad + self.reckoned_rad - self.upright_rad).to_degrees()
     }
 
     /// The first fault visible this tick, if any matters in the current phase.
     fn detect_fault(
-        &self,
+        &mut self,
         now: u64,
         interrupt: bool,
-        implausible: Option<Implausible>,
+        stuck: Option<Implausible>,
         model_fault: bool,
     ) -> Option<Fault> {
         if self.phase.is_final() {
@@ -472,6 +653,26 @@ impl Controller {
             return Some(Fault::Interrupted);
         }
         // Arm faults first: they decide whether the arm can still be rotated back.
+        if let Some(f) = self.arm_fault(now) {
+            if matches!(f, Fault::ArmSilent { .. }) && self.phase != Phase::Forward {
+                // Rotating back goes on by dead reckoning, and a settling arm does not move.
+                self.late_fault.get_or_insert(f);
+                return None;
+            }
+            return Some(f);
+        }
+        let sensor = self.sensor_fault(now, stuck, model_fault)?;
+        if matches!(self.phase, Phase::Back | Phase::Settling) {
+            // The decision is made and the wrist goes back on the arm's reports: the sensors
+            // no longer change the pour. Kept, not acted on.
+            self.late_fault.get_or_insert(sensor);
+            return None;
+        }
+        Some(sensor)
+    }
+
+    /// An arm fault, if any.
+    fn arm_fault(&self, now: u64) -> Option<Fault> {
         if self.arm.error != 0 {
             return Some(Fault::ArmError {
                 code: self.arm.error,
@@ -483,31 +684,55 @@ impl Controller {
         if let Some((register, status)) = self.arm.rejected {
             return Some(Fault::CommandRejected { register, status });
         }
-        if self.phase != Phase::Ready {
-            let silent_ms = |since: Option<u64>| {
-                since.map_or(f64::INFINITY, |t| now.saturating_sub(t) as f64 * 1e-6)
-            };
-            let arm_ms = silent_ms(self.arm.last_report_ns);
-            if arm_ms > self.cfg.arm_timeout_s * 1e3 {
-                return Some(Fault::ArmSilent { silent_ms: arm_ms });
-            }
-            if let Some(since) = self.moving_since_ns.filter(|_| self.phase.is_moving()) {
-                let reference = self.arm.last_ack_issued_ns.map_or(since, |t| t.max(since));
-                let ms = now.saturating_sub(reference) as f64 * 1e-6;
-                if ms > self.cfg.arm_ack_timeout_s * 1e3 {
-                    return Some(Fault::ArmStalled {
-                        unacknowledged_ms: ms,
-                    });
-                }
-            }
-            if self.phase.is_moving() && !matches!(self.arm.state, state::MOVING | state::SLEEPING)
+        if self.phase == Phase::Ready {
+            if let Some(tilt_deg) = self
+                .arm
+                .last_report_ns
+                .map(|_| self.tilt_deg())
+                .filter(|t| t.abs() > self.cfg.start_tolerance_deg)
             {
-                return Some(Fault::ArmState {
-                    state: self.arm.state,
+                return Some(Fault::NotUpright {
+                    tilt_deg,
+                    tolerance_deg: self.cfg.start_tolerance_deg,
                 });
             }
-            for (jaw, since) in self.aligner.last_received_ns().into_iter().enumerate() {
-                let ms = silent_ms(since);
+            return None;
+        }
+        let ms_since = |since: Option<u64>| {
+            since.map_or(f64::INFINITY, |t| now.saturating_sub(t) as f64 * 1e-6)
+        };
+        if let Some(since) = self.moving_since_ns.filter(|_| self.phase.is_moving()) {
+            let reference = self.arm.last_ack_issued_ns.map_or(since, |t| t.max(since));
+            let ms = now.saturating_sub(reference) as f64 * 1e-6;
+            if ms > self.cfg.arm_ack_timeout_s * 1e3 {
+                return Some(Fault::ArmStalled {
+                    unacknowledged_ms: ms,
+                });
+            }
+        }
+        let arm_ms = ms_since(self.arm.last_report_ns);
+        if arm_ms > self.cfg.arm_timeout_s * 1e3 {
+            return Some(Fault::ArmSilent { silent_ms: arm_ms });
+        }
+        if self.phase.is_moving() && !matches!(self.arm.state, state::MOVING | state::SLEEPING) {
+            return Some(Fault::ArmState {
+                state: self.arm.state,
+            });
+        }
+        None
+    }
+
+    /// A fault of the jaws or the model, if any (outside Ready: there the start timeout
+    /// speaks for silent jaws).
+    fn sensor_fault(
+        &self,
+        now: u64,
+        stuck: Option<Implausible>,
+        model_fault: bool,
+    ) -> Option<Fault> {
+        if self.phase != Phase::Ready {
+            for (jaw, since) in self.streams.last_arrival_ns().into_iter().enumerate() {
+                let ms = since.map_or(f64::INFINITY, |t| now.saturating_sub(t) as f64 * 1e-6);
                 if ms > self.cfg.jaw_timeout_s * 1e3 {
                     return Some(Fault::JawSilent {
                         jaw: jaw as u8,
@@ -516,10 +741,34 @@ impl Controller {
                 }
             }
         }
-        match implausible {
-            Some(Implausible::OutOfRange { electrode, count }) => {
-                return Some(Fault::CountsOutOfRange { electrode, count })
+        for (jaw, (rejected, hole)) in self.streams.runs().into_iter().enumerate() {
+            if rejected > self.max_gap_frames {
+                return Some(match self.streams.last_cause(jaw) {
+                    Some(Implausible::OutOfRange { electrode, count }) => {
+                        Fault::CountsOutOfRange { electrode, count }
+                    }
+                    Some(Implausible::Jump {
+                        electrode, count, ..
+                    }) => Fault::CountsImplausible {
+                        electrode,
+                        count,
+                        frames: rejected,
+                    },
+                    _ => Fault::CountsImplausible {
+                        electrode: (jaw * 5) as u8,
+                        count: 0,
+                        frames: rejected,
+                    },
+                });
             }
+            if hole > self.max_gap_frames {
+                return Some(Fault::FramesLost {
+                    jaw: jaw as u8,
+                    frames: hole,
+                });
+            }
+        }
+        match stuck {
             Some(Implausible::Stuck {
                 electrode,
                 count,
@@ -528,25 +777,26 @@ impl Controller {
                 return Some(Fault::ElectrodeStuck {
                     electrode,
                     count,
-                    seconds: samples as f64 * TICK_NS as f64 * 1e-9,
+                    seconds: samples as f64 * SAMPLE_PERIOD_NS as f64 * 1e-9,
                 })
             }
-            None => {}
+            Some(_) | None => {}
         }
         model_fault.then_some(Fault::ModelNotFinite)
     }
 
-    /// Moves the state machine and picks this tick's command.
+    /// Moves the state machine and picks this tick's command. `extrapolated_g` is what the
+    /// stop decision adds to the estimate for a stalled delivery.
     fn step_phase(
         &mut self,
         now: u64,
         t_s: f64,
         fault: Option<Fault>,
-        frame: Option<&AlignedFrame>,
+        extrapolated_g: f64,
         back_probability: Option<f32>,
     ) -> (Option<Transition>, Option<ArmCommand>) {
         let in_phase_s = now.saturating_sub(self.phase_since_ns) as f64 * 1e-9;
-        let tilt_deg = f64::from(self.arm.joint7_rad - self.start_joint7_rad).to_degrees();
+        let tilt_deg = self.tilt_deg();
         // Rotating back is already what a sensor fault asks for: only an arm fault changes it.
         let fault = fault.filter(|f| self.phase != Phase::Aborting || f.stops_the_arm());
         let (next, reason) = match (self.phase, fault) {
@@ -557,18 +807,21 @@ impl Controller {
             (Phase::Settling, Some(f)) => (Phase::Aborted, Reason::Fault(f)),
             (_, Some(f)) => (Phase::Aborting, Reason::Fault(f)),
             (Phase::Ready, None) => {
-                let jaws_ready = [0, 1].map(|j| frame.is_some_and(|f| f.fresh[j]));
+                // Both jaws speaking now: their newest samples arrived within two periods.
+                let jaws_ready = self
+                    .streams
+                    .last_arrival_ns()
+                    .map(|t| t.is_some_and(|t| now.saturating_sub(t) <= 2 * SAMPLE_PERIOD_NS));
                 let arm_ready = self.arm.last_report_ns.is_some() && self.arm.ready();
                 if jaws_ready == [true, true]
                     && arm_ready
                     && self.window.is_full()
                     && in_phase_s >= self.cfg.ready_min_s
                 {
-                    self.start_joint7_rad = self.arm.joint7_rad;
                     (Phase::Forward, Reason::Ready)
                 } else if in_phase_s > self.cfg.start_timeout_s {
                     let f = Fault::NotReady {
-                        jaws_ready: self.aligner.last_received_ns().map(|t| t.is_some()),
+                        jaws_ready: self.streams.last_arrival_ns().map(|t| t.is_some()),
                         arm_ready,
                     };
                     (Phase::Aborted, Reason::Fault(f))
@@ -586,13 +839,16 @@ impl Controller {
                 if let Some(probability) = policy_back {
                     (Phase::Back, Reason::PolicyBack { probability })
                 } else if matches!(self.rule, StopRule::Owe)
-                    && self.estimate_g >= self.plan.stop_weight_g
+                    && self.estimate_g + extrapolated_g >= self.plan.stop_weight_g
                 {
+                    // Decided on the extrapolation: it becomes the estimate at rotate-back.
+                    self.estimate_g += extrapolated_g;
                     (
                         Phase::Back,
                         Reason::StopWeight {
                             estimate_g: self.estimate_g,
                             stop_weight_g: self.plan.stop_weight_g,
+                            extrapolated_g,
                         },
                     )
                 } else if tilt_deg >= self.cfg.max_angle_deg {

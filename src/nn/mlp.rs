@@ -297,8 +297,11 @@ impl ResidualMlp {
                 blk,
                 batch,
             );
+            // The training forward's own ReLU: a NaN stays NaN, so a broken weight or input
+            // reaches the controller's finiteness check instead of being read as 0.
+            relu_forward(&mut ws.r[..n]);
             for (h, r) in ws.h[..n].iter_mut().zip(&ws.r[..n]) {
-                *h += r.max(0.0);
+                *h += r;
             }
         }
         linear_forward(
