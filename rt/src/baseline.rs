@@ -122,3 +122,58 @@ pub fn spawn_busy_load(
         })
         .map_err(|source| SetupError::Spawn { name, source })
 }
+
+/// Busy threads that keep a host under load for as long as the value lives (a lab PC running
+/// other work during a pour): [`spawn_busy_load`] `threads` times, pinned round-robin over the
+/// online cores so that every core, the control thread's included, gets its share.
+#[derive(Debug)]
+pub struct BusyLoad {
+    stop: Arc<AtomicBool>,
+    threads: Vec<JoinHandle<u64>>,
+}
+
+impl BusyLoad {
+    /// Starts `threads` busy threads at `nice` (0: competing evenly with ordinary threads).
+    ///
+    /// # Errors
+    /// A failure to start a thread (those already started are stopped).
+    pub fn start(threads: usize, nice: i32) -> Result<BusyLoad, SetupError> {
+        let cores: Vec<usize> = core_affinity::get_core_ids()
+            .map(|ids| ids.into_iter().map(|c| c.id).collect())
+            .unwrap_or_default();
+        let mut load = BusyLoad {
+            stop: Arc::new(AtomicBool::new(false)),
+            threads: Vec::with_capacity(threads),
+        };
+        for i in 0..threads {
+            let core = (!cores.is_empty()).then(|| cores[i % cores.len()]);
+            load.threads
+                .push(spawn_busy_load(core, nice, load.stop.clone())?);
+        }
+        Ok(load)
+    }
+
+    /// How many busy threads run.
+    pub fn threads(&self) -> usize {
+        self.threads.len()
+    }
+
+    /// Stops the threads; returns the iterations each made (how much of its core it got).
+    pub fn stop(mut self) -> Vec<u64> {
+        self.halt()
+    }
+
+    fn halt(&mut self) -> Vec<u64> {
+        self.stop.store(true, Ordering::Relaxed);
+        self.threads
+            .drain(..)
+            .map(|h| h.join().unwrap_or(0))
+            .collect()
+    }
+}
+
+impl Drop for BusyLoad {
+    fn drop(&mut self) {
+        self.halt();
+    }
+}

@@ -31,7 +31,7 @@ pub mod periodic;
 pub mod setup;
 pub mod stats;
 
-pub use baseline::{spawn_baseline, spawn_busy_load, BaselineResult};
+pub use baseline::{spawn_baseline, spawn_busy_load, BaselineResult, BusyLoad};
 pub use clock::{now_ns, sleep_until_ns};
 pub use denormal::flush_denormals;
 pub use periodic::{Periodic, Wake};

@@ -33,6 +33,8 @@ mod predict;
 mod rig;
 #[path = "robocap/sim.rs"]
 mod sim;
+#[path = "robocap/soak.rs"]
+mod soak;
 
 const ABOUT: &str = "RoboCAP: capacitive-sensing precision pouring — prediction and evaluation";
 
@@ -83,6 +85,8 @@ enum Command {
     Classify(classify::ClassifyArgs),
     #[command(name = "bench-loop", about = bench_loop::ABOUT, long_about = bench_loop::LONG_ABOUT)]
     BenchLoop(bench_loop::BenchLoopArgs),
+    #[command(about = soak::ABOUT, long_about = soak::LONG_ABOUT)]
+    Soak(soak::SoakArgs),
 }
 
 fn main() -> ExitCode {
@@ -100,6 +104,7 @@ fn main() -> ExitCode {
         Command::Pour(args) => pour::run(args),
         Command::Classify(args) => classify::run(args),
         Command::BenchLoop(args) => bench_loop::run(args),
+        Command::Soak(args) => soak::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -11,10 +11,10 @@ use robocap::control::session::{
     run_pour_with, virtual_rig_setup, PourJob, PourPolicy, PourReport, PourSetup,
 };
 use robocap::pwp::PwpModel;
-use robocap::rig::{Rig, RigConfig, WorldSettings};
+use robocap::rig::{Rig, RigConfig, RigHandle, WorldSettings};
 use robocap::sim::gripper::MAX_OPENING_MM;
 use robocap_rt::{write_table, RtRequest};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
@@ -51,7 +51,8 @@ Examples:
   robocap pour --target 60 --substance rice --seed 4 --out /tmp/pours
   robocap pour --target 100 --substance water --config robocap.toml
   robocap pour --target 75 --substance rice --policy bc
-  robocap pour --target 80 --substance oil --rig-config faults.toml   # virtual rig with faults";
+  robocap pour --target 80 --substance oil --rig-config faults.toml   # virtual rig with faults
+  robocap pour --target 80 --substance oil --load 4   # with 4 busy threads competing";
 
 #[derive(Debug, Args)]
 pub struct PourArgs {
@@ -101,6 +102,10 @@ pub struct PourArgs {
     /// calibration's stop weight) or `bc` (the behaviour-cloning baseline).
     #[arg(long, value_enum, default_value_t = Policy::Owe)]
     pub policy: Policy,
+    /// Busy threads at nice 0 (pinned round-robin over every core, the control thread's
+    /// included) running for the whole pour: a lab PC busy with other work. 0: none.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub load: usize,
     /// The BC model for --policy bc (default models/bc.safetensors: here, or where robocap was
     /// built from).
     #[arg(long, value_name = "FILE")]
@@ -142,6 +147,8 @@ pub fn run(args: PourArgs) -> Result<()> {
         signal_hook::flag::register(sig, interrupt.clone()).context("installing Ctrl-C")?;
     }
     let policy = pour_policy(&args)?;
+    // Runs until the pour returns (dropped at the end of this function).
+    let _load = start_load(args.load)?;
     let mut job = PourJob {
         target_g: args.target,
         substance: args.substance.clone(),
@@ -240,52 +247,29 @@ fn pour_on_virtual_rig(
     policy: &PourPolicy,
     interrupt: Arc<AtomicBool>,
 ) -> Result<PourReport> {
-    let mut cfg = match &args.rig_config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading {}", path.display()))?;
-            RigConfig::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
-        }
-        None => RigConfig::default(),
-    };
-    cfg.seed = args.seed;
     let auto = job.substance == AUTO;
-    cfg.world = WorldSettings {
-        substance: Some(if auto {
+    let VirtualRig {
+        rig,
+        mut setup,
+        container,
+    } = start_virtual_rig(VirtualRigSpec {
+        rig_config: load_rig_config(args.rig_config.as_deref())?,
+        seed: args.seed,
+        substance: if auto {
             args.rig_substance.clone()
         } else {
             args.substance.clone()
-        }),
-        fill_g: args.fill.or(cfg.world.fill_g),
-        seed: Some(args.seed),
+        },
+        fill_g: args.fill,
         // To classify, the gripper starts open around the standing container.
-        initial_opening_mm: auto
-            .then_some(MAX_OPENING_MM)
-            .or(cfg.world.initial_opening_mm),
-        ..cfg.world
-    };
-    let last_core = core_affinity::get_core_ids().and_then(|ids| ids.last().map(|c| c.id));
-    let control_core = args.core.or(last_core);
-    // With cores to spare, the rig's and the I/O threads stay off the control thread's core
-    // (as `isolcpus` keeps a lab PC's other work off it). On two cores that would crowd the
-    // whole simulated rig and every reader onto one; there they share both.
-    let cores = core_affinity::get_core_ids().map_or(0, |c| c.len());
-    if let Some(c) = control_core.filter(|_| cores >= 3) {
-        robocap_rt::keep_off_core(c);
-    }
-    let container = cfg.world.container.clone();
-    let rig = Rig::start(cfg).context("starting the virtual rig")?;
-    // The shipped model and calibration: here, or where robocap was built from.
-    let project = project_dir()?;
-    let mut setup = virtual_rig_setup(&rig, &project, args.out.clone().unwrap_or("runs".into()));
+        initial_opening_mm: auto.then_some(MAX_OPENING_MM),
+        core: args.core,
+        priority: args.priority,
+        out: args.out.clone().unwrap_or("runs".into()),
+    })?;
     if let Some(p) = args.min_probability {
         setup.classify.min_probability = p;
     }
-    setup.realtime.rt = RtRequest {
-        core: control_core,
-        priority: (args.priority > 0).then_some(args.priority),
-        lock_memory: true,
-    };
     println!(
         "robocap pour: {} g of {} on the virtual rig (teensy {} and {}, arm {}; policy {})",
         args.target,
@@ -318,6 +302,93 @@ fn pour_on_virtual_rig(
     let report = run_pour_with(&setup, job, policy, interrupt, Some(&truth));
     rig.stop().context("stopping the virtual rig")?;
     report
+}
+
+/// What [`start_virtual_rig`] starts the virtual rig with (`robocap pour` without --config,
+/// and `robocap soak` once per pour).
+pub struct VirtualRigSpec {
+    /// Faults and world settings (`--rig-config`); the fields below override its world.
+    pub rig_config: RigConfig,
+    /// The rig's and the world's seed.
+    pub seed: u64,
+    /// What the container really holds.
+    pub substance: String,
+    pub fill_g: Option<f64>,
+    /// Gripper opening at the start (a grasp first); `None`: the config's, else closed.
+    pub initial_opening_mm: Option<f64>,
+    /// The control thread's core (default: the last) and SCHED_FIFO priority (0: none).
+    pub core: Option<usize>,
+    pub priority: i32,
+    /// Where trials and reports go.
+    pub out: PathBuf,
+}
+
+/// A started virtual rig and the pour setup that points at its devices.
+pub struct VirtualRig {
+    pub rig: RigHandle,
+    pub setup: PourSetup,
+    /// The world's container as configured (`None`: the simulator's default, pp).
+    pub container: Option<String>,
+}
+
+/// A rig TOML (`--rig-config`), or the default rig.
+pub fn load_rig_config(path: Option<&Path>) -> Result<RigConfig> {
+    Ok(match path {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            RigConfig::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
+        }
+        None => RigConfig::default(),
+    })
+}
+
+/// Starts the virtual rig in-process with the shipped virtual-rig model and calibration, the
+/// control thread's core kept for it (with 3 or more cores), and the real-time request.
+pub fn start_virtual_rig(spec: VirtualRigSpec) -> Result<VirtualRig> {
+    let mut cfg = spec.rig_config;
+    cfg.seed = spec.seed;
+    cfg.world = WorldSettings {
+        substance: Some(spec.substance),
+        fill_g: spec.fill_g.or(cfg.world.fill_g),
+        seed: Some(spec.seed),
+        initial_opening_mm: spec.initial_opening_mm.or(cfg.world.initial_opening_mm),
+        ..cfg.world
+    };
+    let last_core = core_affinity::get_core_ids().and_then(|ids| ids.last().map(|c| c.id));
+    let control_core = spec.core.or(last_core);
+    // With cores to spare, the rig's and the I/O threads stay off the control thread's core
+    // (as `isolcpus` keeps a lab PC's other work off it). On two cores that would crowd the
+    // whole simulated rig and every reader onto one; there they share both.
+    let cores = core_affinity::get_core_ids().map_or(0, |c| c.len());
+    if let Some(c) = control_core.filter(|_| cores >= 3) {
+        robocap_rt::keep_off_core(c);
+    }
+    let container = cfg.world.container.clone();
+    let rig = Rig::start(cfg).context("starting the virtual rig")?;
+    // The shipped model and calibration: here, or where robocap was built from.
+    let project = project_dir()?;
+    let mut setup = virtual_rig_setup(&rig, &project, spec.out);
+    setup.realtime.rt = RtRequest {
+        core: control_core,
+        priority: (spec.priority > 0).then_some(spec.priority),
+        lock_memory: true,
+    };
+    Ok(VirtualRig {
+        rig,
+        setup,
+        container,
+    })
+}
+
+/// `--load N`: N busy threads at nice 0 for as long as the value lives (`None` for 0).
+pub fn start_load(threads: usize) -> Result<Option<robocap_rt::BusyLoad>> {
+    if threads == 0 {
+        return Ok(None);
+    }
+    let load = robocap_rt::BusyLoad::start(threads, 0).context("starting the busy load")?;
+    eprintln!("  load: {threads} busy threads at nice 0 on every core");
+    Ok(Some(load))
 }
 
 fn print_report(r: &PourReport) {

@@ -348,6 +348,12 @@ pub fn run(args: RigArgs) -> Result<()> {
             corrupted = c.corrupted_bytes,
             vanishes = c.vanishes,
             stalls = c.stalls,
+            stalled_units = c.stalled_units,
+            longest_stall_ms = format!("{:.0}", c.longest_stall_us as f64 / 1e3),
+            garbage_bursts = c.garbage_bursts,
+            inserted = c.inserted_bytes,
+            overwritten = c.overwritten_bytes,
+            batches = c.batches,
             cuts = c.cuts,
             "rig link"
         );
