@@ -37,10 +37,9 @@ fn pour(mut cfg: RigConfig, substance: &str, target_g: f64, seed: u64) -> Poured
         Path::new(env!("CARGO_MANIFEST_DIR")),
         out.path().join("runs"),
     );
-    // Each test injects one fault; a shared CI machine's stalls of tens of ms must not add a
-    // jaw-silent one. The 50 ms default is tested exactly in tests/control_tick.rs; unplugged
-    // and garbled jaws here stay silent for a minute, so they trip 250 ms just the same.
-    setup.control.jaw_timeout_s = 0.25;
+    // The default jaw timeout (0.4 s) is long enough that a shared CI machine's stalls of tens
+    // of ms are caught up, not faults; tests/control_tick.rs tests it exactly.
+    setup.control = robocap::control::ControlConfig::default();
     let job = PourJob {
         target_g,
         substance: substance.into(),
@@ -79,10 +78,15 @@ fn assert_recorded(p: &Poured, outcome: &str, fault_kind: Option<&str>) {
     }
     let ticks = p.report.latency.ticks as usize;
     let rows = p.trial.capacitance.len();
+    // One row per frame the boards sampled: as many as ticks when both jaws kept delivering;
+    // a jaw that went silent stops the rows while the wrist rotates back.
     assert!(
-        rows > 50 && rows + 20 >= ticks,
+        rows > 50 && rows <= ticks + 20,
         "{rows} rows for {ticks} ticks"
     );
+    if outcome == "done" {
+        assert!(rows + 20 >= ticks, "{rows} rows for {ticks} ticks");
+    }
     let transitions = meta.extra["transitions"].as_array().unwrap();
     assert!(transitions.len() >= 2, "{transitions:?}");
     assert!(
@@ -261,4 +265,135 @@ fn a_teensy_that_sends_nothing_usable_never_starts_the_pour() {
     assert!(report.trial_dir.is_none(), "no frame, no trial");
     assert!(report.report.exists(), "the report is kept");
     assert_eq!(t.wrist_angle_rad, 0.0, "the wrist never moved");
+}
+
+#[test]
+fn delivery_stalls_are_caught_up_and_the_pour_is_done() {
+    let mut cfg = RigConfig::default();
+    // Jaw 1's frames held back 250 ms and 200 ms mid-pour, then delivered at once.
+    cfg.faults.teensy_mut(1).stall = vec![
+        Window {
+            at_s: 4.0,
+            for_s: 0.25,
+        },
+        Window {
+            at_s: 6.5,
+            for_s: 0.2,
+        },
+    ];
+    let p = pour(cfg, "water", 100.0, 9);
+    assert_eq!(p.report.outcome, "done", "{:?}", p.report.transitions);
+    assert_recorded(&p, "done", None);
+    let detail = p.report.outcome_detail.unwrap();
+    assert!(
+        (150.0..=320.0).contains(&detail.max_lag_ms),
+        "lag {} ms",
+        detail.max_lag_ms
+    );
+    assert!(detail.lagging_ticks >= 20, "{}", detail.lagging_ticks);
+    // Every frame arrived late but whole: caught up, none bridged, none lost.
+    assert_eq!(detail.jaws[1].missed, 0, "{:?}", detail.jaws);
+    let true_g = p.report.true_g.unwrap();
+    assert!((true_g - 100.0).abs() <= 6.0, "true {true_g} g");
+    // The capacitance rows are on the boards' 10 ms grid, stalls or not.
+    let t = &p.trial.capacitance.t_s;
+    assert!(t.windows(2).all(|w| (w[1] - w[0] - 0.01).abs() < 1e-6));
+}
+
+#[test]
+fn garbage_inside_frames_is_rejected_and_the_pour_is_done() {
+    let mut cfg = RigConfig::default();
+    for jaw in 0..2 {
+        cfg.faults.teensy_mut(jaw).garbage_frame_p = 0.02;
+    }
+    let p = pour(cfg, "water", 100.0, 10);
+    assert_eq!(p.report.outcome, "done", "{:?}", p.report.transitions);
+    assert_recorded(&p, "done", None);
+    let true_g = p.report.true_g.unwrap();
+    assert!((true_g - 100.0).abs() <= 6.0, "true {true_g} g");
+    assert!(p.report.teensy.iter().all(|t| t.counts.bytes_dropped > 0));
+    // No garbage count reached the window: every recorded count is a plausible touchRead.
+    let counts = &p.trial.capacitance.counts;
+    assert!(counts
+        .iter()
+        .flatten()
+        .all(|&c| (300.0..2_000.0).contains(&c)));
+}
+
+#[test]
+fn a_tilted_wrist_refuses_the_pour_and_home_brings_it_upright() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
+    let mut cfg = RigConfig::default();
+    cfg.world.initial_wrist_deg = Some(10.0);
+    let rig = Rig::start(cfg).unwrap();
+    let out = tempfile::tempdir().unwrap();
+    let setup = virtual_rig_setup(
+        &rig,
+        Path::new(env!("CARGO_MANIFEST_DIR")),
+        out.path().into(),
+    );
+    let job = |id: &str| PourJob {
+        target_g: 50.0,
+        substance: "water".into(),
+        fill_g: None,
+        id: Some(id.into()),
+        stop_at_estimate_g: None,
+    };
+    let refused = run_pour(
+        &setup,
+        &job("tilted"),
+        Arc::new(AtomicBool::new(false)),
+        None,
+    )
+    .unwrap();
+    assert_eq!(refused.outcome, "aborted", "{:?}", refused.transitions);
+    let fault = refused.fault.clone().unwrap();
+    assert!(
+        fault.contains("from upright") && fault.contains("robocap home"),
+        "{fault}"
+    );
+    let wrist = rig.truth().wrist_angle_rad.to_degrees();
+    assert!((wrist - 10.0).abs() < 0.2, "never moved: {wrist}");
+
+    let mut client = robocap::io::arm::XarmClient::connect(
+        rig.command_addr(),
+        std::time::Duration::from_millis(500),
+    )
+    .unwrap();
+    let settings = robocap::control::home::HomeSettings::for_pour(0.0, 2.0);
+    let homed = robocap::control::home::home_wrist(&mut client, &settings, |_| {}).unwrap();
+    assert!((homed.from_deg - 10.0).abs() < 0.2, "{homed:?}");
+    assert!(homed.to_deg.abs() <= 0.3, "{homed:?}");
+    drop(client);
+    let poured = run_pour(
+        &setup,
+        &job("homed"),
+        Arc::new(AtomicBool::new(false)),
+        None,
+    )
+    .unwrap();
+    assert_eq!(poured.outcome, "done", "{:?}", poured.transitions);
+    rig.stop().unwrap();
+}
+
+#[test]
+fn a_protective_stop_mid_tilt_leaves_the_wrist_where_it_stands() {
+    let mut cfg = RigConfig::default();
+    cfg.faults.arm.stop_after_motion_s = Some(2.0);
+    let p = pour(cfg, "water", 100.0, 11);
+    assert_eq!(p.report.outcome, "aborted");
+    let kind = p.trial.meta.extra["fault"]["kind"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    assert!(
+        ["arm_state", "command_rejected"].contains(&kind.as_str()),
+        "{kind}"
+    );
+    assert_safe_stop(&p, &kind);
+    assert!(
+        p.wrist_deg > 10.0,
+        "stopped where it stood: {}",
+        p.wrist_deg
+    );
 }
