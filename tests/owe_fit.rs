@@ -4,7 +4,7 @@
 use robocap::control::owe::load_for;
 use robocap::control::session::VIRTUAL_RIG_MODEL;
 use robocap::dataset::{Capacitance, Dataset, Trial, TrialMeta};
-use robocap::eval::owe_collect::{collect_owe, OweCollectConfig};
+use robocap::eval::owe_collect::{collect_owe, CollectMode, Collected, OweCollectConfig};
 use robocap::pwp::PwpModel;
 use robocap::sim::Substance;
 use robocap::train::owe::{fit_owe, OweFitError};
@@ -144,11 +144,14 @@ fn collected() -> &'static Path {
             PwpModel::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(VIRTUAL_RIG_MODEL)).unwrap();
         let cfg = OweCollectConfig::new(vec![Substance::Water], vec![40.0, 70.0], 2, 7);
         let mut seen = Vec::new();
-        let n = collect_owe(&model, &cfg, &dir, false, |i, p| {
-            seen.push((i, p.id.clone()))
+        let summary = collect_owe(&model, &cfg, &dir, CollectMode::New, |i, c| {
+            if let Collected::Poured { pour, .. } = c {
+                seen.push((i, pour.id.clone()))
+            }
         })
         .unwrap();
-        assert_eq!(n, 4);
+        assert_eq!((summary.written, summary.done), (4, 4), "{summary:?}");
+        assert!(summary.all_done());
         let ids: Vec<&str> = seen.iter().map(|(_, id)| id.as_str()).collect();
         assert_eq!(
             ids,
@@ -161,11 +164,16 @@ fn collected() -> &'static Path {
         );
         assert_eq!(seen.last().unwrap().0, 3);
         // A second collection into the same folder needs --append ...
-        assert!(collect_owe(&model, &cfg, &dir, false, |_, _| {}).is_err());
+        assert!(collect_owe(&model, &cfg, &dir, CollectMode::New, |_, _| {}).is_err());
         // ... and continues the repeat numbers.
         let one = OweCollectConfig::new(vec![Substance::Water], vec![40.0], 1, 7);
         let mut appended = Vec::new();
-        collect_owe(&model, &one, &dir, true, |_, p| appended.push(p.id.clone())).unwrap();
+        collect_owe(&model, &one, &dir, CollectMode::Append, |_, c| {
+            if let Collected::Poured { pour, .. } = c {
+                appended.push(pour.id.clone())
+            }
+        })
+        .unwrap();
         assert_eq!(appended, ["owe-water-s040-r3"]);
         dir
     })

@@ -158,7 +158,8 @@ fn ctrl_c_mid_pour_rotates_back_and_keeps_the_trial() {
         .unwrap()
         .read_to_string(&mut stdout)
         .unwrap();
-    assert!(status.success(), "{stdout}");
+    // Aborted safely: the pour ran, so the outcome is printed, and the exit code says aborted.
+    assert_eq!(status.code(), Some(3), "{stdout}");
     assert!(
         stdout.contains("forward -> aborting: fault: interrupted by the operator"),
         "{stdout}"

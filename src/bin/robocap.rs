@@ -25,6 +25,8 @@ mod eval_pour;
 mod eval_pwp;
 #[path = "robocap/eval_replay.rs"]
 mod eval_replay;
+#[path = "robocap/exit.rs"]
+mod exit;
 #[path = "robocap/pour.rs"]
 mod pour;
 #[path = "robocap/predict.rs"]
@@ -47,7 +49,8 @@ scale. These subcommands run a trained PWP over recorded pours (datasets in the
 robocap-dataset/1 layout) and measure how well its running estimate follows the scale.
 
 Logging goes to stderr; set RUST_LOG (e.g. RUST_LOG=debug) to see more. Errors name the file
-at fault and make the exit code non-zero. `robocap help <command>` explains each command.
+at fault and make the exit code non-zero (the codes are listed below). `robocap help <command>`
+explains each command.
 
 Examples:
   robocap predict --model models/pwp.safetensors --dataset data/pours --out out/pred --stride 0.01
@@ -55,7 +58,7 @@ Examples:
       --dataset data/pours --out out/eval-pwp";
 
 #[derive(Debug, Parser)]
-#[command(name = "robocap", version, about = ABOUT, long_about = LONG_ABOUT)]
+#[command(name = "robocap", version, about = ABOUT, long_about = LONG_ABOUT, after_long_help = exit::HELP)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -77,9 +80,9 @@ enum Command {
     Rig(Box<rig::RigArgs>),
     #[command(about = sim::ABOUT, long_about = sim::LONG_ABOUT)]
     Sim(sim::SimArgs),
-    #[command(name = "collect-owe", about = collect_owe::ABOUT, long_about = collect_owe::LONG_ABOUT)]
+    #[command(name = "collect-owe", about = collect_owe::ABOUT, long_about = collect_owe::LONG_ABOUT, after_long_help = exit::HELP)]
     CollectOwe(collect_owe::CollectOweArgs),
-    #[command(about = pour::ABOUT, long_about = pour::LONG_ABOUT)]
+    #[command(about = pour::ABOUT, long_about = pour::LONG_ABOUT, after_long_help = exit::HELP)]
     Pour(pour::PourArgs),
     #[command(about = classify::ABOUT, long_about = classify::LONG_ABOUT)]
     Classify(classify::ClassifyArgs),
@@ -107,10 +110,14 @@ fn main() -> ExitCode {
         Command::Soak(args) => soak::run(args),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(()) => ExitCode::from(exit::DONE),
         Err(e) => {
-            eprintln!("error: {}", error_chain(&e));
-            ExitCode::FAILURE
+            match e.downcast_ref::<exit::Exit>() {
+                // An ending with its own code (an aborted pour): its line, not an "error".
+                Some(x) => eprintln!("robocap: {x}"),
+                None => eprintln!("error: {}", error_chain(&e)),
+            }
+            exit::exit_code(&e)
         }
     }
 }
@@ -141,6 +148,12 @@ mod tests {
     #[test]
     fn cli_is_well_formed() {
         Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn a_command_line_that_does_not_parse_has_the_usage_code() {
+        let e = Cli::try_parse_from(["robocap", "pour", "--no-such-flag"]).unwrap_err();
+        assert_eq!(e.exit_code(), i32::from(exit::USAGE));
     }
 
     #[test]

@@ -19,6 +19,7 @@ pub mod owe;
 pub mod phase;
 pub mod realtime;
 pub mod record;
+pub mod refusal;
 pub mod session;
 pub mod tick;
 

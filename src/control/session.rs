@@ -15,7 +15,8 @@
 use super::config::ControlConfig;
 use super::owe::{self, StopPlan};
 use super::realtime::{spawn_control_thread, LoopConfig, LoopCounters, LoopResult, LoopRings};
-use super::record::{PourFacts, PourLog};
+use super::record::{write_keeping_what_it_can, PourFacts, PourLog};
+use super::refusal::Refused;
 use super::tick::{Controller, Outcome, TickRecord};
 use crate::dataset::{DatasetInfo, DatasetWriter, TrialKind};
 use crate::io::arm::{spawn_arm_link, ArmLinkConfig, ArmLinkReport, XarmClient};
@@ -158,12 +159,47 @@ pub struct PourReport {
     pub trial_dir: Option<PathBuf>,
     pub plot: Option<PathBuf>,
     pub report: PathBuf,
+    /// What of the pour's record could not be kept, and why (a series the dataset writer
+    /// refused, a plot that could not be drawn, a file that could not be written); empty when
+    /// everything was kept. The pour's outcome does not depend on it.
+    pub save_problems: Vec<String>,
     #[serde(skip)]
     pub histograms: Option<LoopHistograms>,
     #[serde(skip)]
     pub plan: Option<StopPlan>,
     #[serde(skip)]
     pub outcome_detail: Option<Outcome>,
+}
+
+/// How a pour ended, for a caller that acts on it (a script, `robocap pour`'s exit code).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PourStatus {
+    /// Rotated back on its stop rule (or at the tilt or time limit) and settled; everything kept.
+    Done,
+    /// Done, but part of the record could not be kept (see [`PourReport::save_problems`]).
+    DoneIncomplete,
+    /// A fault (or Ctrl-C) ended it after it started: rotated back or stopped safely.
+    Aborted,
+    /// The controller refused to start it before the wrist moved (not upright, devices not
+    /// ready): [`super::Fault::is_refusal`].
+    Refused,
+}
+
+impl PourReport {
+    /// How the pour ended.
+    pub fn status(&self) -> PourStatus {
+        let fault = self.outcome_detail.as_ref().and_then(|o| o.fault);
+        if fault.is_some_and(|f| f.is_refusal()) {
+            PourStatus::Refused
+        } else if self.outcome != super::Phase::Done.name() {
+            PourStatus::Aborted
+        } else if self.save_problems.is_empty() {
+            PourStatus::Done
+        } else {
+            PourStatus::DoneIncomplete
+        }
+    }
 }
 
 /// The loop's latency histograms themselves (for plots).
@@ -217,21 +253,27 @@ pub fn build_controller_with(
     }
     let model = PwpModel::load(&setup.model)
         .with_context(|| format!("loading the PWP {}", setup.model.display()))?;
-    let row = model.card.substance_row(&job.substance).ok_or_else(|| {
-        anyhow!(
-            "the PWP {} knows no substance `{}` (it knows: {})",
-            setup.model.display(),
-            job.substance,
-            model.card.substances.join(", ")
-        )
-    })?;
+    let unknown = || Refused::UnknownSubstance {
+        what: "PWP",
+        model: setup.model.clone(),
+        substance: job.substance.clone(),
+        known: model.card.substances.clone(),
+    };
+    let row = model
+        .card
+        .substance_row(&job.substance)
+        .ok_or_else(unknown)?;
     let plan = match job.stop_at_estimate_g {
         Some(x) => {
-            let mut plan = owe::OweCalibration::new(&job.substance, [0.0; 3]).plan(x)?;
+            let mut plan = owe::OweCalibration::new(&job.substance, [0.0; 3])
+                .plan(x)
+                .map_err(refused_by_calibration)?;
             plan.target_g = job.target_g;
             plan
         }
-        None => owe::load_for(&setup.calibration_dir, &job.substance)?.plan(job.target_g)?,
+        None => owe::load_for(&setup.calibration_dir, &job.substance)
+            .and_then(|c| c.plan(job.target_g))
+            .map_err(refused_by_calibration)?,
     };
     let controller = Controller::new(
         setup.control.clone(),
@@ -241,6 +283,25 @@ pub fn build_controller_with(
     )
     .map_err(|e| anyhow!("{e}"))?;
     Ok((controller, plan))
+}
+
+/// A calibration error as a refusal when it is one (no calibration for the substance, no stop
+/// weight for the target), as a set-up error otherwise (a damaged file).
+fn refused_by_calibration(e: owe::OweError) -> anyhow::Error {
+    match Refused::calibration(e) {
+        Ok(r) => r.into(),
+        Err(e) => e.into(),
+    }
+}
+
+/// The scale reader's configuration for `devices`, if there is a scale: its path and baud
+/// rate (`[devices] scale_baud`).
+pub fn scale_reader_config(devices: &Devices) -> Option<ScaleReaderConfig> {
+    devices.scale.as_ref().map(|path| {
+        let mut cfg = ScaleReaderConfig::new(path.clone());
+        cfg.baud = devices.scale_baud;
+        cfg
+    })
 }
 
 /// The recorder thread: empties the telemetry and scale rings into a [`PourLog`] until
@@ -314,10 +375,11 @@ pub fn run_pour_with(
     let id = job.id.clone().unwrap_or_else(|| default_id(&job.substance));
     let mut writer = open_dataset(&setup.out_dir, TrialKind::Pour)?;
     if writer.contains(&id) {
-        anyhow::bail!(
-            "{} already holds a trial `{id}`; choose another id",
-            setup.out_dir.display()
-        );
+        return Err(Refused::IdTaken {
+            dir: setup.out_dir.clone(),
+            id,
+        }
+        .into());
     }
 
     // The arm first: if it cannot be made ready, nothing else starts.
@@ -342,11 +404,10 @@ pub fn run_pour_with(
         readers.push(spawn_teensy_reader(cfg, tx, io_stop.clone())?);
         jaw_rx.push(rx);
     }
-    let (scale_reader, scale_rx) = match &setup.devices.scale {
-        Some(path) => {
+    let (scale_reader, scale_rx) = match scale_reader_config(&setup.devices) {
+        Some(cfg) => {
             let (tx, rx) = rtrb::RingBuffer::<ScaleSample>::new(SCALE_RING);
-            let reader =
-                spawn_scale_reader(ScaleReaderConfig::new(path.clone()), tx, io_stop.clone())?;
+            let reader = spawn_scale_reader(cfg, tx, io_stop.clone())?;
             (Some(reader), Some(rx))
         }
         None => (None, None),
@@ -391,9 +452,13 @@ pub fn run_pour_with(
     let teensy: Vec<TeensyReaderReport> = readers.into_iter().map(|r| r.stop_and_join()).collect();
     let scale = scale_reader.map(|r| r.stop_and_join());
     recorder_stop.store(true, Ordering::Release);
-    let log = recorder
-        .join()
-        .map_err(|_| anyhow!("the recorder thread panicked"))?;
+    // From here on the pour has run: whatever cannot be kept is said in the report, which is
+    // returned in every case but a panicked control thread.
+    let mut save_problems: Vec<String> = Vec::new();
+    let log = recorder.join().unwrap_or_else(|_| {
+        save_problems.push("the recorder thread panicked: no tick or reading was kept".into());
+        PourLog::default()
+    });
     let true_g = truth.map(|f| f());
 
     let Some(result) = result else {
@@ -427,7 +492,10 @@ pub fn run_pour_with(
             extra.insert("model".into(), json!(model.display().to_string()));
         }
     }
-    extra.insert("latency".into(), serde_json::to_value(summary)?);
+    extra.insert(
+        "latency".into(),
+        serde_json::to_value(summary).unwrap_or_default(),
+    );
     let facts = PourFacts {
         substance: job.substance.clone(),
         container: setup.container.clone(),
@@ -438,9 +506,12 @@ pub fn run_pour_with(
         extra,
     };
     let reports = writer.root().join("reports");
-    std::fs::create_dir_all(&reports).with_context(|| format!("creating {}", reports.display()))?;
+    if let Err(e) = std::fs::create_dir_all(&reports) {
+        save_problems.push(format!("creating {}: {e}", reports.display()));
+    }
     let (trial_dir, plot) = if log.has_frames() {
-        writer.write_trial(&log.to_trial(&id, &facts))?;
+        let kept = write_keeping_what_it_can(&mut writer, log.to_trial(&id, &facts));
+        save_problems.extend(kept.problems);
         let plot = reports.join(format!("{id}.png"));
         let title = format!(
             "{}: {} g of {} ({})",
@@ -449,14 +520,20 @@ pub fn run_pour_with(
             job.substance,
             outcome.phase.name()
         );
-        log.save_plot(&plot, &title, &outcome)?;
-        (Some(writer.root().join("trials").join(&id)), Some(plot))
+        let plot = match log.save_plot(&plot, &title, &outcome) {
+            Ok(()) => Some(plot),
+            Err(e) => {
+                save_problems.push(format!("the plot {}: {e:#}", plot.display()));
+                None
+            }
+        };
+        (kept.dir, plot)
     } else {
         // Not one frame from both jaws: a trial needs capacitance, so only the report is kept.
         (None, None)
     };
 
-    let report = PourReport {
+    let mut report = PourReport {
         id: id.clone(),
         policy: policy.name().into(),
         substance: job.substance.clone(),
@@ -499,9 +576,19 @@ pub fn run_pour_with(
         }),
         plan: Some(plan),
         outcome_detail: Some(outcome),
+        save_problems,
     };
-    std::fs::write(&report.report, serde_json::to_string_pretty(&report)?)
-        .with_context(|| format!("writing {}", report.report.display()))?;
+    let written = serde_json::to_string_pretty(&report)
+        .map_err(std::io::Error::other)
+        .and_then(|text| std::fs::write(&report.report, text));
+    if let Err(e) = written {
+        report
+            .save_problems
+            .push(format!("writing {}: {e}", report.report.display()));
+    }
+    for p in &report.save_problems {
+        tracing::warn!("pour {}: {p}", report.id);
+    }
     Ok(report)
 }
 
@@ -547,8 +634,10 @@ fn write_partial(
         final_estimate_g: last.map_or(0.0, |r| r.estimate_g),
         arm_error: 0,
         ticks: log.ticks.len() as u64,
-        jaw_missed: [0; 2],
-        jaw_held: [0; 2],
+        jaws: Default::default(),
+        lagging_ticks: 0,
+        max_lag_ms: 0.0,
+        late_fault: None,
     };
     let mut extra = serde_json::Map::new();
     extra.insert("control_thread".into(), json!("panicked"));

@@ -17,14 +17,23 @@
 //! `owe-<substance>-s<stop>-r<repeat>`; its `meta.json` has `final_g` (the scale's settled
 //! reading, what a lab has), `extra.estimate_at_stop_g` (the `x` of the fit),
 //! `extra.true_g` (the simulator's truth) and `extra.owe_collect` (stop, repeat, seed).
+//!
+//! A collection never stops at one pour: a pour that aborts is kept like any other (its
+//! `meta.json` outcome says `aborted`, with the fault, and `robocap-train owe` skips it), and a
+//! pour that cannot run or be written is counted as failed, said, and left out; the next pour
+//! goes on. [`CollectMode::Resume`] finishes a collection that stopped part-way: every pour
+//! whose id is in the dataset already is skipped, the others are poured with the very seeds
+//! they would have had. What happened is returned ([`OweCollectSummary`]) and kept in
+//! `<out>/reports/collect-owe.json`.
 
 use crate::control::lockstep::{self, LockstepConfig, LockstepPour};
-use crate::control::record::PourFacts;
+use crate::control::record::{write_keeping_what_it_can, PourFacts};
 use crate::control::{ControlConfig, Controller, OweCalibration, Phase};
 use crate::dataset::{DatasetInfo, DatasetWriter, Trial, TrialKind};
 use crate::pwp::{PwpModel, PwpPredictor};
 use crate::sim::{Substance, World, WorldConfig};
 use anyhow::{bail, Context, Result};
+use serde::Serialize;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -153,6 +162,11 @@ impl OwePour {
 /// `owe-<substance>-s<stop>-r<repeat>`: the stop in whole grams as three digits (`s070`), or
 /// with a `p` for a fraction (`s072p5`).
 pub fn trial_id(substance: Substance, stop_g: f64, repeat: u32) -> String {
+    trial_id_of(substance.name(), stop_g, repeat)
+}
+
+/// [`trial_id`] for a substance by name (a lab's live pours may name any substance).
+pub fn trial_id_of(substance: &str, stop_g: f64, repeat: u32) -> String {
     let stop = if stop_g.fract() == 0.0 {
         format!("{:03}", stop_g as u64)
     } else {
@@ -162,7 +176,7 @@ pub fn trial_id(substance: Substance, stop_g: f64, repeat: u32) -> String {
         }
         s.replace('.', "p")
     };
-    format!("owe-{}-s{stop}-r{repeat}", substance.name())
+    format!("owe-{substance}-s{stop}-r{repeat}")
 }
 
 /// The simulator seed of one pour: a mix of the collection's seed, the substance, the stop
@@ -267,7 +281,7 @@ pub fn pour_once(
 }
 
 /// Repeat numbers already present per (substance, stop id part) among `ids`.
-fn highest_repeats<'a>(ids: impl Iterator<Item = &'a str>) -> BTreeMap<String, u32> {
+pub fn highest_repeats<'a>(ids: impl Iterator<Item = &'a str>) -> BTreeMap<String, u32> {
     let mut out = BTreeMap::new();
     for id in ids {
         if let Some((stem, r)) = id.rsplit_once("-r") {
@@ -280,20 +294,182 @@ fn highest_repeats<'a>(ids: impl Iterator<Item = &'a str>) -> BTreeMap<String, u
     out
 }
 
-/// Pours every substance at every stop value `repeats` times into the dataset at `out`,
-/// calling `on_pour` after each pour is written (with its index from 0 and the pour).
-///
-/// Without `append`, `out` must not hold a dataset yet. With `append`, the pours are added to
-/// the pour dataset there, their repeat numbers continuing after the highest already present
-/// for the same substance and stop value (so that they get new ids and new simulator seeds).
-/// Returns the number of pours written.
+/// What to do with a dataset already at the output folder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CollectMode {
+    /// The folder must not hold a dataset yet.
+    #[default]
+    New,
+    /// Add `repeats` new pours per substance and stop value, their repeat numbers continuing
+    /// after the highest already there (new ids, new simulator seeds). Creates the dataset if
+    /// missing.
+    Append,
+    /// Finish the collection: pour repeats `1..=repeats` of every substance and stop value
+    /// whose id is not in the dataset yet, with the seeds they would have had (the
+    /// collection's seed, container, fill and day must be those the dataset was made with).
+    /// Creates the dataset if missing.
+    Resume,
+}
+
+/// One pour of the plan, as it came out.
+#[derive(Debug)]
+pub enum Collected<'a> {
+    /// Poured and written (done or aborted: [`OwePour::is_done`]). `problems`: what of its
+    /// record the writer would not keep (the rest was kept).
+    Poured {
+        pour: &'a OwePour,
+        problems: &'a [String],
+    },
+    /// It could not be poured or not be written at all; nothing of it was kept.
+    Failed {
+        id: &'a str,
+        substance: Substance,
+        error: &'a str,
+    },
+}
+
+/// One pour that failed, for the summary.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FailedPour {
+    pub id: String,
+    pub error: String,
+}
+
+/// What a collection did.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct OweCollectSummary {
+    /// Pours the plan asked for.
+    pub asked: usize,
+    /// Of those, already in the dataset and not poured again ([`CollectMode::Resume`]).
+    pub already_there: usize,
+    /// Pours written (done and aborted).
+    pub written: usize,
+    /// Of those, done (what the fit uses).
+    pub done: usize,
+    /// Of those, not done, per fault kind (`interrupted`, `jaw_silent`, ...; the phase's name
+    /// when it carries no fault).
+    pub aborted: BTreeMap<String, usize>,
+    /// Pours that could not be poured or written.
+    pub failed: Vec<FailedPour>,
+    /// Trials written without a series the writer refused (id: what).
+    pub incomplete: BTreeMap<String, Vec<String>>,
+}
+
+impl OweCollectSummary {
+    /// Pours written that did not end done.
+    pub fn aborted_total(&self) -> usize {
+        self.aborted.values().sum()
+    }
+
+    /// Whether every pour asked for is in the dataset, done.
+    pub fn all_done(&self) -> bool {
+        self.aborted.is_empty() && self.failed.is_empty()
+    }
+
+    /// One line: the counts.
+    pub fn line(&self) -> String {
+        let aborted = if self.aborted.is_empty() {
+            "0 aborted".to_owned()
+        } else {
+            let kinds: Vec<String> = self
+                .aborted
+                .iter()
+                .map(|(k, n)| format!("{k} {n}"))
+                .collect();
+            format!("{} aborted ({})", self.aborted_total(), kinds.join(", "))
+        };
+        format!(
+            "{} pours asked: {} already in the dataset, {} poured: {} done, {aborted}; {} failed{}",
+            self.asked,
+            self.already_there,
+            self.written,
+            self.done,
+            self.failed.len(),
+            if self.incomplete.is_empty() {
+                String::new()
+            } else {
+                format!("; {} kept incompletely", self.incomplete.len())
+            }
+        )
+    }
+
+    fn count(&mut self, pour: &OwePour) {
+        self.written += 1;
+        if pour.is_done() {
+            self.done += 1;
+        } else {
+            let o = &pour.run.outcome;
+            let kind = o.fault.map_or(o.phase.name(), |f| f.kind());
+            *self.aborted.entry(kind.to_owned()).or_insert(0) += 1;
+        }
+    }
+}
+
+/// One pour of a plan: which, and whether it is in the dataset already.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannedPour {
+    /// The substance's name.
+    pub substance: String,
+    pub stop_g: f64,
+    pub repeat: u32,
+    /// [`trial_id_of`] of the above.
+    pub id: String,
+    /// In the dataset already (skipped by [`CollectMode::Resume`]).
+    pub already_there: bool,
+}
+
+/// The pours of a collection, in order (substance, stop value, repeat), given the ids already
+/// in the output dataset: with [`CollectMode::Append`] numbered after the highest repeat there,
+/// otherwise `1..=repeats`, marked when already there. Shared by the virtual and the live
+/// collection.
+pub fn plan_pours(
+    substances: &[&str],
+    stops_g: &[f64],
+    repeats: u32,
+    existing: &[impl AsRef<str>],
+    mode: CollectMode,
+) -> Vec<PlannedPour> {
+    let first = highest_repeats(existing.iter().map(AsRef::as_ref));
+    let have: std::collections::BTreeSet<&str> = existing.iter().map(AsRef::as_ref).collect();
+    let mut out = Vec::new();
+    for &substance in substances {
+        for &stop_g in stops_g {
+            let stem = trial_id_of(substance, stop_g, 0)
+                .trim_end_matches("-r0")
+                .to_owned();
+            let start = match mode {
+                CollectMode::Append => first.get(&stem).copied().unwrap_or(0),
+                CollectMode::New | CollectMode::Resume => 0,
+            };
+            for k in 1..=repeats {
+                let id = trial_id_of(substance, stop_g, start + k);
+                out.push(PlannedPour {
+                    substance: substance.to_owned(),
+                    stop_g,
+                    repeat: start + k,
+                    already_there: have.contains(id.as_str()),
+                    id,
+                });
+            }
+        }
+    }
+    out
+}
+
+/// Pours every substance at every stop value `repeats` times into the dataset at `out` (see
+/// [`CollectMode`] for a dataset already there), calling `on` after each pour of the plan
+/// that was not already there (with its index among those, from 0). A pour that aborts is
+/// kept, one that fails is counted and left out; either way the collection goes on. Fails
+/// only before the first pour (bad settings, a model that does not know a substance, a
+/// dataset that cannot be created or resumed). The summary is also written to
+/// `<out>/reports/collect-owe.json`.
 pub fn collect_owe(
     model: &PwpModel,
     cfg: &OweCollectConfig,
     out: &Path,
-    append: bool,
-    mut on_pour: impl FnMut(usize, &OwePour),
-) -> Result<usize> {
+    mode: CollectMode,
+    mut on: impl FnMut(usize, Collected<'_>),
+) -> Result<OweCollectSummary> {
     cfg.validate()?;
     for s in &cfg.substances {
         if model.card.substance_row(s.name()).is_none() {
@@ -304,18 +480,30 @@ pub fn collect_owe(
             );
         }
     }
-    let mut writer = if append && out.join("dataset.json").exists() {
+    let exists = out.join("dataset.json").exists();
+    let mut writer = if exists && mode != CollectMode::New {
         let w = DatasetWriter::open_existing(out)
-            .with_context(|| format!("opening {} to append", out.display()))?;
+            .with_context(|| format!("opening {} to {}", out.display(), mode_verb(mode)))?;
         if w.info().kind != TrialKind::Pour {
             bail!(
-                "{}: a {} dataset; collect-owe appends pours only",
+                "{}: a {} dataset; collect-owe adds pours only",
                 out.display(),
                 w.info().kind
             );
         }
+        if mode == CollectMode::Resume {
+            same_collection(w.info().extra.get("generator"), &collection_json(cfg))
+                .with_context(|| format!("resuming {}", out.display()))?;
+        }
         w
     } else {
+        if exists {
+            bail!(
+                "{} holds a dataset already: --resume to finish its collection (pours already \
+                 there are skipped), --append to add more pours, or another --out",
+                out.display()
+            );
+        }
         let mut info = DatasetInfo::new(TrialKind::Pour);
         info.extra.insert("description".into(), json!(
             "Uncorrected pours on the virtual rig for an overpour (OWE) fit: each rotates back once \
@@ -325,25 +513,126 @@ pub fn collect_owe(
         info.extra.insert("generator".into(), collection_json(cfg));
         DatasetWriter::create(out, &info).with_context(|| format!("creating {}", out.display()))?
     };
-    let first = highest_repeats(writer.trial_ids());
-    let mut written = 0;
-    for &substance in &cfg.substances {
-        for &stop in &cfg.stops_g {
-            let stem = trial_id(substance, stop, 0)
-                .trim_end_matches("-r0")
-                .to_owned();
-            let start = first.get(&stem).copied().unwrap_or(0);
-            for k in 1..=cfg.repeats {
-                let pour = pour_once(model, cfg, substance, stop, start + k)?;
-                writer
-                    .write_trial(&pour.trial)
-                    .with_context(|| format!("writing trial {}", pour.id))?;
-                on_pour(written, &pour);
-                written += 1;
+    let names: Vec<&str> = cfg.substances.iter().map(|s| s.name()).collect();
+    let existing: Vec<String> = writer.trial_ids().map(str::to_owned).collect();
+    let plan = plan_pours(&names, &cfg.stops_g, cfg.repeats, &existing, mode);
+    let mut summary = OweCollectSummary {
+        asked: plan.len(),
+        ..OweCollectSummary::default()
+    };
+    let mut index = 0;
+    for p in &plan {
+        if p.already_there {
+            summary.already_there += 1;
+            continue;
+        }
+        let substance: Substance = p.substance.parse().expect("a name of cfg.substances");
+        let poured = pour_once(model, cfg, substance, p.stop_g, p.repeat)
+            .with_context(|| format!("pour {}", p.id));
+        let failed = |summary: &mut OweCollectSummary, error: String| {
+            summary.failed.push(FailedPour {
+                id: p.id.clone(),
+                error,
+            });
+        };
+        match poured {
+            Ok(pour) => {
+                let kept = write_keeping_what_it_can(&mut writer, pour.trial.clone());
+                if kept.dir.is_some() {
+                    summary.count(&pour);
+                    if !kept.problems.is_empty() {
+                        summary
+                            .incomplete
+                            .insert(pour.id.clone(), kept.problems.clone());
+                    }
+                    on(
+                        index,
+                        Collected::Poured {
+                            pour: &pour,
+                            problems: &kept.problems,
+                        },
+                    );
+                } else {
+                    let error = kept.problems.join("; ");
+                    failed(&mut summary, error.clone());
+                    on(
+                        index,
+                        Collected::Failed {
+                            id: &p.id,
+                            substance,
+                            error: &error,
+                        },
+                    );
+                }
+            }
+            Err(e) => {
+                let error = format!("{e:#}");
+                failed(&mut summary, error.clone());
+                on(
+                    index,
+                    Collected::Failed {
+                        id: &p.id,
+                        substance,
+                        error: &error,
+                    },
+                );
             }
         }
+        index += 1;
     }
-    Ok(written)
+    write_summary(out, &summary);
+    Ok(summary)
+}
+
+fn mode_verb(mode: CollectMode) -> &'static str {
+    match mode {
+        CollectMode::Resume => "resume",
+        _ => "append",
+    }
+}
+
+/// Keeps the summary beside the pour reports; a failure to is logged, not fatal (the pours
+/// are kept either way).
+pub fn write_summary(out: &Path, summary: &OweCollectSummary) {
+    let dir = out.join("reports");
+    let path = dir.join("collect-owe.json");
+    let written = std::fs::create_dir_all(&dir).and_then(|()| {
+        let text = serde_json::to_string_pretty(summary).map_err(std::io::Error::other)?;
+        std::fs::write(&path, text)
+    });
+    if let Err(e) = written {
+        tracing::warn!("writing {}: {e}", path.display());
+    }
+}
+
+/// Checks that a resumed collection pours as the dataset's did: the keys every pour's
+/// numbers depend on (seed, container, fill, day, controller, latency) must match. A dataset
+/// that does not say how it was made is taken as it is.
+fn same_collection(made: Option<&Value>, now: &Value) -> Result<()> {
+    let Some(made) = made.filter(|m| m.get("command").is_some()) else {
+        return Ok(());
+    };
+    for key in [
+        "seed",
+        "container",
+        "fill_g",
+        "fill_range_g",
+        "day",
+        "control",
+        "command_latency_ticks",
+    ] {
+        let (was, is) = (made.get(key), now.get(key));
+        // A key the dataset predates is taken as matching.
+        if was.is_some() && was != is {
+            bail!(
+                "the dataset was collected with {key} = {}, this collection has {}; the same \
+                 settings resume it (or --append to add pours made differently)",
+                was.map_or("-".into(), Value::to_string),
+                is.map_or("-".into(), Value::to_string)
+            );
+        }
+    }
+    Ok(())
 }
 
 /// The collection's settings as kept in `dataset.json`.
@@ -356,6 +645,7 @@ fn collection_json(cfg: &OweCollectConfig) -> Value {
         "seed": cfg.seed,
         "container": cfg.world.container.name(),
         "fill_g": cfg.world.fill_g,
+        "fill_range_g": cfg.fill_range_g.map(|(lo, hi)| [lo, hi]),
         "day": cfg.world.day,
         "control": serde_json::to_value(&cfg.control).unwrap_or(Value::Null),
         "command_latency_ticks": cfg.lockstep.command_latency_ticks,
@@ -391,5 +681,67 @@ mod tests {
         assert_eq!(m["owe-water-s070"], 3);
         assert_eq!(m["owe-rice-s070"], 2);
         assert_eq!(m.len(), 2);
+    }
+
+    #[test]
+    fn a_plan_skips_what_is_there_or_numbers_after_it() {
+        let there = ["owe-water-s070-r1", "owe-water-s070-r3"];
+        let plan = |mode| {
+            plan_pours(&["water"], &[70.0, 80.0], 2, &there, mode)
+                .into_iter()
+                .map(|p| (p.id, p.already_there))
+                .collect::<Vec<_>>()
+        };
+        let ids = |v: &[(&str, bool)]| {
+            v.iter()
+                .map(|&(id, a)| (id.to_owned(), a))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(
+            plan(CollectMode::Resume),
+            ids(&[
+                ("owe-water-s070-r1", true),
+                ("owe-water-s070-r2", false),
+                ("owe-water-s080-r1", false),
+                ("owe-water-s080-r2", false),
+            ])
+        );
+        assert_eq!(
+            plan(CollectMode::Append),
+            ids(&[
+                ("owe-water-s070-r4", false),
+                ("owe-water-s070-r5", false),
+                ("owe-water-s080-r1", false),
+                ("owe-water-s080-r2", false),
+            ])
+        );
+    }
+
+    #[test]
+    fn a_resume_with_other_settings_is_refused() {
+        let cfg = OweCollectConfig::new(vec![Substance::Water], vec![40.0], 1, 7);
+        let made = collection_json(&cfg);
+        assert!(same_collection(Some(&made), &made).is_ok());
+        assert!(same_collection(None, &made).is_ok());
+        let other = collection_json(&OweCollectConfig::new(
+            vec![Substance::Rice],
+            vec![50.0],
+            3,
+            7,
+        ));
+        assert!(
+            same_collection(Some(&made), &other).is_ok(),
+            "what to pour may differ"
+        );
+        let reseeded = collection_json(&OweCollectConfig::new(
+            vec![Substance::Water],
+            vec![40.0],
+            1,
+            8,
+        ));
+        let e = same_collection(Some(&made), &reseeded)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("seed = 7") && e.contains("8"), "{e}");
     }
 }

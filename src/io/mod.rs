@@ -42,8 +42,14 @@ pub struct JawSample {
 pub struct ScaleSample {
     /// Grams on the scale.
     pub grams: f64,
-    /// When the reader decoded it, [`robocap_rt::now_ns`].
+    /// When the reader decoded it, [`robocap_rt::now_ns`]: strictly increasing from one
+    /// reading to the next (see [`scale_reader`] for how lines completed by one read are
+    /// placed).
     pub received_ns: u64,
+    /// 0: `received_ns` is the time the read that completed this line returned. n > 0: n more
+    /// lines were completed by the same read, and the stamp was placed back from the read's
+    /// time by their bytes' time on the wire (at most 255; more are counted as 255).
+    pub lines_after_in_read: u8,
 }
 
 /// What the control thread asks of the arm. The arm thread turns each into protocol frames.

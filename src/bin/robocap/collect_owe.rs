@@ -1,10 +1,14 @@
 //! `robocap collect-owe`: uncorrected pours on the virtual rig, for an overpour (OWE) fit.
 
 use crate::common::{load_model, parse_stops, progress_bar, Stops};
+use crate::exit::{self, Exit};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use robocap::control::session::VIRTUAL_RIG_MODEL;
-use robocap::eval::owe_collect::{collect_owe, OweCollectConfig};
+use robocap::eval::owe_collect::{
+    collect_owe, plan_pours, write_summary, CollectMode, Collected, FailedPour, OweCollectConfig,
+    OweCollectSummary,
+};
 use robocap::sim::{Container, Substance};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -35,11 +39,25 @@ real-time controller (docs/deployment.md), one at a time: before each, robocap s
 (refill the container to --fill g, empty the receiving cup) and waits for Enter; every pour is
 kept as a trial in --out, fitted the same way.
 
+A collection does not stop at a pour that goes wrong. A pour that aborts (a fault, on the arm)
+is kept with outcome `aborted` in its meta.json and skipped by `robocap-train owe`; a pour that
+cannot run or be written is said (`<id>: failed: ...`), left out, and the next goes on. At the
+end it prints the counts (asked, already there, done, aborted by kind, failed), keeps them in
+<out>/reports/collect-owe.json, and exits 0 only if every pour asked for is in the dataset and
+done. Ctrl-C during a live pour rotates it back, keeps it, and ends the collection.
+
+--resume finishes a collection that stopped part-way (a crash, Ctrl-C, a failed pour fixed):
+pours whose id is in --out already are skipped, the others are poured with the seeds they would
+have had; the seed, container, fill and day must be those the dataset was made with. --append
+instead adds new pours after the highest repeat already there. Without either, --out must not
+hold a dataset yet.
+
 Examples:
   robocap collect-owe --substance water --out /tmp/owe-sim
   robocap collect-owe --substance water --stops 30:150:10 --repeats 3 --out /tmp/owe-sim
   robocap collect-owe --substance rice --config robocap.toml --out runs/owe-rice
   robocap collect-owe --substance water,rice --stops 40,60,80 --repeats 2 --out /tmp/owe-sim --append
+  robocap collect-owe --substance water --stops 30:150:10 --repeats 3 --out /tmp/owe-sim --resume
   robocap-train owe --dataset /tmp/owe-sim --out-dir calibration/sim";
 
 #[derive(Debug, Args)]
@@ -60,13 +78,17 @@ pub struct CollectOweArgs {
     /// With --config: do not wait for Enter between pours (an automated refill station).
     #[arg(long)]
     pub no_prompt: bool,
-    /// Output dataset folder (must not hold a dataset yet, unless --append).
+    /// Output dataset folder (must not hold a dataset yet, unless --append or --resume).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
     /// Add to the dataset at --out (created if missing); repeat numbers continue after the
     /// ones already there, so the new pours get new ids and seeds.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "resume")]
     pub append: bool,
+    /// Finish the collection at --out (created if missing): the pours asked for whose id is
+    /// there already are not poured again; the others are, with the seeds they would have had.
+    #[arg(long)]
+    pub resume: bool,
     /// The PWP whose estimate the controller acts on (default: the virtual rig's).
     #[arg(long, value_name = "M", default_value = VIRTUAL_RIG_MODEL)]
     pub model: PathBuf,
@@ -141,19 +163,29 @@ pub fn run(a: CollectOweArgs) -> Result<()> {
         cfg.control.back_deg_s = v;
     }
     let bar = progress_bar(cfg.pours() as u64, "pours");
-    // Per substance: pours done, sum of overpour.
+    // Per substance: pours written, done, sum of overpour over the done.
     let mut tally: BTreeMap<&'static str, (usize, usize, f64)> = BTreeMap::new();
-    let n = collect_owe(&model, &cfg, &a.out, a.append, |_, p| {
-        let e = tally.entry(p.substance.name()).or_default();
-        e.0 += 1;
-        if let (true, Some(f), Some(x)) = (p.is_done(), p.final_g, p.estimate_at_stop_g()) {
-            e.1 += 1;
-            e.2 += f - x;
+    let summary = collect_owe(&model, &cfg, &a.out, mode(&a), |_, c| {
+        match c {
+            Collected::Poured { pour: p, problems } => {
+                let e = tally.entry(p.substance.name()).or_default();
+                e.0 += 1;
+                if let (true, Some(f), Some(x)) = (p.is_done(), p.final_g, p.estimate_at_stop_g()) {
+                    e.1 += 1;
+                    e.2 += f - x;
+                }
+                if !a.quiet {
+                    bar.suspend(|| println!("{}", p.summary()));
+                }
+                for problem in problems {
+                    bar.suspend(|| println!("{}: not kept: {problem}", p.id));
+                }
+                bar.set_message(p.id.clone());
+            }
+            Collected::Failed { id, error, .. } => {
+                bar.suspend(|| println!("{id}: failed: {error}"));
+            }
         }
-        if !a.quiet {
-            bar.suspend(|| println!("{}", p.summary()));
-        }
-        bar.set_message(p.id.clone());
         bar.inc(1);
     })
     .with_context(|| format!("collecting overpour pours into {}", a.out.display()))?;
@@ -164,20 +196,70 @@ pub fn run(a: CollectOweArgs) -> Result<()> {
             sum / (*done).max(1) as f64
         );
     }
+    println!("{}", summary.line());
     println!(
-        "wrote {n} pours to {}; fit them with: robocap-train owe --dataset {} --out-dir calibration/sim",
+        "{}; fit them with: robocap-train owe --dataset {} --out-dir calibration/sim",
         a.out.display(),
         a.out.display()
     );
+    ending(&summary, &a.out)
+}
+
+/// `--append`, `--resume` or neither.
+fn mode(a: &CollectOweArgs) -> CollectMode {
+    match (a.append, a.resume) {
+        (true, _) => CollectMode::Append,
+        (_, true) => CollectMode::Resume,
+        _ => CollectMode::New,
+    }
+}
+
+/// The exit of a collection: done when every pour is, otherwise the code of the worst.
+fn ending(s: &OweCollectSummary, out: &std::path::Path) -> Result<()> {
+    let resume = format!(
+        "the pours kept are in {}; --resume pours the missing ones",
+        out.display()
+    );
+    if !s.failed.is_empty() {
+        let ids: Vec<&str> = s.failed.iter().map(|f| f.id.as_str()).collect();
+        return Err(Exit::new(
+            exit::SETUP,
+            format!("{} pours failed ({}); {resume}", ids.len(), ids.join(", ")),
+        )
+        .into());
+    }
+    if !s.aborted.is_empty() {
+        return Err(Exit::new(
+            exit::ABORTED,
+            format!(
+                "{} pours did not end done (kept, skipped by the fit)",
+                s.aborted_total()
+            ),
+        )
+        .into());
+    }
+    if !s.incomplete.is_empty() {
+        return Err(Exit::new(
+            exit::INCOMPLETE,
+            format!(
+                "{} pours were kept without a series the writer refused",
+                s.incomplete.len()
+            ),
+        )
+        .into());
+    }
     Ok(())
 }
 
 /// The same uncorrected pours on the lab's arm, through the real-time controller, one at a
-/// time with the operator resetting the cups in between.
+/// time with the operator resetting the cups in between. Goes on after a pour that aborts or
+/// fails; stops after Ctrl-C (that pour rotated back and was kept).
 fn run_live(a: &CollectOweArgs, config: &std::path::Path) -> Result<()> {
     use robocap::control::deploy::load_setup;
-    use robocap::control::session::{run_pour, PourJob};
+    use robocap::control::session::{run_pour, PourJob, PourStatus};
+    use robocap::dataset::DatasetWriter;
     use std::io::BufRead;
+    use std::sync::atomic::Ordering;
     let mut setup = load_setup(config)?;
     setup.out_dir = a.out.clone();
     if let Some(v) = a.back_speed {
@@ -187,51 +269,126 @@ fn run_live(a: &CollectOweArgs, config: &std::path::Path) -> Result<()> {
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, interrupt.clone()).context("installing Ctrl-C")?;
     }
+    let existing: Vec<String> = if a.out.join("dataset.json").exists() {
+        DatasetWriter::open_existing(&a.out)
+            .with_context(|| format!("opening {}", a.out.display()))?
+            .trial_ids()
+            .map(str::to_owned)
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let names: Vec<&str> = a.substance.iter().map(String::as_str).collect();
+    let plan = plan_pours(&names, &a.stops.0, a.repeats, &existing, mode(a));
+    if mode(a) == CollectMode::New {
+        if let Some(p) = plan.iter().find(|p| p.already_there) {
+            bail!(
+                "{} holds {} already: --resume to skip the pours already there, --append to add \
+                 more, or another --out",
+                a.out.display(),
+                p.id
+            );
+        }
+    }
+    let mut summary = OweCollectSummary {
+        asked: plan.len(),
+        ..OweCollectSummary::default()
+    };
     let mut stdin = std::io::stdin().lock();
-    for substance in &a.substance {
-        for &stop in &a.stops.0 {
-            for repeat in 1..=a.repeats {
-                if interrupt.load(std::sync::atomic::Ordering::Relaxed) {
-                    bail!(
-                        "interrupted; the pours so far are kept in {}",
-                        a.out.display()
-                    );
-                }
-                let id = format!("owe-{substance}-s{:03}-r{repeat}", stop.round() as i64);
-                if !a.no_prompt {
-                    println!(
-                        "next: {id}. Fill the container with {} g of {substance}, grip it, empty \
-                         the receiving cup, then press Enter (Ctrl-C to stop).",
-                        a.fill.0
-                    );
-                    let mut line = String::new();
-                    stdin.read_line(&mut line)?;
-                }
-                let job = PourJob {
-                    target_g: stop,
-                    substance: substance.clone(),
-                    fill_g: Some(a.fill.0),
-                    id: Some(id.clone()),
-                    stop_at_estimate_g: Some(stop),
-                };
-                let r = run_pour(&setup, &job, interrupt.clone(), None)
-                    .with_context(|| format!("pour {id}"))?;
-                let g = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.1} g"));
-                println!(
-                    "{id}: {} | rotate-back at {} | scale {}{}",
-                    r.outcome,
-                    g(r.estimate_at_stop_g),
-                    g(r.measured_g),
-                    r.fault.map(|f| format!(" | {f}")).unwrap_or_default()
-                );
+    for p in &plan {
+        if p.already_there {
+            summary.already_there += 1;
+            continue;
+        }
+        if interrupt.load(Ordering::Relaxed) {
+            break;
+        }
+        let id = &p.id;
+        if !a.no_prompt {
+            println!(
+                "next: {id}. Fill the container with {} g of {}, grip it, empty the receiving \
+                 cup, then press Enter (Ctrl-C to stop).",
+                a.fill.0, p.substance
+            );
+            let mut line = String::new();
+            stdin.read_line(&mut line)?;
+        }
+        let job = PourJob {
+            target_g: p.stop_g,
+            substance: p.substance.clone(),
+            fill_g: Some(a.fill.0),
+            id: Some(id.clone()),
+            stop_at_estimate_g: Some(p.stop_g),
+        };
+        let r = match run_pour(&setup, &job, interrupt.clone(), None) {
+            Ok(r) => r,
+            Err(e) => {
+                let error = format!("{e:#}");
+                println!("{id}: failed: {error}");
+                summary.failed.push(FailedPour {
+                    id: id.clone(),
+                    error,
+                });
+                continue;
+            }
+        };
+        let g = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.1} g"));
+        println!(
+            "{id}: {} | rotate-back at {} | scale {}{}",
+            r.outcome,
+            g(r.estimate_at_stop_g),
+            g(r.measured_g),
+            r.fault
+                .as_ref()
+                .map(|f| format!(" | {f}"))
+                .unwrap_or_default()
+        );
+        for problem in &r.save_problems {
+            println!("{id}: not kept: {problem}");
+        }
+        if r.trial_dir.is_none() {
+            summary.failed.push(FailedPour {
+                id: id.clone(),
+                error: format!("no trial kept ({})", r.outcome),
+            });
+            continue;
+        }
+        summary.written += 1;
+        match r.status() {
+            PourStatus::Done => summary.done += 1,
+            PourStatus::DoneIncomplete => {
+                summary.done += 1;
+                summary
+                    .incomplete
+                    .insert(id.clone(), r.save_problems.clone());
+            }
+            PourStatus::Aborted | PourStatus::Refused => {
+                let kind = r
+                    .outcome_detail
+                    .as_ref()
+                    .and_then(|o| o.fault)
+                    .map_or(r.outcome.clone(), |f| f.kind().to_owned());
+                *summary.aborted.entry(kind).or_insert(0) += 1;
             }
         }
+    }
+    write_summary(&a.out, &summary);
+    println!("{}", summary.line());
+    if interrupt.load(Ordering::Relaxed) {
+        return Err(Exit::new(
+            exit::ABORTED,
+            format!(
+                "interrupted; the pours so far are kept in {}, --resume goes on",
+                a.out.display()
+            ),
+        )
+        .into());
     }
     println!(
         "fit them with: robocap-train owe --dataset {} --out-dir calibration",
         a.out.display()
     );
-    Ok(())
+    ending(&summary, &a.out)
 }
 
 #[cfg(test)]

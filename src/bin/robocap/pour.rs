@@ -2,13 +2,15 @@
 
 use crate::classify::print_report as print_grasp;
 use crate::common::project_dir;
+use crate::exit::{self, Exit};
 use anyhow::{Context, Result};
 use clap::Args;
 use robocap::bc::BcModel;
 use robocap::control::deploy::load_setup;
 use robocap::control::grasp::{run_grasp, substance_to_pour, GraspJob, GraspSetup};
+use robocap::control::refusal::Refused;
 use robocap::control::session::{
-    run_pour_with, virtual_rig_setup, PourJob, PourPolicy, PourReport, PourSetup,
+    run_pour_with, virtual_rig_setup, PourJob, PourPolicy, PourReport, PourSetup, PourStatus,
 };
 use robocap::pwp::PwpModel;
 use robocap::rig::{Rig, RigConfig, RigHandle, WorldSettings};
@@ -42,9 +44,11 @@ its probability of 'rotate back now' exceeds 0.5 (--bc-model, default models/bc.
 trained with robocap-train bc). No PWP runs and no overpour calibration is needed.
 
 It prints the target, the estimate at rotate-back, the scale's settled weight (and on the
-simulator the true weight), the error, and the loop's latency percentiles, and writes the pour
-as a trial of a robocap-dataset/1 dataset (--out, default runs/) with a plot and a JSON report
-under <out>/reports/.
+simulator the true weight), the error, the outcome, and the loop's latency percentiles, and
+writes the pour as a trial of a robocap-dataset/1 dataset (--out, default runs/) with a plot and
+a JSON report under <out>/reports/. Once the pour has run, the outcome is printed whatever
+could or could not be saved: what was not kept is listed (`not kept: ...`, `save_problems` in
+the report) and the rest is kept. The exit code says how it ended (below).
 
 Examples:
   robocap pour --target 100 --substance water
@@ -137,11 +141,13 @@ fn pour_policy(args: &PourArgs) -> Result<PourPolicy> {
 }
 
 pub fn run(args: PourArgs) -> Result<()> {
-    anyhow::ensure!(
-        args.target.is_finite() && args.target > 0.0,
-        "--target must be a positive number of grams, got {}",
-        args.target
-    );
+    if !(args.target.is_finite() && args.target > 0.0) {
+        return Err(Refused::Target(format!(
+            "--target must be a positive number of grams, got {}",
+            args.target
+        ))
+        .into());
+    }
     let interrupt = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, interrupt.clone()).context("installing Ctrl-C")?;
@@ -180,7 +186,26 @@ pub fn run(args: PourArgs) -> Result<()> {
         None => pour_on_virtual_rig(&args, &mut job, &policy, interrupt)?,
     };
     print_report(&report);
-    Ok(())
+    ending(&report)
+}
+
+/// The exit of a pour that ran: `Ok` when done and kept, an [`Exit`] with the code otherwise.
+fn ending(r: &PourReport) -> Result<()> {
+    let fault = r.fault.as_deref().unwrap_or("no fault recorded");
+    let (code, message) = match r.status() {
+        PourStatus::Done => return Ok(()),
+        PourStatus::DoneIncomplete => (
+            exit::INCOMPLETE,
+            format!(
+                "pour {} is done, but part of its record was not kept: {}",
+                r.id,
+                r.save_problems.join("; ")
+            ),
+        ),
+        PourStatus::Aborted => (exit::ABORTED, format!("pour {} aborted: {fault}", r.id)),
+        PourStatus::Refused => (exit::REFUSED, format!("pour {} refused: {fault}", r.id)),
+    };
+    Err(Exit::new(code, message).into())
 }
 
 /// `--substance auto`.
@@ -300,7 +325,10 @@ fn pour_on_virtual_rig(
         t.poured_g + t.in_flight_g
     };
     let report = run_pour_with(&setup, job, policy, interrupt, Some(&truth));
-    rig.stop().context("stopping the virtual rig")?;
+    if let Err(e) = rig.stop() {
+        // The pour's report matters more than the rig's shutdown.
+        tracing::warn!("stopping the virtual rig: {e:#}");
+    }
     report
 }
 
@@ -448,12 +476,18 @@ fn print_report(r: &PourReport) {
     for line in r.realtime.to_string().lines() {
         println!("  {line}");
     }
-    match (&r.trial_dir, &r.plot) {
-        (Some(trial), Some(plot)) => {
-            println!("  trial  {}", trial.display());
-            println!("  plot   {}", plot.display());
+    match &r.trial_dir {
+        Some(trial) => println!("  trial  {}", trial.display()),
+        None if r.save_problems.is_empty() => {
+            println!("  no frame from both jaws was recorded: no trial written")
         }
-        _ => println!("  no frame from both jaws was recorded: no trial written"),
+        None => println!("  no trial written"),
+    }
+    if let Some(plot) = &r.plot {
+        println!("  plot   {}", plot.display());
     }
     println!("  report {}", r.report.display());
+    for p in &r.save_problems {
+        println!("  not kept: {p}");
+    }
 }
