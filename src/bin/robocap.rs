@@ -27,6 +27,8 @@ mod eval_pwp;
 mod eval_replay;
 #[path = "robocap/exit.rs"]
 mod exit;
+#[path = "robocap/home.rs"]
+mod home;
 #[path = "robocap/pour.rs"]
 mod pour;
 #[path = "robocap/predict.rs"]
@@ -84,6 +86,8 @@ enum Command {
     CollectOwe(collect_owe::CollectOweArgs),
     #[command(about = pour::ABOUT, long_about = pour::LONG_ABOUT, after_long_help = exit::HELP)]
     Pour(pour::PourArgs),
+    #[command(about = home::ABOUT, long_about = home::LONG_ABOUT)]
+    Home(home::HomeArgs),
     #[command(about = classify::ABOUT, long_about = classify::LONG_ABOUT)]
     Classify(classify::ClassifyArgs),
     #[command(name = "bench-loop", about = bench_loop::ABOUT, long_about = bench_loop::LONG_ABOUT)]
@@ -105,6 +109,7 @@ fn main() -> ExitCode {
         Command::Sim(args) => sim::run(args),
         Command::CollectOwe(args) => collect_owe::run(args),
         Command::Pour(args) => pour::run(args),
+        Command::Home(args) => home::run(args),
         Command::Classify(args) => classify::run(args),
         Command::BenchLoop(args) => bench_loop::run(args),
         Command::Soak(args) => soak::run(args),

@@ -14,6 +14,7 @@ pub mod deploy;
 pub mod fault;
 pub mod frames;
 pub mod grasp;
+pub mod home;
 pub mod lockstep;
 pub mod owe;
 pub mod phase;

@@ -152,6 +152,10 @@ struct WorldStats {
 /// The world and the arm controller, behind one lock.
 type Shared = Plant;
 
+/// SCHED_FIFO priority of the rig's threads, where granted: above robocap's I/O threads
+/// ([`robocap_rt::IO_PRIORITY`]), below its control thread (80).
+pub const RIG_PRIORITY: i32 = 70;
+
 /// Namespace of [`Rig::start`].
 pub struct Rig;
 
@@ -410,7 +414,13 @@ impl Rig {
         let mut spawn = |name: &str, body: Box<dyn FnOnce() + Send>| {
             std::thread::Builder::new()
                 .name(format!("rig-{name}"))
-                .spawn(body)
+                .spawn(move || {
+                    // The rig stands in for boards and an arm that do not share the host's
+                    // CPU: where the OS allows, a host load must not slow the simulated
+                    // hardware itself (what robocap meets is the delivery, not the boards).
+                    let _ = robocap_rt::request_priority(RIG_PRIORITY);
+                    body()
+                })
                 .map(|h| threads.push((name.to_owned(), h)))
                 .map_err(io_err(format!("spawning the rig's {name} thread")))
         };

@@ -85,8 +85,10 @@ fn accept_loop(
                 let c = ctx.clone();
                 match std::thread::Builder::new()
                     .name(format!("rig-{what}-{n}"))
-                    .spawn(move || conn(stream, n, c))
-                {
+                    .spawn(move || {
+                        let _ = robocap_rt::request_priority(super::RIG_PRIORITY);
+                        conn(stream, n, c)
+                    }) {
                     Ok(h) => conns.push(h),
                     Err(e) => tracing::warn!(error = %e, "rig: cannot spawn a connection thread"),
                 }

@@ -319,7 +319,10 @@ pub fn spawn_arm_link(
     };
     let command = std::thread::Builder::new()
         .name("arm-command".into())
-        .spawn(move || command_thread.run())
+        .spawn(move || {
+            let _ = robocap_rt::request_priority(robocap_rt::IO_PRIORITY);
+            command_thread.run()
+        })
         .map_err(|source| ArmError::Spawn {
             what: "cannot spawn the arm command thread",
             source,
@@ -333,8 +336,10 @@ pub fn spawn_arm_link(
     };
     let report = match std::thread::Builder::new()
         .name("arm-report".into())
-        .spawn(move || report_thread.run())
-    {
+        .spawn(move || {
+            let _ = robocap_rt::request_priority(robocap_rt::IO_PRIORITY);
+            report_thread.run()
+        }) {
         Ok(h) => h,
         Err(source) => {
             stop.store(true, Ordering::SeqCst);
