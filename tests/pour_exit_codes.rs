@@ -48,6 +48,20 @@ fn refusals_set_up_errors_and_usage_have_their_codes() {
         assert_eq!(code, Some(4), "{args:?}: refused\n{stdout}\n{stderr}");
         assert!(stderr.contains(needle), "{args:?}: {stderr}");
     }
+    // The controller's own refusal: a wrist that starts tilted never moves; the outcome is
+    // printed and the report kept.
+    let rig = dir.path().join("tilted.toml");
+    std::fs::write(&rig, "[world]\ninitial_wrist_deg = 20.0\n").unwrap();
+    let rig = rig.to_str().unwrap();
+    let tilted = ["--target", "50", "--substance", "water", "--id", "tilted"];
+    let (code, stdout, stderr) = pour(&[&tilted[..], &["--rig-config", rig]].concat(), &out);
+    assert_eq!(code, Some(4), "{stdout}\n{stderr}");
+    assert!(
+        stdout.contains("outcome: aborted (the wrist is 20.0 deg from upright"),
+        "{stdout}"
+    );
+    assert!(stderr.contains("robocap: pour tilted refused"), "{stderr}");
+    assert!(out.join("reports/tilted.json").exists());
     let (code, _, stderr) = pour(
         &[
             "--target",
@@ -78,9 +92,6 @@ fn refusals_set_up_errors_and_usage_have_their_codes() {
     assert_eq!(code, Some(1), "{stderr}");
     let (code, _, _) = pour(&["--substance", "water"], &out);
     assert_eq!(code, Some(2), "clap's usage error");
-    assert!(
-        !out.join("trials").exists() || std::fs::read_dir(out.join("trials")).unwrap().count() == 0
-    );
 }
 
 #[test]
