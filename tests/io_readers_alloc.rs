@@ -112,7 +112,9 @@ fn running_readers_allocate_nothing_per_read() {
     send(&mut bin_dev, &warm_bin);
     send(&mut txt_dev, &warm_txt);
     let (bs, ts) = (bin.stats().clone(), txt.stats().clone());
-    assert!(wait(|| bs.frames.get() >= 29 && ts.frames.get() >= 30));
+    // The frame after each burst is untrusted (proto::teensy: garbage between frames costs the
+    // next one), so 28 of the 30 binary frames come through.
+    assert!(wait(|| bs.frames.get() >= 28 && ts.frames.get() >= 30));
     for _ in 0..10 {
         let _ = bc.pop();
         let _ = tc.pop();
@@ -133,7 +135,7 @@ fn running_readers_allocate_nothing_per_read() {
         let _ = tc.pop();
     }
     let arrived =
-        wait(|| bs.frames.get() >= bin_frames + 295 && ts.frames.get() >= txt_frames + 300);
+        wait(|| bs.frames.get() >= bin_frames + 270 && ts.frames.get() >= txt_frames + 300);
     // Idle reads (timeouts) are part of the path too.
     std::thread::sleep(Duration::from_millis(60));
     let allocated = allocations() - before;

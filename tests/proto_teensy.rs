@@ -145,8 +145,8 @@ fn assert_bytes_accounted(dec: &TeensyDecoder, fed: usize) {
     let s = dec.stats();
     assert_eq!(
         fed as u64,
-        s.frames * FRAME_LEN as u64 + s.bytes_dropped + dec.pending() as u64,
-        "every byte fed is in a frame, dropped, or pending: {s:?}"
+        (s.frames + s.frames_untrusted) * FRAME_LEN as u64 + s.bytes_dropped + dec.pending() as u64,
+        "every byte fed is in a delivered or an untrusted frame, dropped, or pending: {s:?}"
     );
 }
 
@@ -168,6 +168,7 @@ fn clean_stream_decodes_exactly_at_any_split() {
             (s.bytes_dropped, s.candidates_rejected, s.resyncs),
             (0, 0, 0)
         );
+        assert_eq!(s.frames_untrusted, 0);
         assert_eq!((s.timestamp_gaps, s.timestamp_jumps), (0, 0));
         assert_eq!(dec.pending(), 0);
     }
@@ -193,8 +194,11 @@ fn ff_heavy_stream_decodes_exactly() {
     assert!(all_ff > 0, "the stream should contain all-0xFFFF frames");
 }
 
+/// Joining mid-frame costs the partial frame and the first whole one: after dropped bytes and
+/// with no time base, the first whole frame cannot be told from garbage ending in a real tail,
+/// so it starts the time base untrusted; every frame after it is delivered.
 #[test]
-fn ff_heavy_stream_joined_mid_frame_recovers_every_whole_frame() {
+fn ff_heavy_stream_joined_mid_frame_recovers_every_frame_after_the_first_whole_one() {
     let mut rng = Rng::seed_from_u64(3);
     for iter in 0..300 {
         let t0 = rng.next_u64() as u32;
@@ -205,8 +209,12 @@ fn ff_heavy_stream_joined_mid_frame_recovers_every_whole_frame() {
         let mut dec = TeensyDecoder::default();
         let out = decode_chunked(&mut dec, &bytes[cut..], &mut rng, 30);
         let got: Vec<TeensyFrame> = out.iter().map(|d| d.frame).collect();
-        assert_eq!(got, frames[1..], "iteration {iter}, cut {cut}");
-        assert_eq!(dec.stats().bytes_dropped, (FRAME_LEN - cut) as u64);
+        assert_eq!(got, frames[2..], "iteration {iter}, cut {cut}");
+        assert!(out.iter().all(|d| d.missed_before == 0));
+        let s = dec.stats();
+        assert_eq!(s.bytes_dropped, (FRAME_LEN - cut) as u64);
+        assert_eq!(s.frames_untrusted, 1);
+        assert_eq!((s.timestamp_gaps, s.timestamp_jumps), (0, 0));
         assert_bytes_accounted(&dec, bytes.len() - cut);
     }
 }
@@ -281,17 +289,34 @@ fn lost_byte_corrupted_byte_and_garbage_are_survived() {
     }
     let mut dec = TeensyDecoder::default();
     let out = decode_chunked(&mut dec, &bytes, &mut rng, 50);
-    let got: Vec<u32> = out.iter().map(|d| d.frame.micros).collect();
-    let want: Vec<u32> = frames
+    let got: Vec<(u32, u32)> = out
+        .iter()
+        .map(|d| (d.frame.micros, d.missed_before))
+        .collect();
+    // The damaged frames are gone. A lost byte or a corrupted header byte costs only its frame
+    // (the byte accounting shows nothing was inserted, and the bytes before the next frame are
+    // the damaged frame's stamp). A corrupted stamp byte costs the next frame too (untrusted:
+    // the bytes before it do not read as a stamp one period earlier), and so does the garbage
+    // after frame 15 (garbage ending in a real tail would look the same).
+    let want: Vec<(u32, u32)> = frames
         .iter()
         .enumerate()
-        .filter(|(i, _)| ![4, 8, 12].contains(i))
-        .map(|(_, f)| f.micros)
+        .filter(|(i, _)| ![4, 8, 12, 13, 16].contains(i))
+        .map(|(i, f)| {
+            (
+                f.micros,
+                [(5, 1), (9, 1), (14, 2), (17, 1)]
+                    .iter()
+                    .find(|p| p.0 == i)
+                    .map_or(0, |p| p.1),
+            )
+        })
         .collect();
     assert_eq!(got, want);
     let s = dec.stats();
-    assert_eq!(s.timestamp_gaps, 3, "{s:?}");
-    assert_eq!(s.frames_missed, 3);
+    assert_eq!(s.timestamp_gaps, 4, "{s:?}");
+    assert_eq!(s.frames_missed, 5);
+    assert_eq!(s.frames_untrusted, 2, "{s:?}");
     assert!(s.resyncs >= 4 && s.candidates_rejected >= 1, "{s:?}");
     assert_bytes_accounted(&dec, bytes.len());
 }
@@ -308,10 +333,9 @@ enum Piece {
 }
 
 #[test]
-fn random_garbage_and_damage_recover_every_intact_frame() {
+fn random_garbage_and_damage_deliver_only_sent_frames() {
     let mut rng = Rng::seed_from_u64(7);
-    let (mut total_intact, mut total_delivered_intact) = (0, 0);
-    let (mut total_frames, mut total_unexplained) = (0, 0);
+    let (mut total_intact, mut total_delivered, mut overwrites) = (0, 0, 0);
     for iter in 0..300 {
         let t0 = rng.next_u64() as u32;
         let frames = make_frames(&mut rng, 150, t0, ff_heavy_count);
@@ -362,99 +386,408 @@ fn random_garbage_and_damage_recover_every_intact_frame() {
         let mut dec = TeensyDecoder::default();
         let max_chunk = 1 + rng.below(64);
         let out = decode_chunked(&mut dec, &bytes, &mut rng, max_chunk);
-        total_unexplained += check_delivery(iter, &frames, &pieces, &out);
+        overwrites += check_delivery(iter, &frames, &pieces, &out);
         assert_bytes_accounted(&dec, bytes.len());
-        total_frames += frames.len();
-        let intact = pieces
+        total_intact += pieces
             .iter()
             .filter(|p| matches!(p, Piece::Intact(_)))
             .count();
-        total_intact += intact;
-        total_delivered_intact += out.iter().filter(|d| frames.contains(&d.frame)).count();
+        total_delivered += out.len();
     }
-    // Coincidences stay coincidences: 5 in 6.3 million frames over seeds 0..=150 of this test.
+    eprintln!("{total_delivered} of {total_intact} intact frames delivered, {overwrites} overwrites in effect");
+    // One in 45,000 frames here (garbage in one gap in eight, a lost byte in one frame in 40).
+    assert!(overwrites <= 2, "{overwrites} overwrites in effect");
+    // Measured: 76.6 % with this generator (a burst after one frame in eight, damage to one in
+    // thirteen, FF-heavy counts, so each disturbance also costs the untrusted frame after it).
     assert!(
-        total_unexplained <= 1 + total_frames / 50_000,
-        "{total_unexplained} unexplained frames in {total_frames}"
-    );
-    // Most intact frames come through (the rest are ones needing confirmation next to damage).
-    assert!(
-        total_delivered_intact * 100 > total_intact * 90,
-        "{total_delivered_intact} of {total_intact} intact frames"
+        total_delivered * 100 > total_intact * 72,
+        "{total_delivered} of {total_intact} intact frames"
     );
 }
 
-/// What the decoder owes a piece sequence, whatever else it delivers; returns the number of
-/// delivered frames that are neither sent frames nor damaged ones (see 1).
+/// What the decoder owes a piece sequence; returns how many delivered frames were overwrites
+/// in effect (see 1).
 ///
-/// 1. Nothing invented: every delivered frame is a sent frame, or a damaged frame delivered at
-///    about its time. (A lost byte made up by a `0xFF` just before the frame gives 17 bytes that
-///    form a valid frame: the original one if the lost byte was a header byte, else one with
-///    counts shifted by a byte and a timestamp off by up to its low bytes. Like a corrupted
-///    count byte, no framing can tell; the timestamp check bounds how far off it can be.)
-///    The exception, counted and returned: a window of garbage (or of a lost-byte frame) whose
-///    "timestamp" happens to be one period after the last frame is accepted at once, as the
-///    real-time path must. With random bytes that is about 5000 in 2^32 per false candidate;
-///    this generator makes it likelier (FF-heavy garbage, timestamps near the wrap whose high
-///    byte is FF too).
-/// 2. Stream order, no duplicates.
-/// 3. Every intact frame right after a frame delivered intact (garbage between allowed) is
-///    delivered: it is one period later, accepted at once.
-/// 4. Every intact frame followed by two intact frames is delivered: that is the confirmation
-///    a frame needs when it is not one period after the last delivered one.
-///
-/// 3 and 4 are not checked in an iteration with an unexplained frame (it may have taken the
-/// bytes of the next one).
+/// 1. Nothing invented: every delivered frame is a sent frame, exactly. (A damaged frame can
+///    only come through as its original bytes, e.g. a lost header byte made up by a `0xFF`
+///    just before it.) The one exception, counted: garbage right before a frame that lost as
+///    many bytes leaves every byte where it was, so the frame's span reads as the frame with
+///    some bytes overwritten in place, its own stamp and the next header where they belong.
+///    No framing can see that (see the module documentation); it comes out with the damaged
+///    frame's stamp, or within the tolerance of it if a stamp byte was among those lost.
+/// 2. Stream order, no duplicates, and `missed_before` is the number of sent frames skipped.
+/// 3. Every intact frame right after a frame delivered intact, nothing between, is delivered:
+///    it is one period later and contiguous, accepted at once.
 fn check_delivery(iter: usize, frames: &[TeensyFrame], pieces: &[Piece], out: &[Decoded]) -> usize {
-    let slack = 2 * DecoderConfig::default().tolerance_us;
-    let damaged = |i: usize| pieces.contains(&Piece::Damaged(i));
-    let mut delivered_intact = vec![false; frames.len()];
-    let mut order = Vec::new();
-    let mut unexplained = 0;
+    let mut delivered = vec![false; frames.len()];
+    let mut last: Option<usize> = None;
+    let mut overwrites = 0;
     for d in out {
-        let found = match frames.iter().position(|f| *f == d.frame) {
-            Some(i) => {
-                delivered_intact[i] = !damaged(i);
-                Some(i)
-            }
-            None => (0..frames.len()).find(|&i| {
-                let (a, b) = (frames[i].micros, d.frame.micros);
-                damaged(i) && a.wrapping_sub(b).min(b.wrapping_sub(a)) <= slack
-            }),
+        let tolerance = DecoderConfig::default().tolerance_us;
+        let overwrite = || {
+            pieces.windows(2).find_map(|w| match *w {
+                [Piece::Garbage, Piece::Damaged(i)] => {
+                    let (a, b) = (frames[i].micros, d.frame.micros);
+                    (a.wrapping_sub(b).min(b.wrapping_sub(a)) <= tolerance).then_some(i)
+                }
+                _ => None,
+            })
         };
-        match found {
-            Some(i) => order.push(i),
-            None => unexplained += 1,
+        let i = match frames.iter().position(|f| *f == d.frame) {
+            Some(i) => i,
+            None => {
+                overwrites += 1;
+                overwrite().unwrap_or_else(|| panic!("iteration {iter}: invented frame {d:?}"))
+            }
+        };
+        if let Some(prev) = last {
+            assert!(i > prev, "iteration {iter}: frame {i} after {prev}");
+            assert_eq!(d.missed_before as usize, i - prev - 1, "iteration {iter}");
+        }
+        delivered[i] = true;
+        last = Some(i);
+    }
+    for w in pieces.windows(2) {
+        if let [Piece::Intact(a), Piece::Intact(b)] = *w {
+            assert!(
+                !(b == a + 1 && delivered[a]) || delivered[b],
+                "iteration {iter}: intact frame {b} right after delivered {a} not delivered"
+            );
         }
     }
-    assert!(
-        order.windows(2).all(|w| w[0] < w[1]),
-        "iteration {iter}: order {order:?}"
+    overwrites
+}
+
+/// Everything a decoder says about a stream: the frames, the counters, what it still holds.
+type Outcome = (Vec<Decoded>, robocap::proto::teensy::DecoderStats, usize);
+
+/// Decode `bytes` with a fresh default decoder, fed in chunks of the sizes `sizes` yields.
+fn decode_in(bytes: &[u8], mut sizes: impl FnMut() -> usize) -> Outcome {
+    let mut dec = TeensyDecoder::default();
+    let mut out = Vec::new();
+    let mut rest = bytes;
+    while !rest.is_empty() {
+        let n = sizes().clamp(1, rest.len());
+        dec.feed(&rest[..n], |d| out.push(d));
+        rest = &rest[n..];
+    }
+    assert_bytes_accounted(&dec, bytes.len());
+    (out, dec.stats(), dec.pending())
+}
+
+/// Hex digits to bytes.
+fn unhex(s: &str) -> Vec<u8> {
+    (0..s.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap())
+        .collect()
+}
+
+/// Issue 12 / 15, found by an independent rig: 133 bytes around the micros wrap with FF-rich
+/// garbage inside the frame stamped 0xFFFF_FFFF. Fed in chunks, the old decoder delivered an
+/// extra frame `[10751, 65535, 65535, 65535, 65535]` at 4294967295: a false `FF FF FF` inside the
+/// garbage, its "stamp" the FF bytes, one period after the last frame, accepted at once (and, fed
+/// whole, rejected: the old rule looked at whatever the buffer held).
+///
+/// The real frames (a header every 17 bytes, stamps 10 ms apart) are at offsets 2, 19, 36, 97
+/// and 114; the one due at 53 (stamp 0xFFFF_FFFF) is hit by the garbage. What the decoder owes:
+/// offset 2 follows two dropped bytes and no time base, so it starts the time base untrusted;
+/// 19 and 36 are delivered; the windows at 63 and 80 follow dropped bytes that the grid does not
+/// explain (FF-rich, one period after 36) and are untrusted; 97 is one period after 80 and two
+/// after 36, so it is delivered with one frame missed before it, and 114 follows it.
+#[test]
+fn issue_12_reproducer_yields_only_real_frames_at_any_chunking() {
+    let bytes = unhex(
+        "0003ffffffc0036903f9025f02e203cf8affffffffff9603e703fe013002fd01dfb1ffffffffff0089\
+         06026403df034602efd8ffffffffff5c02020affff1cffffff033303ffffffffffffffffffffffffff\
+         ffff29ffffffffffffffffffffffffffffffff0100008c035703fc020f270000ffffff660200034003\
+         0302be351f4e0000ffff",
     );
-    if unexplained > 0 {
-        return unexplained;
+    assert_eq!(bytes.len(), 133);
+    let real = |at: usize| TeensyFrame::from_bytes(&bytes[at..]).unwrap();
+    let want: Vec<Decoded> = [(19, 0), (36, 0), (97, 1), (114, 0)]
+        .iter()
+        .map(|&(at, missed_before)| Decoded {
+            frame: real(at),
+            missed_before,
+        })
+        .collect();
+    assert_eq!(
+        want.iter().map(|d| d.frame.micros).collect::<Vec<_>>(),
+        [4_294_947_295, 4_294_957_295, 9_999, 19_999]
+    );
+    let whole = decode_in(&bytes, || bytes.len());
+    assert_eq!(whole.0, want);
+    let s = whole.1;
+    assert_eq!((s.frames, s.frames_untrusted, s.frames_missed), (4, 3, 1));
+    assert_eq!(whole.2, 2, "the last two bytes may start a header");
+    for size in 1..=FRAME_LEN {
+        assert_eq!(decode_in(&bytes, || size), whole, "chunks of {size}");
     }
-    let mut last_frame: Option<usize> = None;
-    for (k, p) in pieces.iter().enumerate() {
-        let i = match *p {
-            Piece::Intact(i) => i,
-            Piece::Damaged(i) => {
-                last_frame = Some(i);
-                continue;
+    let mut rng = Rng::seed_from_u64(12);
+    for _ in 0..500 {
+        assert_eq!(decode_in(&bytes, || rng.range_inclusive(1, 40)), whole);
+    }
+    assert!(whole.0.iter().all(|d| d.frame.micros != u32::MAX));
+}
+
+/// A stream as the board sent it, with the damage the host saw.
+struct NoisyStream {
+    /// The frames the board sent.
+    frames: Vec<TeensyFrame>,
+    /// The bytes that arrived.
+    bytes: Vec<u8>,
+    /// Frames that arrived byte for byte (a burst before or after them does not touch them).
+    untouched: Vec<bool>,
+}
+
+/// FF-rich garbage: half the bytes 0xFF, the rest uniform.
+fn ff_rich_byte(rng: &mut Rng) -> u8 {
+    if rng.below(2) == 0 {
+        0xFF
+    } else {
+        rng.next_u64() as u8
+    }
+}
+
+/// `n` frames from `t0`, 2 % hit by a burst of 1-16 FF-rich bytes at a random position (before
+/// the frame, inside it, or after it), 0.5 % losing one byte, 0.2 % lost whole.
+///
+/// A lost byte never lands in a frame with a burst or right after one: a burst of `L` bytes and
+/// `L` bytes lost in the same frame's span leave every other byte in place, an overwrite in
+/// effect, which no framing can detect (`random_garbage_and_damage_deliver_only_sent_frames`
+/// counts those).
+fn noisy_stream(rng: &mut Rng, n: usize, t0: u32, ff_rich: bool) -> NoisyStream {
+    let frames = if ff_rich {
+        make_frames(rng, n, t0, ff_heavy_count)
+    } else {
+        make_frames(rng, n, t0, |r| r.range_inclusive(400, 900) as u16)
+    };
+    let mut bytes = Vec::with_capacity(n * (FRAME_LEN + 1));
+    let mut untouched = vec![true; n];
+    let mut after_burst = false;
+    for (i, f) in frames.iter().enumerate() {
+        let mut b = f.to_bytes().to_vec();
+        if rng.below(500) == 0 {
+            untouched[i] = false;
+            continue;
+        }
+        let burst = rng.below(50) == 0;
+        if !burst && !after_burst && rng.below(200) == 0 {
+            b.remove(rng.below(FRAME_LEN));
+            untouched[i] = false;
+        }
+        after_burst = burst;
+        if burst {
+            let at = rng.range_inclusive(0, b.len());
+            let burst: Vec<u8> = (0..rng.range_inclusive(1, 16))
+                .map(|_| ff_rich_byte(rng))
+                .collect();
+            b.splice(at..at, burst);
+            if 0 < at && at < FRAME_LEN {
+                untouched[i] = false;
             }
-            Piece::Garbage => continue,
-        };
-        let after_delivered = last_frame == Some(i - 1) && delivered_intact[i - 1];
-        let confirmed = (1..=2).all(|d| pieces.get(k + d) == Some(&Piece::Intact(i + d)));
-        assert!(
-            !(after_delivered || confirmed) || delivered_intact[i],
-            "iteration {iter}: intact frame {i} not delivered (after delivered {after_delivered}, \
-             confirmed {confirmed}); pieces {:?}",
-            &pieces[k.saturating_sub(3)..(k + 4).min(pieces.len())]
-        );
-        last_frame = Some(i);
+        }
+        bytes.extend_from_slice(&b);
     }
-    0
+    NoisyStream {
+        frames,
+        bytes,
+        untouched,
+    }
+}
+
+/// Seeds of the property test; `ROBOCAP_TEENSY_SEEDS` runs more (e.g. in release).
+fn property_seeds() -> u64 {
+    std::env::var("ROBOCAP_TEENSY_SEEDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(400)
+}
+
+/// The decoder lets no garbage through and does not care how the bytes are cut: over streams
+/// of realistic and of FF-rich counts, a fifth of them crossing the micros wrap, with FF-rich
+/// bursts in 2 % of the frames, single lost bytes and lost frames, every delivered frame is a
+/// sent frame exactly (counts and stamp), in order, with `missed_before` the frames skipped;
+/// whole, byte by byte and in random chunks give the same frames and counters; and most
+/// untouched frames come through.
+///
+/// The one exception the module documentation names, checked to be exactly that and counted:
+/// a damaged frame right after a delivered one whose garbage stamp lands within the tolerance
+/// of one period is delivered at once (the real-time path cannot wait to see what follows).
+/// None occurs in the default seeds; a long run (`ROBOCAP_TEENSY_SEEDS=20000`, 20 M frames)
+/// finds about one in two million frames, within a few seconds of the wrap (the high stamp
+/// bytes are `FF` there, and so is half the garbage, and the next header's first byte).
+#[test]
+fn noisy_streams_deliver_only_real_frames_whatever_the_chunking() {
+    const N: usize = 1_000;
+    let seeds = property_seeds();
+    let (mut sent, mut delivered, mut untouched, mut untouched_delivered) = (0, 0, 0, 0);
+    let (mut untrusted, mut in_step_damaged) = (0, 0);
+    let config = DecoderConfig::default();
+    for seed in 0..seeds {
+        let mut rng = Rng::seed_from_u64(1_000 + seed);
+        let ff_rich = seed % 2 == 1;
+        let t0 = if seed % 5 == 0 {
+            // Cross the wrap somewhere in the stream.
+            u32::MAX - rng.below(N * PERIOD_US as usize) as u32
+        } else {
+            rng.next_u64() as u32
+        };
+        let s = noisy_stream(&mut rng, N, t0, ff_rich);
+        let whole = decode_in(&s.bytes, || s.bytes.len());
+        assert_eq!(
+            decode_in(&s.bytes, || 1),
+            whole,
+            "seed {seed}: byte by byte"
+        );
+        let max_chunk = rng.range_inclusive(2, 80);
+        let chunked = decode_in(&s.bytes, || rng.range_inclusive(1, max_chunk));
+        assert_eq!(chunked, whole, "seed {seed}: chunks up to {max_chunk}");
+
+        let mut last: Option<usize> = None;
+        let mut got = vec![false; N];
+        for d in &whole.0 {
+            let i = match s.frames.iter().position(|f| *f == d.frame) {
+                Some(i) => i,
+                None => {
+                    // Only the documented residual: in place of damaged frame `i`, right after
+                    // delivered frame `i - 1`, one period after it.
+                    let i = last.map_or(0, |l| l + 1);
+                    let in_step = last.is_some_and(|l| {
+                        config.is_one_period(d.frame.micros.wrapping_sub(s.frames[l].micros))
+                    });
+                    assert!(
+                        in_step && !s.untouched[i] && d.missed_before == 0,
+                        "seed {seed}: delivered a frame never sent: {d:?}"
+                    );
+                    eprintln!("seed {seed}: damaged frame {i} delivered in step: {d:?}");
+                    in_step_damaged += 1;
+                    i
+                }
+            };
+            if let Some(prev) = last {
+                assert!(i > prev, "seed {seed}: frame {i} after {prev}");
+                assert_eq!(d.missed_before as usize, i - prev - 1, "seed {seed}: {d:?}");
+            } else {
+                assert_eq!(d.missed_before, 0);
+            }
+            got[i] = true;
+            last = Some(i);
+        }
+        let stats = whole.1;
+        assert_eq!(stats.frames, whole.0.len() as u64);
+        assert_eq!(stats.timestamp_jumps, 0, "seed {seed}: {stats:?}");
+        sent += N;
+        delivered += whole.0.len();
+        untrusted += stats.frames_untrusted;
+        untouched += s.untouched.iter().filter(|&&u| u).count();
+        untouched_delivered += (0..N).filter(|&i| s.untouched[i] && got[i]).count();
+    }
+    let rate = untouched_delivered as f64 / untouched as f64;
+    eprintln!(
+        "{seeds} streams, {sent} frames sent, {delivered} delivered ({in_step_damaged} of them \
+         damaged frames in step, all others real); {untrusted} untrusted; {untouched_delivered} \
+         of {untouched} untouched frames ({:.2} %)",
+        100.0 * rate
+    );
+    assert!(
+        in_step_damaged <= sent / 1_000_000,
+        "{in_step_damaged} damaged frames delivered in step in {sent}"
+    );
+    // Measured 97.9 % (each burst or lost byte also costs a neighbour: the untrusted frame after
+    // a burst, the frame after a loss when its own confirmation is damaged).
+    assert!(
+        rate > 0.97,
+        "{untouched_delivered} of {untouched} untouched frames"
+    );
+}
+
+/// The three shapes of a burst, with what each costs. Frame 4 is hit:
+///
+/// * between frames 3 and 4, 17 bytes that look like a frame (`FF FF FF` and 14 bytes): frame 4
+///   follows dropped bytes the grid does not explain, so it is untrusted;
+/// * the rig's finding: 10 bytes inside frame 4 after its byte 8, with a false `FF FF FF` at
+///   burst byte 2, so that the window from it (false header, 5 garbage bytes, frame 4's last 9
+///   bytes with its real stamp) ends exactly where frame 4 ends and is one period after frame 3.
+///   The old decoder delivered it; now it is untrusted and stands for frame 4;
+/// * 6 bytes inside frame 4 with no `FF`: frame 4 is rejected, frame 5 untrusted.
+///
+/// In each case the frame after the untrusted one is delivered at once, its `missed_before`
+/// covering what was not delivered, and the time base carries on.
+#[test]
+fn a_burst_between_or_inside_frames_costs_one_or_two_frames_and_lets_nothing_through() {
+    let mut rng = Rng::seed_from_u64(15);
+    let frames = make_frames(&mut rng, 12, 7_000_000, |r| {
+        r.range_inclusive(400, 900) as u16
+    });
+    let mut garbage = |n: usize| -> Vec<u8> { (0..n).map(|_| rng.below(255) as u8).collect() };
+    let between = [vec![0xFF; 3], garbage(14)].concat();
+    let attack = [garbage(2), vec![0xFF; 3], garbage(5)].concat();
+    let plain = garbage(6);
+    for (name, burst, at, lost) in [
+        ("between", between, 0, &[4][..]),
+        ("false header", attack, 8, &[4][..]),
+        ("inside", plain, 5, &[4, 5][..]),
+    ] {
+        let mut bytes = concat(&frames);
+        let pos = 4 * FRAME_LEN + at;
+        bytes.splice(pos..pos, burst);
+        let (out, s, pending) = decode_in(&bytes, || 7);
+        let next = lost[lost.len() - 1] + 1;
+        let want: Vec<(TeensyFrame, u32)> = (0..12)
+            .filter(|i| !lost.contains(i))
+            .map(|i| (frames[i], if i == next { lost.len() as u32 } else { 0 }))
+            .collect();
+        let got: Vec<(TeensyFrame, u32)> = out.iter().map(|d| (d.frame, d.missed_before)).collect();
+        assert_eq!(got, want, "{name}");
+        assert_eq!(s.frames_untrusted, 1, "{name}: {s:?}");
+        assert_eq!((s.timestamp_gaps, s.timestamp_jumps), (1, 0), "{name}");
+        assert_eq!(pending, 0);
+    }
+}
+
+/// `max_gap_us = u32::MAX` (or any configuration) must not overflow the gap arithmetic.
+#[test]
+fn extreme_configurations_do_not_overflow() {
+    let mut rng = Rng::seed_from_u64(3);
+    let frames = make_frames(&mut rng, 40, u32::MAX - 200_000, ff_heavy_count);
+    let mut sent = frames.clone();
+    sent.remove(20); // a gap
+    let bytes = concat(&sent);
+    for config in [
+        DecoderConfig {
+            max_gap_us: u32::MAX,
+            ..DecoderConfig::default()
+        },
+        DecoderConfig {
+            period_us: u32::MAX,
+            tolerance_us: u32::MAX,
+            max_gap_us: u32::MAX,
+        },
+        DecoderConfig {
+            period_us: 1,
+            tolerance_us: 0,
+            max_gap_us: u32::MAX,
+        },
+        DecoderConfig {
+            period_us: 0,
+            tolerance_us: u32::MAX,
+            max_gap_us: u32::MAX,
+        },
+    ] {
+        let mut dec = TeensyDecoder::new(config);
+        let out = decode_chunked(&mut dec, &bytes, &mut rng, 20);
+        assert_bytes_accounted(&dec, bytes.len());
+        assert_eq!(out.len() as u64, dec.stats().frames);
+    }
+    let mut dec = TeensyDecoder::new(DecoderConfig {
+        max_gap_us: u32::MAX,
+        ..DecoderConfig::default()
+    });
+    let out = decode_chunked(&mut dec, &bytes, &mut rng, 20);
+    assert_eq!(out.iter().map(|d| d.frame).collect::<Vec<_>>(), sent);
+    assert_eq!(dec.stats().frames_missed, 1);
 }
 
 #[test]

@@ -118,13 +118,16 @@ pub struct TeensyReaderStats {
     pub ring_full: Counter,
     /// Read errors, reopen attempts and reopens of the port.
     pub port: serial::PortHealth,
-    /// Bytes that ended in no sample (binary: garbage, rejected candidates, partial frames;
-    /// text: rejected lines).
+    /// Bytes that ended in no sample (binary: garbage, rejected candidates, partial frames,
+    /// but not untrusted frames, counted in `frames_untrusted`; text: rejected lines).
     pub bytes_dropped: Counter,
     /// Binary: times the decoder lost alignment.
     pub resyncs: Counter,
     /// Binary: `FF FF FF` candidates rejected.
     pub candidates_rejected: Counter,
+    /// Binary: well-formed frames not delivered because of what came before them (garbage
+    /// that could end in a real frame's tail); the next sample's `missed_before` covers them.
+    pub frames_untrusted: Counter,
     /// Samples whose timestamp step says samples were lost before them (text: any step that
     /// is not one period).
     pub timestamp_gaps: Counter,
@@ -155,6 +158,7 @@ impl TeensyReaderStats {
             bytes_dropped: self.bytes_dropped.get(),
             resyncs: self.resyncs.get(),
             candidates_rejected: self.candidates_rejected.get(),
+            frames_untrusted: self.frames_untrusted.get(),
             timestamp_gaps: self.timestamp_gaps.get(),
             frames_missed: self.frames_missed.get(),
             timestamp_jumps: self.timestamp_jumps.get(),
@@ -176,6 +180,7 @@ pub struct TeensyCounts {
     pub bytes_dropped: u64,
     pub resyncs: u64,
     pub candidates_rejected: u64,
+    pub frames_untrusted: u64,
     pub timestamp_gaps: u64,
     pub frames_missed: u64,
     pub timestamp_jumps: u64,
@@ -411,6 +416,11 @@ impl Decoder {
                     &stats.candidates_rejected,
                     now.candidates_rejected,
                     &mut p.candidates_rejected,
+                );
+                publish_delta(
+                    &stats.frames_untrusted,
+                    now.frames_untrusted,
+                    &mut p.frames_untrusted,
                 );
                 publish_delta(
                     &stats.timestamp_gaps,

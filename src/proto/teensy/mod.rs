@@ -18,41 +18,81 @@
 //!
 //! # Why the decoder does not trust the header
 //!
-//! `0xFF` is a legal data byte: a count of `0xFFFF`, `0xFF00` or `0x00FF`, or timestamp bytes, can
-//! put `FF FF FF` anywhere inside a frame. The authors' reader trusts the first `FF FF FF` it
-//! sees; [`TeensyDecoder`] never does. A candidate frame (17 bytes starting with `FF FF FF`) is
-//! judged by its timestamp step from the last delivered frame:
+//! `0xFF` is a legal data byte: a count of `0xFFFF`, `0xFF00` or `0x00FF`, or timestamp bytes
+//! (every stamp in the last 16.7 s before the `micros()` wrap starts with `FF`), can put
+//! `FF FF FF` anywhere. The authors' reader trusts the first `FF FF FF` it sees; [`TeensyDecoder`]
+//! trusts no 17 bytes unless the byte stream and the board's clock both say they are one whole
+//! frame. The frame has no checksum, so what there is to go on is:
 //!
-//! * one period (10 ms within a tolerance): accepted at once, as soon as its last byte arrives,
-//!   so a decoder in step adds no latency on the real-time path;
-//! * anything else (frames were lost, start-up, a firmware restart, or no previous frame):
-//!   accepted when the next *two* frames confirm it: `FF FF FF` lines up 17 and 34 bytes after
-//!   its start, and each of those frames' timestamps is one period after the one before.
+//! * *structure*: a header every 17 bytes;
+//! * *the grid*: the board stamps a sample every 10 ms, so a real frame's stamp is `k` periods
+//!   (within [`DecoderConfig::tolerance_us`]) after the last delivered frame's, `k >= 1`;
+//! * *byte accounting*: between two real frames `k` periods apart the stream carries exactly
+//!   `17 * (k - 1)` bytes. More means bytes were inserted, fewer that bytes were lost.
 //!
-//! A rejected candidate costs one byte and the search for the next `FF FF FF` begins one byte
-//! later. A candidate waiting for its confirming frames does not hold up a complete frame behind
-//! it that is one period after the last delivered one: that frame is the next one, so what is
-//! before it is dropped at once. So the decoder recovers from garbage, a lost byte or a
-//! corrupted byte within a few frames, and a frame after lost frames is delivered 20 ms late.
+//! Structure and grid alone are not enough. When a burst of garbage lands inside frame `N`, a
+//! false `FF FF FF` in the garbage can lie exactly 17 bytes before the end of `N`: that window
+//! (false header, garbage, the tail of `N`'s counts, `N`'s *real* stamp) is one period after
+//! frame `N - 1` and the next real frame follows it contiguously. Only the byte accounting tells:
+//! bytes were dropped before it, more than the grid allows.
 //!
-//! Why two confirmations: inside 0xFF-heavy data a wrong alignment can show `FF FF FF` every 17
-//! bytes, and its "timestamps" are then made of count bytes whose differences can by chance look
-//! like one period; two such coincidences in a row are far rarer. What remains is the in-step
-//! rule's own risk: a window of garbage whose four "timestamp" bytes happen to be one period
-//! after the last frame, about `2 * tolerance / 2^32` per false candidate for random bytes.
-//! Timestamps are `u32` microseconds and wrap every 71.6 minutes; every step is a wrapping
-//! subtraction, so the wrap is invisible.
+//! # The acceptance rules
 //!
-//! What cannot be detected: the frame has no checksum, so a corrupted *count* byte in an
-//! otherwise well-formed frame is delivered as is; so is a frame that lost a byte when the byte
-//! just before it is `0xFF` (those 17 bytes are a well-formed frame, with counts shifted by one
-//! byte, or a timestamp off by its low bytes, which the step check bounds). A frame that needs
-//! confirmation but is followed by garbage or a damaged frame cannot be told from noise and is
-//! dropped (counted in [`DecoderStats::candidates_rejected`] and
-//! [`DecoderStats::bytes_dropped`]).
+//! The decoder looks at the 17 bytes that start at the first `FF FF FF` of what it holds (the
+//! *candidate*; bytes before it are dropped) and judges them by what directly precedes them:
 //!
-//! The decoder never allocates: its buffer is a 64-byte array, enough for the three-frame
-//! confirmation window. It is meant to run on a reader thread that pushes samples into a
+//! 1. **A delivered frame** (no byte dropped since). A candidate one period after it is delivered
+//!    at once, as soon as its last byte arrives: the real-time path waits for nothing. A
+//!    candidate `k >= 2` periods after it (whole frames lost) is delivered once the next frame
+//!    confirms it (`FF FF FF` 17 bytes on, a stamp one period later); one off the grid (a new
+//!    time base) once the next *two* do.
+//! 2. **Dropped bytes.** If the candidate is on the grid of the last delivered frame (`k`
+//!    periods) and the bytes carried since that frame are `17 * (k - 1)` or fewer by less than a
+//!    frame (bytes were lost, none inserted), and no `FF FF FF` lies inside it (a window shifted
+//!    early by lost bytes carries the real frame's header inside it), it is delivered once the
+//!    next frame confirms it. Otherwise (more bytes than the grid allows, a large loss, or a
+//!    header inside) it is *untrusted*: consumed whole, counted in
+//!    [`DecoderStats::frames_untrusted`], its counts never delivered. A candidate off the grid, or
+//!    with no frame delivered yet, becomes an untrusted start of a new time base when the next
+//!    two frames confirm it (else it is rejected).
+//! 3. **An untrusted frame.** A candidate one period after it is delivered at once if it is also
+//!    on the grid of the last delivered frame; after an untrusted start of a new time base, once
+//!    the next frame confirms it. Anything else is judged as after dropped bytes (2).
+//! 4. **Nothing** (the first byte of the stream, or after [`TeensyDecoder::reset`]): delivered
+//!    once the next two frames confirm it.
+//!
+//! A rejected candidate costs its first byte; the search for `FF FF FF` resumes one byte later.
+//! A delivered frame's [`Decoded::missed_before`] counts the periods since the previous delivered
+//! frame less one, so it covers lost, rejected and untrusted frames alike.
+//!
+//! What this costs: a burst of garbage between two frames, or inside one, costs the frame after
+//! it too (it is untrusted: it cannot be told from garbage ending in a real tail); joining a
+//! stream mid-frame costs the first whole frame for the same reason; a lost byte costs only its
+//! frame, and the frame after it arrives 10 ms late (it waits for its confirmation); a corrupted
+//! header or stamp byte costs only its frame. The controller bridges gaps; it cannot unsee a
+//! false sample.
+//!
+//! Every decision looks at a fixed set of bytes at fixed offsets from the candidate and is taken
+//! as soon as those bytes are there, so the frames and the counters do not depend on how the
+//! stream is cut into reads. Stamps are `u32` microseconds and wrap every 71.6 minutes; every
+//! step is a wrapping subtraction and every product is computed in `u64`, so the wrap is
+//! invisible and no [`DecoderConfig`] can overflow.
+//!
+//! # What cannot be detected
+//!
+//! * A byte overwritten in place, length intact: a wrong count byte is delivered as is (the
+//!   controller's plausibility check, not the decoder, must catch it); a wrong stamp byte is
+//!   caught unless the stamp stays within the tolerance.
+//! * Damage inside a frame that directly follows a delivered frame, when the bytes that end up
+//!   in its stamp are by chance within the tolerance of one period (for example the stamp's high
+//!   bytes replaced by `FF` bytes a few milliseconds before the wrap). That frame is delivered
+//!   at once by rule 1, which the real-time path needs; the bytes after it betray the damage,
+//!   but too late. For random bytes the chance is about `2 * tolerance / 2^32` per damaged frame.
+//! * Bytes inserted and as many lost between two frames: the accounting balances, as it does for
+//!   an overwrite in place.
+//!
+//! The decoder never allocates: its buffer is a 64-byte array, enough for a candidate and the two
+//! frames that may confirm it. It is meant to run on a reader thread that pushes samples into a
 //! wait-free ring for the control loop.
 
 pub mod text;
@@ -240,15 +280,22 @@ impl TeensyFrame {
 }
 
 /// Timing assumptions of [`TeensyDecoder`].
+///
+/// Any values are accepted: every step is a wrapping `u32` difference and every product of
+/// periods is computed in `u64`, so nothing overflows. Meaningful values have
+/// `0 < tolerance_us < period_us / 2` (else neighbouring grid slots overlap and the grid check
+/// weakens); with `period_us == 0` only [`DecoderConfig::is_one_period`] holds, never a longer
+/// gap.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct DecoderConfig {
     /// Nominal period between frames, microseconds.
     pub period_us: u32,
-    /// Largest deviation of one step from `period_us` that still counts as "next frame".
+    /// Largest deviation of a step from a whole number of periods that is still on the grid.
     pub tolerance_us: u32,
-    /// Largest step counted as lost frames ([`DecoderStats::timestamp_gaps`]); a larger or a
-    /// backwards step is a timestamp jump (firmware restart, other device). Acceptance does not
-    /// depend on it: both need the same confirmation.
+    /// Largest step that is still on the grid of the last delivered frame (lost frames, counted
+    /// in [`DecoderStats::timestamp_gaps`]); a larger or a backwards step is off the grid: a new
+    /// time base (firmware restart, other device, long outage), which needs the stronger
+    /// confirmation.
     pub max_gap_us: u32,
 }
 
@@ -268,9 +315,30 @@ impl DecoderConfig {
     pub fn is_one_period(&self, step: u32) -> bool {
         step.abs_diff(self.period_us) <= self.tolerance_us
     }
+
+    /// How many periods `step` (wrapping difference of two timestamps) is on the grid: `Some(1)`
+    /// if [`DecoderConfig::is_one_period`]; `Some(k)`, `k >= 2`, if `step` is within the
+    /// tolerance of `k` periods and at most [`DecoderConfig::max_gap_us`]; `None` otherwise.
+    pub fn grid_periods(&self, step: u32) -> Option<u32> {
+        if self.is_one_period(step) {
+            return Some(1);
+        }
+        if step > self.max_gap_us || self.period_us == 0 {
+            return None;
+        }
+        let (s, p) = (u64::from(step), u64::from(self.period_us));
+        let k = (s + p / 2) / p;
+        if k >= 2 && s.abs_diff(k * p) <= u64::from(self.tolerance_us) {
+            u32::try_from(k).ok()
+        } else {
+            None
+        }
+    }
 }
 
-/// Counters of a [`TeensyDecoder`]; every byte that does not end up in a frame is counted.
+/// Counters of a [`TeensyDecoder`]; every byte fed is in exactly one of: a delivered frame, an
+/// untrusted frame, the dropped bytes, or [`TeensyDecoder::pending`]:
+/// `17 * (frames + frames_untrusted) + bytes_dropped + pending == bytes fed`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct DecoderStats {
     /// Frames delivered.
@@ -279,16 +347,21 @@ pub struct DecoderStats {
     pub bytes_dropped: u64,
     /// Times the decoder lost alignment (each run of dropped bytes counts once).
     pub resyncs: u64,
-    /// `FF FF FF` candidates rejected because neither the timestamp step nor the next header
-    /// confirmed them.
+    /// `FF FF FF` candidates rejected: their confirming frames were not there.
     pub candidates_rejected: u64,
+    /// Well-formed frames on the grid consumed whole but not delivered, because what came
+    /// before them (dropped bytes the accounting cannot explain, or an untrusted frame that
+    /// they do not follow) means they may be garbage ending in a real frame's tail. Their 17
+    /// bytes are not in `bytes_dropped`.
+    pub frames_untrusted: u64,
     /// Delivered frames whose timestamp step from the previous delivered frame says frames were
-    /// lost in between.
+    /// lost (or not delivered) in between.
     pub timestamp_gaps: u64,
-    /// Estimated frames lost in those gaps (`round(step / period) - 1` each).
+    /// Frames missing in those gaps (`k - 1` for a step of `k` periods).
     pub frames_missed: u64,
-    /// Delivered frames whose step from the previous delivered frame was backwards or longer than
-    /// [`DecoderConfig::max_gap_us`] (a new time base: restart, wrong device, long outage).
+    /// Delivered frames whose step from the previous delivered frame was off the grid
+    /// (backwards, longer than [`DecoderConfig::max_gap_us`], or not a whole number of
+    /// periods): a new time base.
     pub timestamp_jumps: u64,
 }
 
@@ -297,26 +370,80 @@ pub struct DecoderStats {
 pub struct Decoded {
     /// The frame.
     pub frame: TeensyFrame,
-    /// Frames estimated lost between the previous delivered frame and this one (0 normally).
+    /// Frames missing between the previous delivered frame and this one (lost, rejected or
+    /// untrusted); 0 normally, and after a new time base.
     pub missed_before: u32,
 }
 
-/// Frames that must confirm a candidate that is not one period after the last frame.
-const CONFIRMATIONS: usize = 2;
-/// Buffer capacity: the confirmation window (three frames, 51 bytes) and a little more.
+/// Buffer capacity: a candidate and the two frames that may confirm it (51 bytes), and a little
+/// more.
 const BUF_CAP: usize = 64;
+
+/// Largest excess of bytes carried over the grid's `17 * (k - 1)` (a burst) for which a
+/// candidate after dropped bytes still counts as on the anchor's grid; beyond it, only the
+/// confirmation of a new time base counts.
+const MAX_EXCESS: i128 = 2 * FRAME_LEN as i128;
+
+/// What the bytes at the front of the buffer directly follow.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum After {
+    /// Nothing: the start of the stream, or of a [`TeensyDecoder::reset`].
+    Start,
+    /// The last delivered frame (its stamp is the anchor).
+    Delivered,
+    /// A frame consumed whole but not delivered.
+    Untrusted {
+        /// Its stamp.
+        micros: u32,
+        /// It was on the anchor's grid (else it starts a new time base).
+        on_grid: bool,
+    },
+    /// Dropped bytes.
+    Dropped,
+}
+
+/// What to do with the candidate at the front of the buffer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Verdict {
+    /// Deliver it.
+    Deliver,
+    /// Consume it whole without delivering it.
+    Untrusted {
+        /// See [`After::Untrusted`].
+        on_grid: bool,
+    },
+    /// Drop its first byte.
+    Reject,
+    /// The bytes that decide are not there yet.
+    Wait,
+}
+
+/// Whether the frames after a candidate confirm it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Confirmation {
+    Yes,
+    No,
+    Wait,
+}
 
 /// Streaming decoder of binary Teensy frames: arbitrary byte chunks in, frames out.
 ///
-/// Never allocates after construction and never panics on any input. See the module
-/// documentation for the acceptance rules.
+/// Never allocates after construction and never panics on any input or configuration. Its
+/// output and counters depend only on the bytes fed, not on how they were split into calls to
+/// [`TeensyDecoder::feed`]. See the module documentation for the acceptance rules.
 #[derive(Debug, Clone)]
 pub struct TeensyDecoder {
     buf: [u8; BUF_CAP],
-    /// Valid bytes in `buf`; `0..=BUF_CAP`.
+    /// Valid bytes in `buf`; `0..=BUF_CAP`, and below `3 * FRAME_LEN` whenever `feed` copies.
     len: usize,
-    /// Timestamp of the last delivered frame.
-    last_micros: Option<u32>,
+    /// Stamp of the last delivered frame: the grid every candidate is judged on.
+    anchor: Option<u32>,
+    /// Bytes dropped or consumed untrusted since the last delivered frame (or the start).
+    since_anchor: u64,
+    /// What the front of `buf` directly follows.
+    after: After,
+    /// The last four bytes consumed (dropped or in a frame), oldest first; zeros at the start.
+    last4: [u8; 4],
     /// Inside a run of dropped bytes (so a run counts as one resync).
     dropping: bool,
     config: DecoderConfig,
@@ -335,7 +462,10 @@ impl TeensyDecoder {
         TeensyDecoder {
             buf: [0; BUF_CAP],
             len: 0,
-            last_micros: None,
+            anchor: None,
+            since_anchor: 0,
+            after: After::Start,
+            last4: [0; 4],
             dropping: false,
             config,
             stats: DecoderStats::default(),
@@ -357,17 +487,21 @@ impl TeensyDecoder {
         self.len
     }
 
-    /// Forget buffered bytes and the time base (e.g. after reopening the port); stats are kept.
+    /// Forget buffered bytes and the time base (e.g. after reopening the port); stats are kept,
+    /// the buffered bytes counted as dropped.
     pub fn reset(&mut self) {
         self.stats.bytes_dropped += self.len as u64;
         self.len = 0;
-        self.last_micros = None;
+        self.anchor = None;
+        self.since_anchor = 0;
+        self.after = After::Start;
+        self.last4 = [0; 4];
         self.dropping = false;
     }
 
     /// Feed a chunk of bytes; `on_frame` is called for every frame it completes, in order.
     ///
-    /// All of `input` is consumed; bytes that do not complete a frame yet stay buffered.
+    /// All of `input` is consumed; bytes that do not complete a decision yet stay buffered.
     pub fn feed(&mut self, mut input: &[u8], mut on_frame: impl FnMut(Decoded)) {
         loop {
             while let Some(decoded) = self.step() {
@@ -376,7 +510,9 @@ impl TeensyDecoder {
             if input.is_empty() {
                 return;
             }
-            // `step` returned None, so it needs more bytes: `len < 3 * FRAME_LEN < BUF_CAP`.
+            // `step` returned None, so it waits for a byte of the candidate or of its two
+            // confirming frames: `len < 3 * FRAME_LEN < BUF_CAP`.
+            debug_assert!(self.len < 3 * FRAME_LEN);
             let n = (BUF_CAP - self.len).min(input.len());
             self.buf[self.len..self.len + n].copy_from_slice(&input[..n]);
             self.len += n;
@@ -386,7 +522,7 @@ impl TeensyDecoder {
 
     /// Decode what the buffer allows: `Some` for a frame, `None` when more bytes are needed.
     fn step(&mut self) -> Option<Decoded> {
-        'candidate: loop {
+        loop {
             let start = header_start(&self.buf[..self.len]);
             if start > 0 {
                 self.drop_front(start);
@@ -395,79 +531,137 @@ impl TeensyDecoder {
                 return None;
             }
             let ts = micros_at(&self.buf, 0);
-            let in_step = self
-                .last_micros
-                .is_some_and(|last| self.config.is_one_period(ts.wrapping_sub(last)));
-            let confirmations = if in_step { 0 } else { CONFIRMATIONS };
-            for k in 1..=confirmations {
-                let at = k * FRAME_LEN;
-                if self.len >= at + HEADER.len() && self.buf[at..at + HEADER.len()] != HEADER {
-                    self.reject();
-                    continue 'candidate;
+            match self.judge(ts) {
+                Verdict::Deliver => return Some(self.deliver(ts)),
+                Verdict::Untrusted { on_grid } => self.consume_untrusted(ts, on_grid),
+                Verdict::Reject => {
+                    self.stats.candidates_rejected += 1;
+                    self.drop_front(1);
                 }
-                if self.len < at + FRAME_LEN {
-                    if let Some(p) = self.later_frame_in_step() {
-                        // A later candidate one period after the last frame is the next frame;
-                        // whatever is before it cannot be (it would have to be later in time
-                        // and earlier in the stream). Skip it rather than wait on it.
-                        self.stats.candidates_rejected += 1;
-                        self.drop_front(p);
-                        continue 'candidate;
-                    }
-                    return None;
-                }
-                let step =
-                    micros_at(&self.buf, at).wrapping_sub(micros_at(&self.buf, at - FRAME_LEN));
-                if !self.config.is_one_period(step) {
-                    self.reject();
-                    continue 'candidate;
-                }
+                Verdict::Wait => return None,
             }
-            return Some(self.accept(ts));
         }
     }
 
-    /// The position of a complete candidate after the front one that is one period after the
-    /// last delivered frame, if the buffer holds one.
-    fn later_frame_in_step(&self) -> Option<usize> {
-        let last = self.last_micros?;
-        (1..=self.len.checked_sub(FRAME_LEN)?).find(|&p| {
-            self.buf[p..p + HEADER.len()] == HEADER
-                && self
-                    .config
-                    .is_one_period(micros_at(&self.buf, p).wrapping_sub(last))
-        })
+    /// The rules of the module documentation, for the complete candidate at the front whose
+    /// stamp is `ts`. Reads only the candidate and the frames that confirm it.
+    fn judge(&self, ts: u32) -> Verdict {
+        let cfg = self.config;
+        match (self.after, self.anchor) {
+            (After::Delivered, Some(anchor)) => {
+                if cfg.is_one_period(ts.wrapping_sub(anchor)) {
+                    return Verdict::Deliver;
+                }
+                // Whole frames lost, or a new time base. No bytes were carried in between, so
+                // nothing pins `k`, and the grid alone is weak (near the wrap, FF-rich bytes
+                // land on it about a third of the time): three frames must agree.
+                self.confirmed(2).verdict(Verdict::Deliver)
+            }
+            (After::Untrusted { micros, on_grid }, anchor) => {
+                if cfg.is_one_period(ts.wrapping_sub(micros)) {
+                    let on_anchor_grid = on_grid
+                        && anchor.is_some_and(|a| cfg.grid_periods(ts.wrapping_sub(a)).is_some());
+                    if on_anchor_grid && !inner_header(&self.buf[..FRAME_LEN]) {
+                        return Verdict::Deliver;
+                    }
+                    // A new time base, or FF-rich like the garbage it may be: one more frame
+                    // must agree.
+                    if on_anchor_grid || !on_grid {
+                        match self.confirmed(1) {
+                            Confirmation::Yes => return Verdict::Deliver,
+                            Confirmation::Wait => return Verdict::Wait,
+                            Confirmation::No => {}
+                        }
+                    }
+                }
+                self.judge_after_drop(ts)
+            }
+            (After::Dropped, _) => self.judge_after_drop(ts),
+            (After::Start | After::Delivered, _) => self.confirmed(2).verdict(Verdict::Deliver),
+        }
     }
 
-    /// Reject the candidate at the front: skip its first byte.
-    fn reject(&mut self) {
-        self.stats.candidates_rejected += 1;
-        self.drop_front(1);
+    /// Rule 2: a candidate that follows dropped bytes (or an untrusted frame it does not
+    /// continue).
+    fn judge_after_drop(&self, ts: u32) -> Verdict {
+        // Bytes carried since the anchor beyond the `17 * (k - 1)` of the frames between.
+        let excess = self
+            .anchor
+            .and_then(|a| self.config.grid_periods(ts.wrapping_sub(a)))
+            .map(|k| {
+                i128::from(self.since_anchor) - i128::from(FRAME_LEN as u64 * u64::from(k - 1))
+            });
+        match excess {
+            // Fewer bytes than the grid says: bytes lost. Or a frame lost and a burst inserted,
+            // which the count cannot tell apart; the content can. After a loss, the bytes just
+            // before the candidate are the damaged frame's stamp, one period earlier, and no
+            // header lies inside the candidate (a window shifted early by the loss would carry
+            // the real header inside it).
+            Some(e) if e <= 0 && -e < FRAME_LEN as i128 => {
+                let after_a_frame = self
+                    .config
+                    .is_one_period(ts.wrapping_sub(u32::from_le_bytes(self.last4)));
+                if after_a_frame && !inner_header(&self.buf[..FRAME_LEN]) {
+                    self.confirmed(1).verdict(Verdict::Deliver)
+                } else {
+                    Verdict::Untrusted { on_grid: true }
+                }
+            }
+            // Bytes inserted (a burst): maybe garbage ending in a real frame's tail.
+            Some(e) if 0 < e && e <= MAX_EXCESS => Verdict::Untrusted { on_grid: true },
+            // Off the grid, or on it by stamp only (the bytes carried say another `k`): a new
+            // time base, if three frames agree.
+            _ => self
+                .confirmed(2)
+                .verdict(Verdict::Untrusted { on_grid: false }),
+        }
+    }
+
+    /// Whether the `n` (1 or 2) frames after the candidate confirm it: `FF FF FF` every 17
+    /// bytes, each stamp one period after the one before.
+    fn confirmed(&self, n: usize) -> Confirmation {
+        for k in 1..=n {
+            let at = k * FRAME_LEN;
+            if self.len < at + HEADER.len() {
+                return Confirmation::Wait;
+            }
+            if self.buf[at..at + HEADER.len()] != HEADER {
+                return Confirmation::No;
+            }
+            if self.len < at + FRAME_LEN {
+                return Confirmation::Wait;
+            }
+            let step = micros_at(&self.buf, at).wrapping_sub(micros_at(&self.buf, at - FRAME_LEN));
+            if !self.config.is_one_period(step) {
+                return Confirmation::No;
+            }
+        }
+        Confirmation::Yes
     }
 
     /// Deliver the frame at the front of the buffer.
-    fn accept(&mut self, ts: u32) -> Decoded {
+    fn deliver(&mut self, ts: u32) -> Decoded {
         let frame = TeensyFrame {
             counts: Frame::new_unchecked(&self.buf[..FRAME_LEN]).counts(),
             micros: ts,
         };
         let mut missed_before = 0;
-        if let Some(last) = self.last_micros {
-            let step = ts.wrapping_sub(last);
-            if !self.config.is_one_period(step) {
-                let p = self.config.period_us.max(1);
-                if step > self.config.period_us && step <= self.config.max_gap_us {
-                    missed_before = ((step + p / 2) / p).saturating_sub(1).max(1);
+        if let Some(anchor) = self.anchor {
+            match self.config.grid_periods(ts.wrapping_sub(anchor)) {
+                Some(1) => {}
+                Some(k) => {
+                    missed_before = k - 1;
                     self.stats.timestamp_gaps += 1;
                     self.stats.frames_missed += u64::from(missed_before);
-                } else {
-                    self.stats.timestamp_jumps += 1;
                 }
+                None => self.stats.timestamp_jumps += 1,
             }
         }
-        self.last_micros = Some(ts);
-        self.stats.frames += 1;
+        self.anchor = Some(ts);
+        self.since_anchor = 0;
+        self.after = After::Delivered;
         self.dropping = false;
+        self.stats.frames += 1;
         self.consume(FRAME_LEN);
         Decoded {
             frame,
@@ -475,9 +669,23 @@ impl TeensyDecoder {
         }
     }
 
+    /// Consume the frame at the front whole, without delivering it.
+    fn consume_untrusted(&mut self, ts: u32, on_grid: bool) {
+        self.stats.frames_untrusted += 1;
+        self.since_anchor += FRAME_LEN as u64;
+        self.after = After::Untrusted {
+            micros: ts,
+            on_grid,
+        };
+        self.dropping = false;
+        self.consume(FRAME_LEN);
+    }
+
     /// Drop `n` bytes from the front, counting them.
     fn drop_front(&mut self, n: usize) {
         self.stats.bytes_dropped += n as u64;
+        self.since_anchor += n as u64;
+        self.after = After::Dropped;
         if !self.dropping {
             self.stats.resyncs += 1;
             self.dropping = true;
@@ -487,8 +695,23 @@ impl TeensyDecoder {
 
     fn consume(&mut self, n: usize) {
         debug_assert!(n <= self.len);
+        // Shift the consumed bytes through `last4` (at most its four newest matter).
+        for &b in &self.buf[n.saturating_sub(4)..n] {
+            self.last4 = [self.last4[1], self.last4[2], self.last4[3], b];
+        }
         self.buf.copy_within(n..self.len, 0);
         self.len -= n;
+    }
+}
+
+impl Confirmation {
+    /// `yes` if confirmed, [`Verdict::Reject`] if not, [`Verdict::Wait`] if undecided.
+    fn verdict(self, yes: Verdict) -> Verdict {
+        match self {
+            Confirmation::Yes => yes,
+            Confirmation::No => Verdict::Reject,
+            Confirmation::Wait => Verdict::Wait,
+        }
     }
 }
 
@@ -498,6 +721,12 @@ fn header_start(buf: &[u8]) -> usize {
     (0..buf.len())
         .find(|&i| buf[i..].iter().take(HEADER.len()).all(|&b| b == 0xFF))
         .unwrap_or(buf.len())
+}
+
+/// Whether `FF FF FF` occurs in `frame` (17 bytes) other than at its start: what a window
+/// shifted early by lost bytes shows (the real frame's header inside it).
+fn inner_header(frame: &[u8]) -> bool {
+    frame[1..].windows(HEADER.len()).any(|w| w == HEADER)
 }
 
 /// The timestamp of a frame starting at `at` (caller guarantees `at + 17 <= buf.len()`).
@@ -516,5 +745,52 @@ mod tests {
         assert_eq!(header_start(&[1, 2, 3]), 3);
         assert_eq!(header_start(&[0xFF, 0xFF, 0xFF, 9]), 0);
         assert_eq!(header_start(&[]), 0);
+    }
+
+    #[test]
+    fn inner_header_looks_past_the_first_byte_only() {
+        let mut f = [0u8; FRAME_LEN];
+        f[..3].copy_from_slice(&HEADER);
+        assert!(!inner_header(&f));
+        f[3] = 0xFF;
+        assert!(inner_header(&f), "FF FF FF FF: a header at offset 1");
+        f[3] = 0;
+        f[14..17].copy_from_slice(&HEADER);
+        assert!(inner_header(&f), "at the last offset");
+    }
+
+    #[test]
+    fn grid_periods_rounds_to_whole_periods_within_the_tolerance() {
+        let c = DecoderConfig::default();
+        assert_eq!(c.grid_periods(10_000), Some(1));
+        assert_eq!(c.grid_periods(7_500), Some(1));
+        assert_eq!(c.grid_periods(7_499), None);
+        assert_eq!(c.grid_periods(12_501), None);
+        assert_eq!(c.grid_periods(20_400), Some(2));
+        assert_eq!(c.grid_periods(15_000), None);
+        assert_eq!(c.grid_periods(0), None);
+        assert_eq!(c.grid_periods(10_000_000), Some(1000));
+        assert_eq!(c.grid_periods(10_000_001), None, "beyond max_gap_us");
+        assert_eq!(c.grid_periods(u32::MAX), None, "backwards");
+        // Extreme configurations: no overflow, no panic.
+        let wide = DecoderConfig {
+            period_us: u32::MAX,
+            tolerance_us: u32::MAX,
+            max_gap_us: u32::MAX,
+        };
+        assert_eq!(wide.grid_periods(u32::MAX), Some(1));
+        let tiny = DecoderConfig {
+            period_us: 1,
+            tolerance_us: 0,
+            max_gap_us: u32::MAX,
+        };
+        assert_eq!(tiny.grid_periods(u32::MAX), Some(u32::MAX));
+        let zero = DecoderConfig {
+            period_us: 0,
+            tolerance_us: 0,
+            max_gap_us: u32::MAX,
+        };
+        assert_eq!(zero.grid_periods(0), Some(1));
+        assert_eq!(zero.grid_periods(5), None);
     }
 }
