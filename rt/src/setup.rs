@@ -564,6 +564,22 @@ fn touch_stack(chunks: usize) {
     black_box(&chunk);
 }
 
+/// SCHED_FIFO priority of the threads that feed the control thread (serial readers, the arm
+/// link): below the control thread's default of 80, above every ordinary thread, so that a
+/// loaded host starves them last.
+pub const IO_PRIORITY: i32 = 60;
+
+/// Asks for `SCHED_FIFO` at `priority` (clamped to 1..=99) for the calling thread, without
+/// pinning or locking memory, and says what the OS answered; a refusal leaves the thread as
+/// it was.
+pub fn request_priority(priority: i32) -> RtGrant {
+    apply_validated(&RtRequest {
+        core: None,
+        priority: Some(priority.clamp(1, 99)),
+        lock_memory: false,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -849,20 +865,4 @@ mod tests {
             "{faults} minor faults on an already touched stack"
         );
     }
-}
-
-/// SCHED_FIFO priority of the threads that feed the control thread (serial readers, the arm
-/// link): below the control thread's default of 80, above every ordinary thread, so that a
-/// loaded host starves them last.
-pub const IO_PRIORITY: i32 = 60;
-
-/// Asks for `SCHED_FIFO` at `priority` (clamped to 1..=99) for the calling thread, without
-/// pinning or locking memory, and says what the OS answered; a refusal leaves the thread as
-/// it was.
-pub fn request_priority(priority: i32) -> RtGrant {
-    apply_validated(&RtRequest {
-        core: None,
-        priority: Some(priority.clamp(1, 99)),
-        lock_memory: false,
-    })
 }

@@ -97,6 +97,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    common::limit_malloc_arenas();
     common::init_tracing();
     let cli = Cli::parse();
     let result = match cli.command {

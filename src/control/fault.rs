@@ -169,7 +169,7 @@ impl fmt::Display for Fault {
                 write!(f, "not ready to pour:")?;
                 for (jaw, ready) in jaws_ready.iter().enumerate() {
                     if !ready {
-                        write!(f, " no frames from jaw {jaw};")?;
+                        write!(f, " jaw {jaw} is not delivering its frames on time;")?;
                     }
                 }
                 if !arm_ready {

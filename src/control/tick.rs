@@ -768,19 +768,17 @@ impl Controller {
                 });
             }
         }
-        match stuck {
-            Some(Implausible::Stuck {
+        if let Some(Implausible::Stuck {
+            electrode,
+            count,
+            samples,
+        }) = stuck
+        {
+            return Some(Fault::ElectrodeStuck {
                 electrode,
                 count,
-                samples,
-            }) => {
-                return Some(Fault::ElectrodeStuck {
-                    electrode,
-                    count,
-                    seconds: samples as f64 * SAMPLE_PERIOD_NS as f64 * 1e-9,
-                })
-            }
-            Some(_) | None => {}
+                seconds: samples as f64 * SAMPLE_PERIOD_NS as f64 * 1e-9,
+            });
         }
         model_fault.then_some(Fault::ModelNotFinite)
     }
@@ -821,7 +819,7 @@ impl Controller {
                     (Phase::Forward, Reason::Ready)
                 } else if in_phase_s > self.cfg.start_timeout_s {
                     let f = Fault::NotReady {
-                        jaws_ready: self.streams.last_arrival_ns().map(|t| t.is_some()),
+                        jaws_ready,
                         arm_ready,
                     };
                     (Phase::Aborted, Reason::Fault(f))

@@ -160,7 +160,10 @@ pub fn spawn_scale_reader(
         let (cfg, stats, halt) = (cfg.clone(), stats.clone(), halt.clone());
         std::thread::Builder::new()
             .name(format!("{ROLE}-reader"))
-            .spawn(move || run(cfg, port, producer, &stats, &stop, &halt))?
+            .spawn(move || {
+                let _ = robocap_rt::request_priority(robocap_rt::IO_PRIORITY);
+                run(cfg, port, producer, &stats, &stop, &halt)
+            })?
     };
     Ok(ScaleReader {
         cfg,

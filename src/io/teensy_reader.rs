@@ -232,7 +232,11 @@ pub fn spawn_teensy_reader(
         let (cfg, stats, halt) = (cfg.clone(), stats.clone(), halt.clone());
         std::thread::Builder::new()
             .name(format!("{role}-reader"))
-            .spawn(move || run(cfg, role, port, producer, &stats, &stop, &halt))?
+            .spawn(move || {
+                // Below the control thread, above ordinary work: starved last on a busy host.
+                let _ = robocap_rt::request_priority(robocap_rt::IO_PRIORITY);
+                run(cfg, role, port, producer, &stats, &stop, &halt)
+            })?
     };
     Ok(TeensyReader {
         cfg,

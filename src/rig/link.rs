@@ -1046,7 +1046,7 @@ mod tests {
     /// 17-byte stand-ins for Teensy frames: `FF FF FF`, then the frame number in every byte.
     fn frame(k: u32) -> Vec<u8> {
         let mut f = vec![0xFF, 0xFF, 0xFF];
-        f.extend(std::iter::repeat((k % 200) as u8).take(14));
+        f.extend(std::iter::repeat_n((k % 200) as u8, 14));
         f
     }
 

@@ -7,6 +7,20 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 /// Logs to stderr, filtered by `RUST_LOG` (default `info`).
+/// Two malloc arenas instead of glibc's eight per core. Every pour starts a dozen short-lived
+/// threads (readers, arm link, recorder, and the virtual rig's), each of which would get an
+/// arena of its own whose freed memory stays resident, the more so under `mlockall`: back to
+/// back pours then grew the process by about 2 MB each for their first 20. Nothing allocates
+/// on the real-time path, so arena contention costs nothing there.
+pub fn limit_malloc_arenas() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets an allocator parameter; called first thing in main, before
+    // any thread exists.
+    unsafe {
+        libc::mallopt(libc::M_ARENA_MAX, 2);
+    }
+}
+
 pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
