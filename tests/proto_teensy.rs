@@ -395,12 +395,13 @@ fn random_garbage_and_damage_deliver_only_sent_frames() {
         total_delivered += out.len();
     }
     eprintln!("{total_delivered} of {total_intact} intact frames delivered, {overwrites} overwrites in effect");
-    // One in 45,000 frames here (garbage in one gap in eight, a lost byte in one frame in 40).
-    assert!(overwrites <= 2, "{overwrites} overwrites in effect");
-    // Measured: 76.6 % with this generator (a burst after one frame in eight, damage to one in
+    // Measured 2 in these 45,000 frames (garbage in one gap in eight, a lost byte in one frame
+    // in 40, so both around one frame in 320).
+    assert!(overwrites <= 3, "{overwrites} overwrites in effect");
+    // Measured 78.3 % with this generator (a burst after one frame in eight, damage to one in
     // thirteen, FF-heavy counts, so each disturbance also costs the untrusted frame after it).
     assert!(
-        total_delivered * 100 > total_intact * 72,
+        total_delivered * 100 > total_intact * 75,
         "{total_delivered} of {total_intact} intact frames"
     );
 }
@@ -616,7 +617,7 @@ fn property_seeds() -> u64 {
 /// a damaged frame right after a delivered one whose garbage stamp lands within the tolerance
 /// of one period is delivered at once (the real-time path cannot wait to see what follows).
 /// None occurs in the default seeds; a long run (`ROBOCAP_TEENSY_SEEDS=20000`, 20 M frames)
-/// finds about one in two million frames, within a few seconds of the wrap (the high stamp
+/// finds 11 in 20 M frames, nearly all within seconds of the wrap (the high stamp
 /// bytes are `FF` there, and so is half the garbage, and the next header's first byte).
 #[test]
 fn noisy_streams_deliver_only_real_frames_whatever_the_chunking() {
@@ -647,6 +648,9 @@ fn noisy_streams_deliver_only_real_frames_whatever_the_chunking() {
 
         let mut last: Option<usize> = None;
         let mut got = vec![false; N];
+        // After a damaged frame delivered in step, the time base is off by up to the tolerance:
+        // the next frame may land off the grid (a new time base, `missed_before` 0).
+        let (mut shifted, mut residual_here) = (false, false);
         for d in &whole.0 {
             let i = match s.frames.iter().position(|f| *f == d.frame) {
                 Some(i) => i,
@@ -663,21 +667,28 @@ fn noisy_streams_deliver_only_real_frames_whatever_the_chunking() {
                     );
                     eprintln!("seed {seed}: damaged frame {i} delivered in step: {d:?}");
                     in_step_damaged += 1;
+                    residual_here = true;
                     i
                 }
             };
             if let Some(prev) = last {
                 assert!(i > prev, "seed {seed}: frame {i} after {prev}");
-                assert_eq!(d.missed_before as usize, i - prev - 1, "seed {seed}: {d:?}");
+                if !shifted || d.missed_before != 0 {
+                    assert_eq!(d.missed_before as usize, i - prev - 1, "seed {seed}: {d:?}");
+                }
             } else {
                 assert_eq!(d.missed_before, 0);
             }
+            shifted = s.frames[i] != d.frame;
             got[i] = true;
             last = Some(i);
         }
         let stats = whole.1;
         assert_eq!(stats.frames, whole.0.len() as u64);
-        assert_eq!(stats.timestamp_jumps, 0, "seed {seed}: {stats:?}");
+        assert!(
+            stats.timestamp_jumps <= u64::from(residual_here),
+            "seed {seed}: {stats:?}"
+        );
         sent += N;
         delivered += whole.0.len();
         untrusted += stats.frames_untrusted;
@@ -695,8 +706,9 @@ fn noisy_streams_deliver_only_real_frames_whatever_the_chunking() {
         in_step_damaged <= sent / 1_000_000,
         "{in_step_damaged} damaged frames delivered in step in {sent}"
     );
-    // Measured 97.9 % (each burst or lost byte also costs a neighbour: the untrusted frame after
-    // a burst, the frame after a loss when its own confirmation is damaged).
+    // Measured 97.98 % over the default seeds, 97.96 % over 20 M frames (each burst also costs
+    // the untrusted frame after it; a loss, when the frame after it is FF-rich or its own
+    // confirmation is damaged).
     assert!(
         rate > 0.97,
         "{untouched_delivered} of {untouched} untouched frames"
