@@ -5,6 +5,7 @@ use crate::pour::{load_rig_config, start_load, start_virtual_rig, VirtualRig, Vi
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use robocap::control::session::{run_pour_with, PourJob, PourPolicy, PourReport};
+use robocap::rig::Device;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -108,6 +109,67 @@ struct PourLine {
     lost: Option<String>,
     rss_kb: Option<u64>,
     seconds: f64,
+    /// Where every byte of both Teensy lines went, when garbage was injected.
+    garbage: Option<GarbageAccount>,
+}
+
+/// Every byte of both Teensy lines of one pour, from the rig's side and the decoders'.
+///
+/// The rig wrote `written` bytes: real frames and the garbage bursts it inserted. The
+/// decoders turned them into `17 x (frames + untrusted)` plus `dropped`; what is left is what
+/// no reader had open (`unread`, before the port opened or after it closed) and what a decoder
+/// still held when it stopped (under 64 bytes per jaw): `unaccounted` is that remainder.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+struct GarbageAccount {
+    bursts: u64,
+    inserted: u64,
+    overwritten: u64,
+    written: u64,
+    unread: u64,
+    frames: u64,
+    untrusted: u64,
+    dropped: u64,
+    /// Samples the controller rejected as implausible (overwritten counts get here).
+    rejected: u64,
+    unaccounted: i64,
+}
+
+impl GarbageAccount {
+    fn of(rig: &[robocap::rig::LinkCounts; 2], r: &PourReport) -> GarbageAccount {
+        let mut a = GarbageAccount::default();
+        for (link, t) in rig.iter().zip(&r.teensy) {
+            a.bursts += link.garbage_bursts;
+            a.inserted += link.inserted_bytes;
+            a.overwritten += link.overwritten_bytes;
+            a.written += link.written_bytes;
+            a.unread += link.unread_bytes;
+            a.frames += t.counts.frames;
+            a.untrusted += t.counts.frames_untrusted;
+            a.dropped += t.counts.bytes_dropped;
+        }
+        if let Some(o) = &r.outcome_detail {
+            a.rejected = o.jaws.iter().map(|j| j.rejected).sum();
+        }
+        let frame = robocap::proto::teensy::FRAME_LEN as i64;
+        a.unaccounted = a.written as i64
+            - a.unread as i64
+            - frame * (a.frames + a.untrusted) as i64
+            - a.dropped as i64;
+        a
+    }
+
+    fn add(&mut self, o: &GarbageAccount) {
+        self.bursts += o.bursts;
+        self.inserted += o.inserted;
+        self.overwritten += o.overwritten;
+        self.written += o.written;
+        self.unread += o.unread;
+        self.frames += o.frames;
+        self.untrusted += o.untrusted;
+        self.dropped += o.dropped;
+        self.rejected += o.rejected;
+        self.unaccounted += o.unaccounted;
+    }
 }
 
 #[derive(Debug, Serialize)]
@@ -128,6 +190,8 @@ struct Summary {
     rig_config: Option<PathBuf>,
     seed: u64,
     out: PathBuf,
+    /// Both Teensy lines' bytes over the series (pours with garbage injected).
+    garbage: Option<GarbageAccount>,
     trials: Vec<PourLine>,
 }
 
@@ -263,9 +327,13 @@ pub fn run(args: SoakArgs) -> Result<()> {
             lost: None,
             rss_kb: None,
             seconds: 0.0,
+            garbage: None,
         };
         match result {
-            Ok(r) => {
+            Ok((r, links)) => {
+                line.garbage = links
+                    .filter(|l| l.iter().any(|l| l.garbage_bursts > 0))
+                    .map(|l| GarbageAccount::of(&l, &r));
                 line.outcome = r.outcome.clone();
                 line.fault_kind = r.fault.as_deref().map(fault_kind);
                 line.fault = r.fault.clone();
@@ -333,7 +401,7 @@ fn one_pour(
     target_g: f64,
     seed: u64,
     interrupt: &Arc<AtomicBool>,
-) -> Result<PourReport> {
+) -> Result<(PourReport, Option<[robocap::rig::LinkCounts; 2]>)> {
     let VirtualRig { rig, setup, .. } = start_virtual_rig(VirtualRigSpec {
         rig_config,
         seed,
@@ -362,10 +430,12 @@ fn one_pour(
         interrupt.clone(),
         Some(&truth),
     );
+    let links = [Device::Teensy0, Device::Teensy1].map(|d| rig.live_link_stats(d));
     let stopped = rig.stop().context("stopping the virtual rig");
     let report = report?;
     stopped?;
-    Ok(report)
+    // Read after the rig stopped: the endpoints have counted what no reader took.
+    Ok((report, Some(links.map(|l| l.counts()))))
 }
 
 /// Why a pour that ran does not count as kept: no trial, no meta.json, no report.
@@ -440,6 +510,14 @@ fn summarize(
         rig_config: args.rig_config.clone(),
         seed: args.seed,
         out,
+        garbage: trials.iter().filter_map(|t| t.garbage.as_ref()).fold(
+            None,
+            |acc: Option<GarbageAccount>, g| {
+                let mut acc = acc.unwrap_or_default();
+                acc.add(g);
+                Some(acc)
+            },
+        ),
         trials,
     }
 }
@@ -461,6 +539,24 @@ fn print_summary(s: &Summary, load_iterations: Option<&[u64]>) {
     }
     for (sub, e) in &s.mean_abs_error_g_by_substance {
         println!("    {sub:<8} {e:.2} g");
+    }
+    if let Some(g) = &s.garbage {
+        println!(
+            "  garbage: {} bursts, {} bytes inserted and {} overwritten; of the {} bytes written \
+             the decoders made {} frames, discarded {} frames as untrusted and dropped {} bytes; \
+             {} unread by any reader, {} unaccounted (what the decoders held at the end); the \
+             controller rejected {} samples",
+            g.bursts,
+            g.inserted,
+            g.overwritten,
+            g.written,
+            g.frames,
+            g.untrusted,
+            g.dropped,
+            g.unread,
+            g.unaccounted,
+            g.rejected
+        );
     }
     println!(
         "  RSS after warm-up {} | at the end {}",
