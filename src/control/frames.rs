@@ -395,6 +395,14 @@ impl JawStreams {
         })
     }
 
+    /// Forgets the holes seen so far: what matters is the stream from the pour's start on
+    /// (a burst while waiting to pour costs nothing).
+    pub fn forget_holes(&mut self) {
+        for jaw in &mut self.jaws {
+            jaw.hole = 0;
+        }
+    }
+
     /// What happened to each jaw's samples.
     pub fn counts(&self) -> [JawCounts; 2] {
         [self.jaws[0].counts, self.jaws[1].counts]

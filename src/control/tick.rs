@@ -730,15 +730,18 @@ impl Controller {
         stuck: Option<Implausible>,
         model_fault: bool,
     ) -> Option<Fault> {
-        if self.phase != Phase::Ready {
-            for (jaw, since) in self.streams.last_arrival_ns().into_iter().enumerate() {
-                let ms = since.map_or(f64::INFINITY, |t| now.saturating_sub(t) as f64 * 1e-6);
-                if ms > self.cfg.jaw_timeout_s * 1e3 {
-                    return Some(Fault::JawSilent {
-                        jaw: jaw as u8,
-                        silent_ms: ms,
-                    });
-                }
+        if self.phase == Phase::Ready {
+            // Nothing pours yet: a silence, a hole or a burst of garbage costs nothing but a
+            // bridged gap in the window; a jaw that does not recover ends in `NotReady`.
+            return None;
+        }
+        for (jaw, since) in self.streams.last_arrival_ns().into_iter().enumerate() {
+            let ms = since.map_or(f64::INFINITY, |t| now.saturating_sub(t) as f64 * 1e-6);
+            if ms > self.cfg.jaw_timeout_s * 1e3 {
+                return Some(Fault::JawSilent {
+                    jaw: jaw as u8,
+                    silent_ms: ms,
+                });
             }
         }
         for (jaw, (rejected, hole)) in self.streams.runs().into_iter().enumerate() {
@@ -805,11 +808,15 @@ impl Controller {
             (Phase::Settling, Some(f)) => (Phase::Aborted, Reason::Fault(f)),
             (_, Some(f)) => (Phase::Aborting, Reason::Fault(f)),
             (Phase::Ready, None) => {
-                // Both jaws speaking now: their newest samples arrived within two periods.
-                let jaws_ready = self
-                    .streams
-                    .last_arrival_ns()
-                    .map(|t| t.is_some_and(|t| now.saturating_sub(t) <= 2 * SAMPLE_PERIOD_NS));
+                // Both jaws speaking now: their newest samples arrived within two periods and
+                // were believed.
+                let runs = self.streams.runs();
+                let arrivals = self.streams.last_arrival_ns();
+                let jaws_ready = [0, 1].map(|j| {
+                    runs[j].0 == 0
+                        && arrivals[j]
+                            .is_some_and(|t| now.saturating_sub(t) <= 2 * SAMPLE_PERIOD_NS)
+                });
                 let arm_ready = self.arm.last_report_ns.is_some() && self.arm.ready();
                 if jaws_ready == [true, true]
                     && arm_ready
@@ -895,6 +902,7 @@ impl Controller {
             }
             if next == Phase::Forward {
                 self.estimate_g = 0.0;
+                self.streams.forget_holes();
                 self.moving_since_ns = Some(now);
                 // The cup still stands: the last window is the pour's resting level, what a
                 // rest-referenced PWP reads every later window against.

@@ -115,10 +115,10 @@ struct PourLine {
 
 /// Every byte of both Teensy lines of one pour, from the rig's side and the decoders'.
 ///
-/// The rig wrote `written` bytes: real frames and the garbage bursts it inserted. The
-/// decoders turned them into `17 x (frames + untrusted)` plus `dropped`; what is left is what
-/// no reader had open (`unread`, before the port opened or after it closed) and what a decoder
-/// still held when it stopped (under 64 bytes per jaw): `unaccounted` is that remainder.
+/// The rig wrote `written` bytes into the ptys: real frames and the garbage bursts it
+/// inserted (`unread` more it discarded while no reader had the port open). The decoders
+/// turned them into `17 x (frames + untrusted)` plus `dropped`; `unaccounted` is the rest:
+/// what a decoder still held, or the pty still buffered, when the reader stopped.
 #[derive(Debug, Clone, Copy, Default, Serialize)]
 struct GarbageAccount {
     bursts: u64,
@@ -151,10 +151,8 @@ impl GarbageAccount {
             a.rejected = o.jaws.iter().map(|j| j.rejected).sum();
         }
         let frame = robocap::proto::teensy::FRAME_LEN as i64;
-        a.unaccounted = a.written as i64
-            - a.unread as i64
-            - frame * (a.frames + a.untrusted) as i64
-            - a.dropped as i64;
+        a.unaccounted =
+            a.written as i64 - frame * (a.frames + a.untrusted) as i64 - a.dropped as i64;
         a
     }
 
@@ -544,8 +542,8 @@ fn print_summary(s: &Summary, load_iterations: Option<&[u64]>) {
         println!(
             "  garbage: {} bursts, {} bytes inserted and {} overwritten; of the {} bytes written \
              the decoders made {} frames, discarded {} frames as untrusted and dropped {} bytes; \
-             {} unread by any reader, {} unaccounted (what the decoders held at the end); the \
-             controller rejected {} samples",
+             {} more were written while no reader had the port open; {} unaccounted (what the \
+             decoders held when they stopped); the controller rejected {} samples",
             g.bursts,
             g.inserted,
             g.overwritten,
