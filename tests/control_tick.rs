@@ -733,7 +733,7 @@ fn garbage_samples_are_bridged_gaps_and_a_run_of_them_is_a_fault() {
     assert_eq!(o.jaws[0].bridged, 20);
     assert_eq!(c.phase(), Phase::Forward);
 
-    // A jaw that keeps lying for more than 50 ms is a fault.
+    // A jaw that keeps lying for more than `max_gap_s` (0.1 s) is a fault.
     let (mut c, mut f) = pouring();
     for n in 0..20u64 {
         f.tick(&mut c, |j, _, _| {
@@ -747,7 +747,7 @@ fn garbage_samples_are_bridged_gaps_and_a_run_of_them_is_a_fault() {
             c.outcome().fault,
             Some(Fault::CountsImplausible {
                 electrode: 1,
-                frames: 6,
+                frames: 11,
                 ..
             })
         ),

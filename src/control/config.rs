@@ -35,7 +35,9 @@ pub struct ControlConfig {
     /// (docs/control.md); host stalls of 50-300 ms are what a loaded PC's tty path produces.
     pub jaw_timeout_s: f64,
     /// A jaw's stream may have a hole (frames lost on the way, or rejected as implausible) of
-    /// at most this long, s; it is bridged by interpolation. Longer is a fault.
+    /// at most this long, s; it is bridged by interpolation. Longer is a fault. One window
+    /// (0.1 s): a bridged window still has real samples at both ends. Two garbage bursts close
+    /// together cost up to six frames (seen with 2 % of frames hit).
     pub max_gap_s: f64,
     /// Largest change of one electrode in one 10 ms frame, counts; a sample that moves more
     /// (and is not confirmed by the next) is rejected as garbage. The 40 real pours never
@@ -75,7 +77,7 @@ impl Default for ControlConfig {
             ready_min_s: 0.5,
             start_timeout_s: 3.0,
             jaw_timeout_s: 0.4,
-            max_gap_s: 0.05,
+            max_gap_s: 0.1,
             max_step_counts: 120,
             arm_timeout_s: 0.3,
             arm_ack_timeout_s: 0.25,
