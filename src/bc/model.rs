@@ -1,6 +1,7 @@
 //! The BC network on disk and in memory: safetensors weights plus the JSON card beside them,
 //! loaded with the same checks as the PWP ([`crate::pwp::PwpModel`]).
 
+use crate::nn::bounds::{bounded, product, MAX_ROWS, MAX_WIDTH};
 use crate::nn::weights::load_mlp;
 use crate::nn::{EmbeddingSpec, MlpSpec, ResidualMlp};
 use crate::pwp::model::{read_card, write_model};
@@ -113,6 +114,16 @@ impl BcCard {
             return Err(format!("model is `{}`, expected `{BC_MODEL}`", self.model));
         }
         let a = &self.architecture;
+        // Sizes first, before any product of them is formed (crate::nn::bounds).
+        a.check_bounds("architecture")?;
+        bounded("window_samples", self.window_samples, MAX_WIDTH)?;
+        bounded("electrodes", self.electrodes, MAX_WIDTH)?;
+        bounded("substances", self.substances.len(), MAX_ROWS)?;
+        product(
+            "window_samples x electrodes",
+            self.window_samples,
+            self.electrodes,
+        )?;
         if a.inputs != self.window_len() + 1 {
             return Err(format!(
                 "architecture.inputs is {}, but window_samples x electrodes + 1 (the target) is {}",

@@ -7,6 +7,7 @@ use super::slurp::SlurpSpec;
 use super::split::SplitKind;
 use super::CLOSING_SAMPLES;
 use crate::dataset::ELECTRODES;
+use crate::nn::bounds::{bounded, MAX_ROWS, MAX_WIDTH};
 use crate::nn::MlpSpec;
 use crate::pwp::{TrainingInfo, CARD_FORMAT};
 use serde::{Deserialize, Serialize};
@@ -153,8 +154,25 @@ impl ClassifierCard {
                 self.electrodes
             ));
         }
-        if self.samples == 0 {
-            return Err("samples must be positive".into());
+        // Sizes first, before any product of them is formed (crate::nn::bounds).
+        bounded("samples", self.samples, MAX_WIDTH)?;
+        bounded(
+            "classes.containers",
+            self.classes.containers.len(),
+            MAX_ROWS,
+        )?;
+        bounded(
+            "classes.substances",
+            self.classes.substances.len(),
+            MAX_ROWS,
+        )?;
+        match &self.network {
+            ClassifierNetwork::Robocap { architecture } => {
+                architecture.check_bounds("network.architecture")?;
+            }
+            ClassifierNetwork::Slurp(s) => {
+                s.check_bounds("network")?;
+            }
         }
         if !(self.sample_rate_hz.is_finite() && self.sample_rate_hz > 0.0) {
             return Err("sample_rate_hz must be positive".into());

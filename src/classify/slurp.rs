@@ -39,6 +39,40 @@ impl SlurpSpec {
         }
     }
 
+    /// Checks every width and the parameter count within [`crate::nn::bounds`] with checked
+    /// arithmetic, before any layout; the message names the field under `field`.
+    pub fn check_bounds(&self, field: &str) -> Result<usize, String> {
+        use crate::nn::bounds::{bounded, layer_params, MAX_LAYERS, MAX_ROWS, MAX_WIDTH};
+        bounded(&format!("{field}.inputs"), self.inputs, MAX_WIDTH)?;
+        bounded(&format!("{field}.containers"), self.containers, MAX_ROWS)?;
+        bounded(&format!("{field}.substances"), self.substances, MAX_ROWS)?;
+        if self.hidden.len() > MAX_LAYERS {
+            return Err(format!(
+                "{field}.hidden has {} layers, at most {MAX_LAYERS}",
+                self.hidden.len()
+            ));
+        }
+        for (i, w) in self.hidden.iter().enumerate() {
+            bounded(&format!("{field}.hidden[{i}]"), *w, MAX_WIDTH)?;
+        }
+        let c = layer_params(
+            &format!("{field} (container MLP)"),
+            &self.container_mlp().widths,
+        )?;
+        let s = layer_params(
+            &format!("{field} (substance MLP)"),
+            &self.substance_mlp().widths,
+        )?;
+        c.checked_add(s)
+            .filter(|n| *n <= crate::nn::bounds::MAX_PARAMS)
+            .ok_or_else(|| {
+                format!(
+                    "{field} needs more than {} parameters",
+                    crate::nn::bounds::MAX_PARAMS
+                )
+            })
+    }
+
     /// The container MLP: `[f, f']` -> hidden -> container logits.
     pub fn container_mlp(&self) -> PlainMlpSpec {
         let mut widths = vec![self.inputs];

@@ -8,11 +8,13 @@
 //! - [`softmax`]: softmax over classes and cross entropy on logits.
 //! - [`adam`]: Adam with PyTorch's coupled weight decay, on the flat parameter buffer.
 //! - [`weights`]: safetensors files with checked loading.
+//! - [`bounds`]: limits on every size a model card can give, checked before any allocation.
 //!
 //! Every backward is checked against finite differences in the tests beside it.
 
 pub mod activation;
 pub mod adam;
+pub mod bounds;
 pub mod linear;
 pub mod mlp;
 pub mod plain;

@@ -67,6 +67,15 @@ pub enum WeightsError {
         /// Shape expected.
         expected: Vec<usize>,
     },
+    /// The architecture is out of bounds ([`super::bounds`]), or needs more values than the
+    /// file holds.
+    #[error("{path}: {message}")]
+    Size {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, naming the field.
+        message: String,
+    },
     /// NaN or infinity inside a tensor.
     #[error("{path}: tensor `{tensor}` holds a non-finite value at flat index {index}")]
     NonFinite {
@@ -124,6 +133,7 @@ pub fn save_tensors(
 
 /// Reads a weight file for the architecture `spec`, checking every tensor.
 pub fn load_mlp(path: &Path, spec: MlpSpec) -> Result<ResidualMlp, WeightsError> {
+    check_spec(path, &spec)?;
     let params = load_tensors(path, &spec.tensors(), spec.param_count())?;
     Ok(ResidualMlp::from_params(spec, params))
 }
@@ -134,8 +144,19 @@ pub fn mlp_from_bytes(
     bytes: &[u8],
     spec: MlpSpec,
 ) -> Result<ResidualMlp, WeightsError> {
+    check_spec(path, &spec)?;
     let params = tensors_from_bytes(path, bytes, &spec.tensors(), spec.param_count())?;
     Ok(ResidualMlp::from_params(spec, params))
+}
+
+/// The architecture's sizes within [`super::bounds`] before any tensor is laid out.
+fn check_spec(path: &Path, spec: &MlpSpec) -> Result<(), WeightsError> {
+    spec.check_bounds("architecture")
+        .map(|_| ())
+        .map_err(|message| WeightsError::Size {
+            path: path.to_owned(),
+            message,
+        })
 }
 
 /// Reads a weight file into a flat buffer of `param_count` values laid out as `slots`, checking
@@ -170,6 +191,19 @@ pub fn tensors_from_bytes(
                 tensor: name.to_string(),
             });
         }
+    }
+    // The buffer is sized from the card: it must not be larger than what the file can hold.
+    if param_count
+        .checked_mul(4)
+        .is_none_or(|need| need > bytes.len())
+    {
+        return Err(WeightsError::Size {
+            path: path.to_owned(),
+            message: format!(
+                "the architecture needs {param_count} F32 values, the file holds {} bytes",
+                bytes.len()
+            ),
+        });
     }
     let mut params = vec![0.0f32; param_count];
     for slot in slots {

@@ -1,5 +1,6 @@
 //! The JSON model card written beside every PWP weight file.
 
+use crate::nn::bounds::{bounded, MAX_ROWS, MAX_WIDTH};
 use crate::nn::MlpSpec;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -193,6 +194,10 @@ impl PwpCard {
             return Err(format!("model is `{}`, expected `pwp`", self.model));
         }
         let a = &self.architecture;
+        // Sizes first, before any product of them is formed (crate::nn::bounds).
+        a.check_bounds("architecture")?;
+        bounded("window_samples", self.window_samples, MAX_WIDTH)?;
+        bounded("substances", self.substances.len(), MAX_ROWS)?;
         if self.electrodes != crate::dataset::ELECTRODES {
             return Err(format!(
                 "electrodes is {}, but the jaws have {}",
