@@ -192,20 +192,10 @@ pub fn tensors_from_bytes(
             });
         }
     }
-    // The buffer is sized from the card: it must not be larger than what the file can hold.
-    if param_count
-        .checked_mul(4)
-        .is_none_or(|need| need > bytes.len())
-    {
-        return Err(WeightsError::Size {
-            path: path.to_owned(),
-            message: format!(
-                "the architecture needs {param_count} F32 values, the file holds {} bytes",
-                bytes.len()
-            ),
-        });
-    }
-    let mut params = vec![0.0f32; param_count];
+    // Every tensor the card names is checked against the file (name, dtype, shape) before the
+    // buffer is allocated, so its size is what the file actually holds, never only what the
+    // card claims.
+    let mut views = Vec::with_capacity(slots.len());
     for slot in slots {
         let err_path = || path.to_owned();
         let view = file.tensor(&slot.name).map_err(|_| WeightsError::Missing {
@@ -227,12 +217,26 @@ pub fn tensors_from_bytes(
                 expected: slot.shape.clone(),
             });
         }
+        views.push(view);
+    }
+    let in_file: usize = views.iter().map(|v| v.data().len() / 4).sum();
+    let laid_out = slots.iter().map(|s| s.offset.checked_add(s.len())).max();
+    if in_file != param_count || laid_out.is_some_and(|end| end != Some(param_count)) {
+        return Err(WeightsError::Size {
+            path: path.to_owned(),
+            message: format!(
+                "the architecture needs {param_count} F32 values, the file's tensors hold {in_file}"
+            ),
+        });
+    }
+    let mut params = vec![0.0f32; param_count];
+    for (slot, view) in slots.iter().zip(&views) {
         let dst = &mut params[slot.range()];
         for (i, (d, chunk)) in dst.iter_mut().zip(view.data().chunks_exact(4)).enumerate() {
             let v = f32::from_le_bytes([chunk[0], chunk[1], chunk[2], chunk[3]]);
             if !v.is_finite() {
                 return Err(WeightsError::NonFinite {
-                    path: err_path(),
+                    path: path.to_owned(),
                     tensor: slot.name.clone(),
                     index: i,
                 });
