@@ -30,9 +30,9 @@ fn pour_trial(id: &str, substance: &str, rows: usize, rng: &mut Rng) -> Trial {
         .map(|i| {
             let mut c = [0f32; ELECTRODES];
             for (e, x) in c.iter_mut().enumerate() {
-                // Mostly integral counts (written as `602`), some fractional (averaged boards).
+                // Whole touchRead counts (written as `602`): the reader refuses others.
                 *x = if e % 3 == 0 {
-                    (600.0 + 50.0 * rng.next()) as f32
+                    (600.0 + 50.0 * rng.next()).round() as f32
                 } else {
                     (600 + i + e) as f32
                 };
@@ -134,7 +134,9 @@ fn grasp_dataset() -> Dataset {
     let trial = |id: &str, substance: &str, rows: usize, rng: &mut Rng| {
         let t_s: Vec<f64> = (0..rows).map(|i| 1000.0 + i as f64 / 100.0).collect();
         let counts = (0..rows)
-            .map(|_| std::array::from_fn(|e| (e as f64 * 100.0 + rng.next()) as f32))
+            .map(|_| {
+                std::array::from_fn(|e| (e as f64 * 100.0 + (3.0 * rng.next()).floor()) as f32)
+            })
             .collect();
         Trial {
             id: id.into(),

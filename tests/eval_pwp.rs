@@ -23,7 +23,9 @@ fn trial(id: &str, substance: &str, phase: f64) -> Trial {
         .map(|&t| {
             let mut c = [0.0f32; ELECTRODES];
             for (e, v) in c.iter_mut().enumerate() {
-                *v = (600.0 + 40.0 * (t * 2.0 + e as f64 * 0.3 + phase).sin() - 20.0 * t) as f32;
+                // Whole counts, as the board sends them (the dataset reader refuses others).
+                *v = (600.0 + 40.0 * (t * 2.0 + e as f64 * 0.3 + phase).sin() - 20.0 * t).round()
+                    as f32;
             }
             c
         })

@@ -22,10 +22,12 @@ fn synthetic_pour(id: &str, substance: &str, seed: u64) -> Trial {
             let mut c = [0.0f32; ELECTRODES];
             for (e, v) in c.iter_mut().enumerate() {
                 let wiggle = ((i * 7 + e * 13 + seed as usize) % 5) as f32;
-                *v = 600.0
+                // Whole counts, as the board sends them (the dataset reader refuses others).
+                *v = (600.0
                     + 10.0 * e as f32
                     + (remaining as f32) * (0.5 + 0.1 * (e % 5) as f32)
-                    + wiggle;
+                    + wiggle)
+                    .round();
             }
             c
         })

@@ -11,6 +11,9 @@
 //! * implements RFC 4180 quoting (`"a,b"`, `"say ""hi"""`, newlines inside quotes) so extra text
 //!   columns survive verbatim, and rejects a stray quote instead of guessing what it meant;
 //! * requires every record to have as many fields as the header;
+//! * requires every line, the last one included, to end in a newline: the writer always ends
+//!   one so, and a file cut while being written or copied (`...,555,6` where `...,555,682\n` was
+//!   meant) ends without one, so its last record is refused, never read with a wrong value;
 //! * skips a UTF-8 byte-order mark at the start (some spreadsheet exports add one).
 //!
 //! The whole file is read into memory first (trials are ~100 kB), which keeps tokenizing a
@@ -253,7 +256,14 @@ impl<'a> CsvReader<'a> {
                     self.line += 1;
                     return Ok(());
                 }
-                None => return Ok(()),
+                None => {
+                    return Err(self.error(
+                        row.line,
+                        None,
+                        "the last line does not end in a newline: the file was cut short (the \
+                         dataset writer ends every line, the last one included, with one)",
+                    ))
+                }
                 Some(_) => unreachable!("fields end at a comma, a line end or the end of file"),
             }
         }

@@ -247,6 +247,27 @@ impl Sample for f32 {
     }
 }
 
+/// Largest touchRead count (the Teensy LC returns a `uint16_t`).
+pub const MAX_COUNT: f32 = u16::MAX as f32;
+
+/// Parses cell `col` of `row` as a touchRead count: a whole number in `0..=65535` (`600`,
+/// also written `600.0`); `-5`, `70000` or `600.5` cannot come from the board and are refused
+/// naming file, line and column.
+fn count(r: &CsvReader, row: &Row, col: usize) -> Result<f32, TrialError> {
+    let x: f32 = number(r, row, col)?;
+    if x.fract() != 0.0 || !(0.0..=MAX_COUNT).contains(&x) {
+        return Err(r.error(
+            row.line,
+            Some(col),
+            format!(
+                "{:?} is not a touchRead count (a whole number 0..=65535)",
+                row.get(col)
+            ),
+        ));
+    }
+    Ok(x)
+}
+
 /// Parses cell `col` of `row` as a finite number. `f32` cells are parsed as `f32` directly (not
 /// via `f64`), so that the shortest `f32` text written back reads as the same value.
 fn number<T: Sample>(r: &CsvReader, row: &Row, col: usize) -> Result<T, TrialError> {
@@ -386,7 +407,7 @@ pub(crate) fn read_capacitance(path: &Path, text: &str) -> Result<Capacitance, T
         t_s.push(time.next(&r, &row)?);
         let mut c = [0f32; ELECTRODES];
         for (e, slot) in c.iter_mut().enumerate() {
-            *slot = number(&r, &row, 1 + e)?;
+            *slot = count(&r, &row, 1 + e)?;
         }
         counts.push(c);
         extra.push_row(&row, &extra_cols);

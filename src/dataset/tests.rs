@@ -425,8 +425,8 @@ fn crlf_and_trailing_blank_lines_are_accepted() {
     let tmp = tempfile::tempdir().unwrap();
     let lf = cap_csv(4);
     let crlf = lf.replace('\n', "\r\n") + "\r\n\r\n";
-    // With a byte-order mark and no line end at the very end.
-    let weight = "\u{feff}t_s,grams\r\n0,1\r\n0.01,2";
+    // With a byte-order mark.
+    let weight = "\u{feff}t_s,grams\r\n0,1\r\n0.01,2\r\n";
     let a = Trial::load(&trial_dir(
         tmp.path(),
         "a",
@@ -553,29 +553,85 @@ fn invalid_utf8_names_the_line() {
 }
 
 #[test]
-fn counts_are_parsed_as_f32_exactly() {
+fn counts_are_whole_touchread_counts() {
     let tmp = tempfile::tempdir().unwrap();
-    let cap = format!(
-        "{}\n0,0.1,602,1e-3,16777217,-5,0.30000001,7,8,9,10\n",
-        cap_header()
-    );
+    let cap = format!("{}\n0,0,602,600.0,65535,5,6,7,8,9,10\n", cap_header());
     let dir = trial_dir(
         tmp.path(),
         "f",
         &[(META_FILE, META), (CAPACITANCE_FILE, &cap)],
     );
     let c = Trial::load(&dir).unwrap().capacitance.counts[0];
-    assert_eq!(c[0], 0.1f32);
-    assert_eq!(c[1], 602.0);
-    assert_eq!(c[2], 1e-3f32);
-    assert_eq!(c[3], 16777216.0); // nearest f32
-                                  // The nearest f32 to 0.30000001 is the one whose shortest text is "0.3".
-    assert_eq!(c[5], 0.3f32);
-    assert_eq!(c[5].to_string(), "0.3");
+    assert_eq!(c[..4], [0.0, 602.0, 600.0, 65535.0]);
+    // Issue 15.2: a count the board cannot send is refused naming file, line and column.
+    for (n, bad) in ["-5", "70000", "600.5", "1e-3", "65536"].iter().enumerate() {
+        let cap = format!(
+            "{}\n0,1,2,3,4,5,6,7,8,9,10\n0.01,1,2,3,4,{bad},6,7,8,9,10\n",
+            cap_header()
+        );
+        let dir = trial_dir(
+            tmp.path(),
+            &format!("bad{n}"),
+            &[(META_FILE, META), (CAPACITANCE_FILE, &cap)],
+        );
+        let err = Trial::load(&dir).unwrap_err();
+        assert_eq!(err.file, dir.join(CAPACITANCE_FILE), "{bad}");
+        assert_eq!(err.line, Some(3), "{bad}");
+        assert_eq!(err.column.as_deref(), Some("e4"), "{bad}");
+        assert!(
+            err.message.contains("touchRead count"),
+            "{bad}: {}",
+            err.message
+        );
+    }
 }
 
-// ---------------------------------------------------------------------------------------------
-// meta.json
+#[test]
+fn a_file_cut_inside_its_last_line_is_refused() {
+    // Issue 15.2: `...,555,6` where the writer wrote `...,555,682\n`.
+    let tmp = tempfile::tempdir().unwrap();
+    let whole = format!(
+        "{}\n0,1,2,3,4,5,6,7,8,555,682\n0.01,1,2,3,4,5,6,7,8,555,682\n",
+        cap_header()
+    );
+    let cut = &whole[..whole.len() - 3];
+    assert!(cut.ends_with(",555,6"));
+    let dir = trial_dir(
+        tmp.path(),
+        "cut",
+        &[(META_FILE, META), (CAPACITANCE_FILE, cut)],
+    );
+    let err = Trial::load(&dir).unwrap_err();
+    assert_eq!(err.file, dir.join(CAPACITANCE_FILE));
+    assert_eq!(err.line, Some(3));
+    assert!(
+        err.message.contains("does not end in a newline"),
+        "{}",
+        err.message
+    );
+    // The same for the other series and for a file of only a header.
+    let weight = "t_s,grams\n0,1\n0.01,2";
+    let dir = trial_dir(
+        tmp.path(),
+        "cutw",
+        &[
+            (META_FILE, META),
+            (CAPACITANCE_FILE, &whole),
+            (WEIGHT_FILE, weight),
+        ],
+    );
+    let err = Trial::load(&dir).unwrap_err();
+    assert_eq!((err.file, err.line), (dir.join(WEIGHT_FILE), Some(3)));
+    let dir = trial_dir(
+        tmp.path(),
+        "cuth",
+        &[(META_FILE, META), (CAPACITANCE_FILE, &cap_header())],
+    );
+    assert!(Trial::load(&dir)
+        .unwrap_err()
+        .to_string()
+        .contains("does not end in a newline"));
+}
 
 #[test]
 fn meta_invalid_json_has_the_line() {
