@@ -3,6 +3,10 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Longest time any `control` duration may be, s (an hour: far above any pour, far below
+/// what overflows a tick count or a `Duration`).
+pub const MAX_SECONDS: f64 = 3600.0;
+
 /// How the controller pours and when it gives up.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -94,26 +98,36 @@ impl Default for ControlConfig {
 impl ControlConfig {
     /// Checks that every setting makes sense; the message names the field.
     pub fn validate(&self) -> Result<(), String> {
+        // (field, value, largest accepted). Every number is bounded above as well, so that
+        // what validation accepts cannot overflow a tick count or a `Duration` later.
         let positive = [
-            ("forward_deg_s", self.forward_deg_s),
-            ("back_deg_s", self.back_deg_s),
-            ("max_angle_deg", self.max_angle_deg),
-            ("pour_time_limit_s", self.pour_time_limit_s),
-            ("command_duration_s", self.command_duration_s),
-            ("back_tolerance_deg", self.back_tolerance_deg),
-            ("start_timeout_s", self.start_timeout_s),
-            ("jaw_timeout_s", self.jaw_timeout_s),
-            ("arm_timeout_s", self.arm_timeout_s),
-            ("arm_ack_timeout_s", self.arm_ack_timeout_s),
-            ("stuck_s", self.stuck_s),
-            ("abort_back_limit_s", self.abort_back_limit_s),
-            ("max_gap_s", self.max_gap_s),
-            ("start_tolerance_deg", self.start_tolerance_deg),
+            ("forward_deg_s", self.forward_deg_s, 360.0),
+            ("back_deg_s", self.back_deg_s, 360.0),
+            ("max_angle_deg", self.max_angle_deg, 180.0),
+            ("pour_time_limit_s", self.pour_time_limit_s, MAX_SECONDS),
+            ("command_duration_s", self.command_duration_s, 1.0),
+            ("back_tolerance_deg", self.back_tolerance_deg, 90.0),
+            ("start_timeout_s", self.start_timeout_s, MAX_SECONDS),
+            ("jaw_timeout_s", self.jaw_timeout_s, MAX_SECONDS),
+            ("arm_timeout_s", self.arm_timeout_s, MAX_SECONDS),
+            ("arm_ack_timeout_s", self.arm_ack_timeout_s, MAX_SECONDS),
+            ("stuck_s", self.stuck_s, MAX_SECONDS),
+            ("abort_back_limit_s", self.abort_back_limit_s, MAX_SECONDS),
+            ("max_gap_s", self.max_gap_s, MAX_SECONDS),
+            ("start_tolerance_deg", self.start_tolerance_deg, 90.0),
         ];
-        for (name, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!("control.{name} must be a positive number, got {v}"));
+        for (name, v, max) in positive {
+            if !(v.is_finite() && v > 0.0 && v <= max) {
+                return Err(format!(
+                    "control.{name} must be a number in (0, {max}], got {v}"
+                ));
             }
+        }
+        if !(self.settle_s.is_finite() && self.settle_s <= MAX_SECONDS) {
+            return Err(format!(
+                "control.settle_s must be at most {MAX_SECONDS}, got {}",
+                self.settle_s
+            ));
         }
         if !(self.ready_min_s.is_finite()
             && self.ready_min_s >= 0.0

@@ -48,6 +48,11 @@ use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+/// Longest `devices.arm_io_timeout_ms` accepted (a minute).
+pub const MAX_ARM_IO_TIMEOUT_MS: u64 = 60_000;
+/// Fastest `devices.scale_baud` accepted.
+pub const MAX_BAUD: u32 = 4_000_000;
+
 /// The xArm's command port.
 pub const ARM_COMMAND_PORT: u16 = 502;
 /// The xArm's real-time report port.
@@ -162,6 +167,14 @@ pub fn load_setup(path: &Path) -> Result<PourSetup> {
     file.control
         .validate()
         .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    if let Some(baud) = file.devices.scale_baud {
+        if !(1..=MAX_BAUD).contains(&baud) {
+            bail!(
+                "{}: devices.scale_baud {baud} must be 1..={MAX_BAUD}",
+                path.display()
+            );
+        }
+    }
     let p = file.classify.min_probability;
     if !(0.0..=1.0).contains(&p) {
         bail!(
@@ -182,8 +195,11 @@ pub fn load_setup(path: &Path) -> Result<PourSetup> {
         .with_context(|| format!("in {}", path.display()))?;
     let mut arm = ArmLinkConfig::new(command, report);
     if let Some(ms) = d.arm_io_timeout_ms {
-        if ms == 0 {
-            bail!("{}: devices.arm_io_timeout_ms must be > 0", path.display());
+        if !(1..=MAX_ARM_IO_TIMEOUT_MS).contains(&ms) {
+            bail!(
+                "{}: devices.arm_io_timeout_ms {ms} must be 1..={MAX_ARM_IO_TIMEOUT_MS}",
+                path.display()
+            );
         }
         arm.io_timeout = Duration::from_millis(ms);
     }
@@ -194,7 +210,8 @@ pub fn load_setup(path: &Path) -> Result<PourSetup> {
     };
     rt.validate()
         .map_err(|e| anyhow!("{}: [realtime]: {e}", path.display()))?;
-    if file.realtime.spin_us * 1_000 >= super::TICK_NS {
+    // Compared in microseconds: `spin_us * 1000` overflows for absurd values.
+    if file.realtime.spin_us >= super::TICK_NS / 1_000 {
         bail!(
             "{}: realtime.spin_us {} must be shorter than the 10 ms period",
             path.display(),
@@ -268,6 +285,28 @@ mod tests {
             ("[realtime]\npriority = 120\n", "priority"),
             ("[control]\nback_deg_s = -3\n", "back_deg_s"),
             ("[realtime]\nspin_us = 20000\n", "spin_us"),
+            // Issue 15.3: accepted before, and overflowed or broke later.
+            ("[realtime]\nspin_us = 18446744073709552\n", "spin_us"),
+            (
+                "[control]\ncommand_duration_s = 1e300\n",
+                "command_duration_s",
+            ),
+            (
+                "[control]\ncommand_duration_s = 1.5\n",
+                "command_duration_s",
+            ),
+            (
+                "[control]\npour_time_limit_s = 1e300\n",
+                "pour_time_limit_s",
+            ),
+            ("[control]\njaw_timeout_s = 1e300\n", "jaw_timeout_s"),
+            ("[control]\nsettle_s = 1e300\n", "settle_s"),
+            ("[control]\nforward_deg_s = 1e300\n", "forward_deg_s"),
+            (
+                "arm_io_timeout_ms = 18446744073709551615\n",
+                "arm_io_timeout_ms",
+            ),
+            ("scale_baud = 0\n", "scale_baud"),
         ] {
             std::fs::write(&path, format!("{base}{extra}")).unwrap();
             let e = format!("{:#}", load_setup(&path).unwrap_err());
