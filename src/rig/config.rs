@@ -57,6 +57,13 @@ use serde::{Deserialize, Serialize};
 
 pub use super::link::{GarbageMode, Window};
 
+/// Latest time any fault may start or last, s (an hour: far past any pour).
+pub const MAX_FAULT_S: f64 = 3600.0;
+/// Longest delay or stall of a fault, ms (a minute).
+pub const MAX_FAULT_MS: f64 = 60_000.0;
+/// Most grams a simulated container may hold.
+pub const MAX_FILL_G: f64 = 10_000.0;
+
 /// Everything [`super::Rig::start`] needs. `Default` is a fault-free rig on 127.0.0.1 with
 /// free ports and a private symlink folder.
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
@@ -300,9 +307,11 @@ impl RigConfig {
         };
         let windows = |key: &str, ws: &[Window]| {
             for w in ws {
-                if !(w.at_s.is_finite() && w.for_s.is_finite() && w.at_s >= 0.0 && w.for_s > 0.0) {
+                let ok = |v: f64| v.is_finite() && v <= MAX_FAULT_S;
+                if !(ok(w.at_s) && ok(w.for_s) && w.at_s >= 0.0 && w.for_s > 0.0) {
                     return Err(format!(
-                        "{key}: window at_s = {}, for_s = {} needs at_s >= 0 and for_s > 0",
+                        "{key}: window at_s = {}, for_s = {} needs at_s in [0, {MAX_FAULT_S}] \
+                         and for_s in (0, {MAX_FAULT_S}]",
                         w.at_s, w.for_s
                     ));
                 }
@@ -321,16 +330,16 @@ impl RigConfig {
             windows(&format!("faults.{name}.vanish"), &f.vanish)?;
             windows(&format!("faults.{name}.garbage"), &f.garbage)?;
             windows(&format!("faults.{name}.stall"), &f.stall)?;
-            if !(f.stall_per_s.is_finite() && f.stall_per_s >= 0.0) {
+            if !(f.stall_per_s.is_finite() && (0.0..=100.0).contains(&f.stall_per_s)) {
                 return Err(format!(
-                    "faults.{name}.stall_per_s = {}: must be >= 0",
+                    "faults.{name}.stall_per_s = {}: must lie in [0, 100]",
                     f.stall_per_s
                 ));
             }
             let [lo, hi] = f.stall_ms;
-            if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi) {
+            if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi && hi <= MAX_FAULT_MS) {
                 return Err(format!(
-                    "faults.{name}.stall_ms = [{lo}, {hi}]: needs 0 < min <= max"
+                    "faults.{name}.stall_ms = [{lo}, {hi}]: needs 0 < min <= max <= {MAX_FAULT_MS}"
                 ));
             }
             prob(&format!("faults.{name}.garbage_frame_p"), f.garbage_frame_p)?;
@@ -359,22 +368,24 @@ impl RigConfig {
                 ));
             }
         }
-        if !(e.from_s.is_finite() && e.from_s >= 0.0) {
+        if !(e.from_s.is_finite() && (0.0..=MAX_FAULT_S).contains(&e.from_s)) {
             return Err(format!(
-                "faults.electrodes.from_s = {}: must be >= 0",
+                "faults.electrodes.from_s = {}: must lie in [0, {MAX_FAULT_S}]",
                 e.from_s
             ));
         }
         let a = &self.faults.arm;
-        for (key, v) in [
-            ("reply_delay_ms", a.reply_delay_ms),
-            ("reply_jitter_ms", a.reply_jitter_ms),
-            ("stall_ms", a.stall_ms),
-            ("stall_from_s", a.stall_from_s),
-            ("error_after_motion_s", a.error_after_motion_s),
+        // Bounded above too: these become `Duration`s in the simulated arm's thread, which
+        // panicked on `reply_delay_ms = 1e300`.
+        for (key, v, max) in [
+            ("reply_delay_ms", a.reply_delay_ms, MAX_FAULT_MS),
+            ("reply_jitter_ms", a.reply_jitter_ms, MAX_FAULT_MS),
+            ("stall_ms", a.stall_ms, MAX_FAULT_MS),
+            ("stall_from_s", a.stall_from_s, MAX_FAULT_S),
+            ("error_after_motion_s", a.error_after_motion_s, MAX_FAULT_S),
         ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("faults.arm.{key} = {v}: must be >= 0"));
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return Err(format!("faults.arm.{key} = {v}: must lie in [0, {max}]"));
             }
         }
         prob("faults.arm.stall_p", a.stall_p)?;
@@ -382,14 +393,16 @@ impl RigConfig {
             return Err("faults.arm.error_code = 0: 0 means no error; leave it out".into());
         }
         if let Some(d) = a.drop_after_s {
-            if !(d.is_finite() && d >= 0.0) {
-                return Err(format!("faults.arm.drop_after_s = {d}: must be >= 0"));
+            if !(d.is_finite() && (0.0..=MAX_FAULT_S).contains(&d)) {
+                return Err(format!(
+                    "faults.arm.drop_after_s = {d}: must lie in [0, {MAX_FAULT_S}]"
+                ));
             }
         }
         if let Some(d) = a.stop_after_motion_s {
-            if !(d.is_finite() && d >= 0.0) {
+            if !(d.is_finite() && (0.0..=MAX_FAULT_S).contains(&d)) {
                 return Err(format!(
-                    "faults.arm.stop_after_motion_s = {d}: must be >= 0"
+                    "faults.arm.stop_after_motion_s = {d}: must lie in [0, {MAX_FAULT_S}]"
                 ));
             }
         }
@@ -407,8 +420,15 @@ impl RigConfig {
             ));
         }
         if let Some(f) = self.world.fill_g {
-            if !(f.is_finite() && f >= 0.0) {
-                return Err(format!("world.fill_g = {f}: must be >= 0"));
+            if !(f.is_finite() && (0.0..=MAX_FILL_G).contains(&f)) {
+                return Err(format!("world.fill_g = {f}: must lie in [0, {MAX_FILL_G}]"));
+            }
+        }
+        if let Some(o) = self.world.initial_opening_mm {
+            if !(o.is_finite() && (0.0..=crate::sim::gripper::MAX_OPENING_MM).contains(&o)) {
+                return Err(format!(
+                    "world.initial_opening_mm = {o}: must lie in 0..=90 (fully open)"
+                ));
             }
         }
         Ok(())
@@ -465,6 +485,60 @@ mod tests {
         );
         let e = RigConfig::from_toml("[faults.teensy1]\nstall_ms = [300, 50]").unwrap_err();
         assert!(e.contains("faults.teensy1.stall_ms"), "{e}");
+        // Issue 15.3: accepted before, then panicked the simulated arm's thread
+        // (`cannot convert float seconds to Duration`) or overflowed a schedule.
+        for (text, key) in [
+            (
+                "[faults.arm]\nreply_delay_ms = 1e300",
+                "faults.arm.reply_delay_ms",
+            ),
+            (
+                "[faults.arm]\nreply_jitter_ms = 1e300",
+                "faults.arm.reply_jitter_ms",
+            ),
+            ("[faults.arm]\nstall_ms = 1e300", "faults.arm.stall_ms"),
+            (
+                "[faults.arm]\nstall_from_s = 1e300",
+                "faults.arm.stall_from_s",
+            ),
+            (
+                "[faults.arm]\ndrop_after_s = 1e300",
+                "faults.arm.drop_after_s",
+            ),
+            (
+                "[faults.teensy0]\nstall_ms = [1, 1e300]",
+                "faults.teensy0.stall_ms",
+            ),
+            (
+                "[faults.teensy0]\nstall_per_s = 1e300",
+                "faults.teensy0.stall_per_s",
+            ),
+            (
+                "[[faults.scale.vanish]]\nat_s = 1\nfor_s = 1e300",
+                "faults.scale.vanish",
+            ),
+            (
+                "[faults.electrodes]\nfrom_s = 1e300",
+                "faults.electrodes.from_s",
+            ),
+            ("[world]\nfill_g = 1e300", "world.fill_g"),
+            (
+                "[world]\ninitial_opening_mm = 1e300",
+                "world.initial_opening_mm",
+            ),
+        ] {
+            let e = RigConfig::from_toml(text).unwrap_err();
+            assert!(e.contains(key), "{text}: {e}");
+        }
+        // The largest accepted values are durations the rig's threads can represent.
+        let edge = RigConfig::from_toml(
+            "[faults.arm]\nreply_delay_ms = 60000\nreply_jitter_ms = 60000\nstall_ms = 60000",
+        )
+        .unwrap();
+        let a = &edge.faults.arm;
+        for ms in [a.reply_delay_ms, a.reply_jitter_ms, a.stall_ms] {
+            assert!(std::time::Duration::try_from_secs_f64(ms * 1e-3).is_ok());
+        }
         let e = RigConfig::from_toml("[faults.teensy0]\ngarbage_mode = \"shuffle\"").unwrap_err();
         assert!(e.contains("shuffle"), "{e}");
         let e = RigConfig::from_toml("[world]\ninitial_wrist_deg = -5").unwrap_err();
