@@ -85,6 +85,11 @@ pub enum OweError {
     },
 }
 
+/// Largest grams an OWE file may give (`c0`, `extra_margin_g`, `fit_range_g`).
+pub const MAX_GRAMS: f64 = 10_000.0;
+/// Largest magnitude of `c1` and `c2`.
+pub const MAX_COEFFICIENT: f64 = 1_000.0;
+
 /// One substance's overpour polynomial, as stored in `calibration/owe-<substance>.toml`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OweCalibration {
@@ -225,23 +230,36 @@ impl OweCalibration {
                 format!("expected \"{FORMAT}\", found \"{}\"", self.format),
             ));
         }
-        for (name, v) in [("c0", self.c0), ("c1", self.c1), ("c2", self.c2)] {
-            if !v.is_finite() {
-                return Err(field(name, format!("{v} is not a finite number")));
+        // Bounds far past any real fit (the authors' |c0| < 20 g, |c1| < 1, |c2| < 0.01), so
+        // that no product of them overflows for any target robocap accepts.
+        for (name, v, max) in [
+            ("c0", self.c0, MAX_GRAMS),
+            ("c1", self.c1, MAX_COEFFICIENT),
+            ("c2", self.c2, MAX_COEFFICIENT),
+        ] {
+            if !(v.is_finite() && v.abs() <= max) {
+                return Err(field(
+                    name,
+                    format!("{v} is not a finite number within +-{max}"),
+                ));
             }
         }
-        if !(self.extra_margin_g.is_finite() && self.extra_margin_g >= 0.0) {
+        if !(self.extra_margin_g.is_finite() && (0.0..=MAX_GRAMS).contains(&self.extra_margin_g)) {
             return Err(field(
                 "extra_margin_g",
                 format!(
-                    "{} is not a non-negative number of grams",
+                    "{} is not a number of grams in [0, {MAX_GRAMS}]",
                     self.extra_margin_g
                 ),
             ));
         }
         if let Some([lo, hi]) = self.fit_range_g {
-            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-                return Err(field("fit_range_g", format!("[{lo}, {hi}] is not a range")));
+            let grams = |v: f64| v.is_finite() && (0.0..=MAX_GRAMS).contains(&v);
+            if !(grams(lo) && grams(hi) && lo <= hi) {
+                return Err(field(
+                    "fit_range_g",
+                    format!("[{lo}, {hi}] is not a range of grams within [0, {MAX_GRAMS}]"),
+                ));
             }
         }
         Ok(())
@@ -383,5 +401,27 @@ mod tests {
 
         let e = load_for(dir.path(), "rice").unwrap_err().to_string();
         assert!(e.contains("owe-rice.toml"), "{e}");
+
+        // Issue 15.3: numbers out of range are refused at load, naming the field.
+        let head = "format = \"robocap-owe/1\"\nsubstance = \"water\"\n";
+        for (body, key) in [
+            ("c0 = 1e300\nc1 = 0\nc2 = 0\n", "c0"),
+            ("c0 = 1\nc1 = 0\nc2 = -1e300\n", "c2"),
+            (
+                "c0 = 1\nc1 = 0\nc2 = 0\nextra_margin_g = 1e300\n",
+                "extra_margin_g",
+            ),
+            (
+                "c0 = 1\nc1 = 0\nc2 = 0\nfit_range_g = [-1e308, 1e308]\n",
+                "fit_range_g",
+            ),
+        ] {
+            std::fs::write(&path, format!("{head}{body}")).unwrap();
+            let e = load_for(dir.path(), "water").unwrap_err().to_string();
+            assert!(
+                e.contains("owe-water.toml") && e.contains(key),
+                "{body}: {e}"
+            );
+        }
     }
 }
