@@ -12,6 +12,7 @@ pub mod dataset;
 pub mod eval;
 pub mod io;
 pub mod nn;
+pub mod output;
 pub mod plot;
 pub mod predict;
 pub mod proto;

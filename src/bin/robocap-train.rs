@@ -76,6 +76,10 @@ struct PwpArgs {
     /// Output weight file; the card goes beside it with the extension .json.
     #[arg(long, default_value = "models/pwp.safetensors")]
     out: PathBuf,
+    /// Replace OUT (and its card, log and loss curve, and the fold models of --cv) when they
+    /// exist; without it the command refuses before training.
+    #[arg(long)]
+    force: bool,
     /// Hyperparameters as TOML (keys as in `PwpTrainConfig`: epochs, batch_size, lr, ...).
     /// Flags given on the command line override the file.
     #[arg(long)]
@@ -91,7 +95,7 @@ struct PwpArgs {
     #[arg(long)]
     epochs: Option<usize>,
     /// Peak learning rate (default 3e-4).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     lr: Option<f32>,
     /// Seed of the split, init, shuffling and dropout (default 412).
     #[arg(long)]
@@ -150,6 +154,10 @@ impl PwpArgs {
         if let Some(v) = self.std_floor {
             c.std_floor_counts = v;
         }
+        c.validate().map_err(|e| match &self.config {
+            Some(p) => anyhow::anyhow!("{} or its flag: {e}", p.display()),
+            None => anyhow::anyhow!("hyperparameter {e}"),
+        })?;
         Ok(c)
     }
 }
@@ -253,9 +261,29 @@ fn train_and_save(
     Ok(outcome.model)
 }
 
+/// Every file `train_and_save` writes for `out`.
+fn outputs_of(out: &Path) -> [PathBuf; 4] {
+    [
+        out.to_owned(),
+        robocap::pwp::card_path(out),
+        beside(out, ".train.jsonl"),
+        beside(out, ".loss.png"),
+    ]
+}
+
 fn run_pwp(args: PwpArgs) -> Result<()> {
-    let dataset = Dataset::load(&args.dataset)?;
+    // Flags and outputs are checked before anything is loaded or written.
     let config = args.config()?;
+    let mut outputs = outputs_of(&args.out).to_vec();
+    if let Some(k) = args.cv {
+        let cv_dir = beside(&args.out, "-cv");
+        for i in 0..k {
+            outputs.extend(outputs_of(&cv_dir.join(format!("fold-{i}.safetensors"))));
+        }
+    }
+    robocap::output::refuse_overwrite(outputs.iter().map(|p| p.as_path()), args.force)
+        .map_err(anyhow::Error::msg)?;
+    let dataset = Dataset::load(&args.dataset)?;
     let Some(k) = args.cv else {
         train_and_save(&dataset, &args, config, Vec::new(), &args.out)?;
         return Ok(());

@@ -128,7 +128,7 @@ pub fn save_tensors(
         path: path.to_owned(),
         message: e.to_string(),
     })?;
-    std::fs::write(path, serialized).map_err(io)
+    crate::output::write_atomic(path, &serialized).map_err(io)
 }
 
 /// Reads a weight file for the architecture `spec`, checking every tensor.

@@ -113,5 +113,6 @@ pub(crate) fn write_model<C: serde::Serialize>(
     save_mlp(weights, mlp, Some(meta))?;
     let cpath = card_path(weights);
     let json = serde_json::to_string_pretty(card).expect("card serializes");
-    std::fs::write(&cpath, json + "\n").map_err(|error| ModelError::Io { path: cpath, error })
+    crate::output::write_atomic(&cpath, (json + "\n").as_bytes())
+        .map_err(|error| ModelError::Io { path: cpath, error })
 }

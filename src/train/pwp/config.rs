@@ -91,6 +91,77 @@ impl PwpTrainConfig {
         toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
     }
 
+    /// Checks every number's range, naming the key (as in the TOML file and the flags):
+    /// called before anything is loaded or written, so `--epochs 0` or `--lr NaN` is refused
+    /// up front instead of panicking or training on nothing.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        let count = |key: &str, v: usize, min: usize, max: usize| {
+            if (min..=max).contains(&v) {
+                Ok(())
+            } else {
+                Err(anyhow::anyhow!("{key} is {v}, must be {min}..={max}"))
+            }
+        };
+        count("epochs", self.epochs, 1, 100_000)?;
+        count("batch_size", self.batch_size, 1, 1 << 20)?;
+        count("warmup_steps", self.warmup_steps, 0, 10_000_000)?;
+        count("aux_prefixes", self.aux_prefixes, 0, 1024)?;
+        count("threads", self.threads, 1, 256)?;
+        let real = |key: &str, v: f64, lo: f64, hi: f64, open_lo: bool, open_hi: bool| {
+            let above = if open_lo { v > lo } else { v >= lo };
+            let below = if open_hi { v < hi } else { v <= hi };
+            if v.is_finite() && above && below {
+                Ok(())
+            } else {
+                let (l, h) = (
+                    if open_lo { "(" } else { "[" },
+                    if open_hi { ")" } else { "]" },
+                );
+                Err(anyhow::anyhow!(
+                    "{key} is {v}, must lie in {l}{lo}, {hi}{h}"
+                ))
+            }
+        };
+        real("lr", self.lr.into(), 0.0, 1.0, true, false)?;
+        real(
+            "weight_decay",
+            self.weight_decay.into(),
+            0.0,
+            1.0,
+            false,
+            false,
+        )?;
+        real("dropout", self.dropout.into(), 0.0, 1.0, false, true)?;
+        real(
+            "prefix_margin_s",
+            self.prefix_margin_s,
+            0.0,
+            3600.0,
+            false,
+            false,
+        )?;
+        real("val_fraction", self.val_fraction, 0.0, 1.0, false, true)?;
+        real(
+            "std_floor_counts",
+            self.std_floor_counts.into(),
+            0.0,
+            65535.0,
+            true,
+            false,
+        )?;
+        let l = &self.loss;
+        for (key, v) in [
+            ("loss.aux_weight", l.aux_weight),
+            ("loss.p1_weight", l.p1_weight),
+            ("loss.p2_weight", l.p2_weight),
+            ("loss.o_min_samples", l.o_min_samples),
+            ("loss.target_floor_g", l.target_floor_g),
+        ] {
+            real(key, v.into(), 0.0, 1e6, false, false)?;
+        }
+        Ok(())
+    }
+
     /// Learning rate at optimizer step `step` of `total`: linear warm-up, then linear decay.
     pub fn lr_at(&self, step: usize, total: usize) -> f32 {
         if step < self.warmup_steps {
@@ -116,6 +187,26 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("epoch"), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_numbers_are_named() {
+        assert!(PwpTrainConfig::default().validate().is_ok());
+        type Change = fn(&mut PwpTrainConfig);
+        let cases: [(Change, &str); 6] = [
+            (|c| c.epochs = 0, "epochs"),
+            (|c| c.lr = f32::NAN, "lr"),
+            (|c| c.lr = -1.0, "lr"),
+            (|c| c.dropout = 7.5, "dropout"),
+            (|c| c.val_fraction = 1.0, "val_fraction"),
+            (|c| c.loss.aux_weight = f32::INFINITY, "loss.aux_weight"),
+        ];
+        for (change, key) in cases {
+            let mut c = PwpTrainConfig::default();
+            change(&mut c);
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.starts_with(key), "{e}");
+        }
     }
 
     #[test]

@@ -309,9 +309,7 @@ fn evaluate(
 /// Trains a PWP as `job` says.
 pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
     let cfg = job.config.clone();
-    if cfg.batch_size == 0 || cfg.threads == 0 {
-        bail!("batch_size and threads must be positive");
-    }
+    cfg.validate()?;
     if job.dataset.info.kind != TrialKind::Pour {
         bail!("{}: dataset kind is not pour", job.dataset_label);
     }
@@ -433,10 +431,13 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
         .collect();
     let (mut out, mut dout) = (Vec::new(), Vec::new());
     let mut batch = Batch::default();
+    // The log is written under a temporary name and renamed over the old one only when the
+    // run succeeds: a failed run never truncates the previous run's log.
     let mut log = match &job.log_path {
-        Some(p) => Some(std::io::BufWriter::new(
-            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
-        )),
+        Some(p) => Some(
+            crate::output::PendingFile::create(p)
+                .with_context(|| format!("creating {}", p.display()))?,
+        ),
         None => None,
     };
     let mut history = Vec::new();
@@ -530,7 +531,12 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
         }
         history.push(rec);
     }
-    let (best_score, best_epoch, best_params) = best.expect("at least one epoch");
+    let (best_score, best_epoch, best_params) = best.expect("validate: at least one epoch");
+    if let Some(f) = log {
+        let dest = f.dest().to_owned();
+        f.commit()
+            .with_context(|| format!("writing {}", dest.display()))?;
+    }
     let mlp = ResidualMlp::from_params(spec, best_params);
     let mut metrics = serde_json::Map::new();
     metrics.insert("selection_loss".into(), best_score.into());
