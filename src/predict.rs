@@ -18,7 +18,6 @@ use crate::dataset::{Trial, ELECTRODES};
 use crate::pwp::{rest_level, PwpCard, PwpOutput, PwpPredictor};
 use anyhow::{bail, ensure, Context, Result};
 use serde::Serialize;
-use std::io::Write;
 use std::path::Path;
 
 /// Windows per [`PwpPredictor::predict_batch`] call in [`predict_trial`]; a predictor used
@@ -64,6 +63,9 @@ pub fn accumulate_rows(rows: &mut [PredictionRow], stride_samples: usize, window
     }
 }
 
+/// Longest stride accepted, samples (an hour at 100 Hz; `--stride 1e300` saturated).
+pub const MAX_STRIDE_SAMPLES: usize = 360_000;
+
 /// Converts a stride in seconds into samples at `sample_rate_hz`; the stride must be a
 /// positive whole number of sample periods (0.01 s at 100 Hz).
 pub fn stride_samples(stride_s: f64, sample_rate_hz: f64) -> Result<usize> {
@@ -72,6 +74,11 @@ pub fn stride_samples(stride_s: f64, sample_rate_hz: f64) -> Result<usize> {
         "stride must be a positive number of seconds, got {stride_s}"
     );
     let samples = stride_s * sample_rate_hz;
+    ensure!(
+        samples <= MAX_STRIDE_SAMPLES as f64,
+        "stride {stride_s} s is longer than {MAX_STRIDE_SAMPLES} samples ({} s at {sample_rate_hz} Hz)",
+        MAX_STRIDE_SAMPLES as f64 / sample_rate_hz
+    );
     let rounded = samples.round();
     if rounded < 1.0 || (samples - rounded).abs() > 1e-6 * rounded.max(1.0) {
         bail!(
@@ -207,9 +214,7 @@ pub fn write_predictions_csv(path: &Path, rows: &[PredictionRow]) -> Result<()> 
         )
         .expect("writing to a String");
     }
-    let mut file =
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    file.write_all(text.as_bytes())
+    crate::output::write_atomic(path, text.as_bytes())
         .with_context(|| format!("writing {}", path.display()))
 }
 

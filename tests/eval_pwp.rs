@@ -397,3 +397,72 @@ fn a_missing_model_fails_naming_the_card() {
     let err = String::from_utf8_lossy(&run.stderr);
     assert!(err.contains("nope"), "{err}");
 }
+
+fn predict_into(f: &Fixture, model: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "predict",
+        "--model",
+        s(model),
+        "--dataset",
+        s(&f.dataset),
+        "--out",
+        s(out),
+    ];
+    args.extend_from_slice(extra);
+    robocap(&args)
+}
+
+#[test]
+fn predict_replaces_existing_csvs_only_with_force() {
+    // Issue 15.5: existing prediction files were overwritten silently.
+    let f = fixture();
+    let out = f.root.join("pred");
+    assert_ok(&predict_into(&f, &f.model, &out, &[]));
+    let csv = out.join("water-00.csv");
+    std::fs::write(&csv, "mine\n").unwrap();
+    let run = predict_into(&f, &f.model, &out, &[]);
+    assert_eq!(run.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(err.contains(".csv") && err.contains("--force"), "{err}");
+    assert_eq!(std::fs::read_to_string(&csv).unwrap(), "mine\n");
+    assert_ok(&predict_into(&f, &f.model, &out, &["--force"]));
+    check_predictions(&out, SAMPLES / 10, 0.1, 1.0);
+    // Only the CSVs: no temporary file is left beside them.
+    assert_eq!(std::fs::read_dir(&out).unwrap().count(), 3);
+}
+
+#[test]
+fn a_failed_predict_writes_nothing() {
+    // Issue 15.5: rice-00 was written before water-00 failed.
+    let f = fixture();
+    let rice = f.root.join("rice.safetensors");
+    write_model(&rice, &["rice", "oil"], &[], 3);
+    let out = f.root.join("pred");
+    let run = predict_into(&f, &rice, &out, &[]);
+    assert!(!run.status.success());
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(err.contains("`water`"), "{err}");
+    assert!(!out.exists() || std::fs::read_dir(&out).unwrap().count() == 0);
+}
+
+#[test]
+fn predict_refuses_an_absurd_stride_and_a_grasp_dataset() {
+    // Issue 15.6: `--stride 1e300` saturated; a grasp dataset was predicted as pours.
+    let f = fixture();
+    let run = predict_into(&f, &f.model, &f.root.join("p"), &["--stride", "1e300"]);
+    assert_eq!(run.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        err.contains("--stride") && err.contains("longer than"),
+        "{err}"
+    );
+    let info = f.dataset.join("dataset.json");
+    let text = std::fs::read_to_string(&info).unwrap();
+    assert!(text.contains("\"pour\""), "{text}");
+    std::fs::write(&info, text.replace("\"pour\"", "\"grasp\"")).unwrap();
+    let run = predict_into(&f, &f.model, &f.root.join("p"), &[]);
+    assert_eq!(run.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(err.contains("grasp") && err.contains("pours"), "{err}");
+    assert!(!f.root.join("p").exists());
+}

@@ -1,8 +1,9 @@
 //! `robocap predict`: one predictions CSV per trial.
 
 use crate::common::{create_dir, load_dataset, load_model, progress_bar};
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::Args;
+use robocap::dataset::TrialKind;
 use robocap::predict::{
     batch_predictor, predict_trial, stride_samples, write_predictions_csv, CSV_HEADER,
 };
@@ -42,9 +43,13 @@ pub struct PredictArgs {
     /// Dataset folder (robocap-dataset/1 layout: dataset.json, trials/<id>/...).
     #[arg(long, value_name = "D")]
     pub dataset: PathBuf,
-    /// Folder for the CSVs (created if missing; existing files are overwritten).
+    /// Folder for the CSVs (created if missing). An existing CSV of a trial is refused
+    /// unless --force is given.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+    /// Replace existing prediction CSVs.
+    #[arg(long)]
+    pub force: bool,
     /// Sliding windows every S seconds (e.g. 0.01) instead of non-overlapping 0.1 s windows.
     #[arg(long, value_name = "S")]
     pub stride: Option<f64>,
@@ -58,21 +63,40 @@ pub fn run(args: PredictArgs) -> Result<()> {
         Some(s) => stride_samples(s, card.sample_rate_hz).context("--stride")?,
     };
     let dataset = load_dataset(&args.dataset)?;
-    create_dir(&args.out)?;
+    if dataset.info.kind != TrialKind::Pour {
+        bail!(
+            "{}: the dataset's kind is `{}`; a PWP predicts pours",
+            args.dataset.display(),
+            dataset.info.kind
+        );
+    }
+    let paths: Vec<PathBuf> = dataset
+        .trials
+        .iter()
+        .map(|t| args.out.join(format!("{}.csv", t.id)))
+        .collect();
+    robocap::output::refuse_overwrite(paths.iter().map(|p| p.as_path()), args.force)
+        .map_err(anyhow::Error::msg)?;
     let model_path = args.model.display().to_string();
     let mut pred = batch_predictor(model);
     let bar = progress_bar(dataset.trials.len() as u64, "predict");
-    let mut rows_written = 0usize;
+    // Every trial is predicted before any file is written: a trial that fails (a substance
+    // the model does not know) leaves no partial output.
+    let mut all = Vec::with_capacity(dataset.trials.len());
     for trial in &dataset.trials {
         bar.set_message(trial.id.clone());
         let rows = predict_trial(&mut pred, trial, stride)
-            .with_context(|| format!("predicting with {model_path}"))?;
-        let path = args.out.join(format!("{}.csv", trial.id));
-        write_predictions_csv(&path, &rows)?;
-        rows_written += rows.len();
+            .with_context(|| format!("predicting {} with {model_path}", trial.id))?;
+        all.push(rows);
         bar.inc(1);
     }
     bar.finish_and_clear();
+    create_dir(&args.out)?;
+    let mut rows_written = 0usize;
+    for (path, rows) in paths.iter().zip(&all) {
+        write_predictions_csv(path, rows)?;
+        rows_written += rows.len();
+    }
     tracing::info!(
         trials = dataset.trials.len(),
         rows = rows_written,
