@@ -228,3 +228,40 @@ fn offset_augmentation_sized_from_the_training_days_lands_in_the_card() {
         "{err}"
     );
 }
+
+#[test]
+fn shipped_models_cannot_be_replaced_by_a_default_or_unforced_run() {
+    // Issue 15.5: the defaults wrote into models/classify and out/, so a documented command
+    // run from the repository replaced the shipped Table I models.
+    let help = String::from_utf8_lossy(&train(&["classify", "--help"]).stdout).into_owned();
+    assert!(help.contains("runs/classify"), "{help}");
+    let help = String::from_utf8_lossy(&robocap(&["eval-classify", "--help"]).stdout).into_owned();
+    assert!(help.contains("runs/eval-classify"), "{help}");
+    let dir = tempfile::tempdir().unwrap();
+    let existing = dir.path().join("robocap-random.safetensors");
+    std::fs::write(&existing, "shipped").unwrap();
+    // Refused before the (missing) dataset is read.
+    let o = train(&[
+        "classify",
+        "--dataset",
+        "no-such-dir",
+        "--out",
+        s(dir.path()),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("robocap-random.safetensors") && err.contains("--force"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read_to_string(&existing).unwrap(), "shipped");
+    let o = train(&[
+        "classify",
+        "--dataset",
+        "no-such-dir",
+        "--out",
+        s(dir.path()),
+        "--force",
+    ]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no-such-dir"));
+}

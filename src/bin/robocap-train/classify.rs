@@ -48,12 +48,16 @@ model and one split, OUT may name the .safetensors file itself. Judge them with
 
 Examples (Table I and the shipped model, docs/classify.md):
   robocap sim grasps --days 4 --iterations 10 --out out/sim-grasps
-  robocap-train classify --dataset out/sim-grasps --split random --model both
+  robocap-train classify --dataset out/sim-grasps --split random --model both \\
+      --out models/classify --force
   robocap-train classify --dataset out/sim-grasps --split day --model both \\
-      --offset-augmentation 3 --common-offset-augmentation 3
+      --offset-augmentation 3 --common-offset-augmentation 3 --out models/classify --force
   robocap sim grasps --variation wide --out out/sim-grasps-wide
   robocap-train classify --dataset out/sim-grasps-wide --split all --val-fraction 0 \\
-      --offset-augmentation-from-days --out models/classifier.safetensors";
+      --offset-augmentation-from-days --out models/classifier.safetensors --force
+
+Without --out the models go to runs/classify/, so a command run from the repository cannot
+replace the shipped ones; an existing model is replaced only with --force.";
 
 /// Which networks to train.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -109,8 +113,14 @@ pub struct ClassifyArgs {
     pub model: ModelArg,
     /// Output folder (OUT/<model>-<split>.safetensors), or the weight file itself when one
     /// model and one split are trained.
-    #[arg(long, default_value = "models/classify")]
+    /// The default lies under runs/, so that a documented command run from the repository
+    /// cannot replace the shipped models (give `--out models/classify --force` for that).
+    #[arg(long, default_value = "runs/classify")]
     pub out: PathBuf,
+    /// Replace existing weight files (and their cards, logs and loss curves); without it the
+    /// command refuses before training.
+    #[arg(long)]
+    pub force: bool,
     /// Hyperparameters as TOML (keys as in `ClassifyTrainConfig`); flags override the file.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -321,14 +331,23 @@ fn loss_curve(path: &Path, title: &str, epochs: &[ClassifyEpochLog]) -> Result<(
 
 pub fn run(args: ClassifyArgs) -> Result<()> {
     let config = args.config()?;
-    let dataset = Dataset::load(&args.dataset)
-        .with_context(|| format!("loading dataset {}", args.dataset.display()))?;
-    let closings = load_closings(&dataset)
-        .with_context(|| format!("reading closings of {}", args.dataset.display()))?;
     let networks = args.networks();
     let mut splits: Vec<SplitKind> = args.split.iter().map(|s| (*s).into()).collect();
     splits.dedup();
     let runs = networks.len() * splits.len();
+    // Outputs are checked before anything is loaded or trained.
+    let mut outputs = Vec::new();
+    for &split in &splits {
+        for &network in &networks {
+            outputs.extend(super::outputs_of(&args.out_path(network, split, runs)?));
+        }
+    }
+    robocap::output::refuse_overwrite(outputs.iter().map(|p| p.as_path()), args.force)
+        .map_err(anyhow::Error::msg)?;
+    let dataset = Dataset::load(&args.dataset)
+        .with_context(|| format!("loading dataset {}", args.dataset.display()))?;
+    let closings = load_closings(&dataset)
+        .with_context(|| format!("reading closings of {}", args.dataset.display()))?;
     let mut table = TextTable::new([
         "model",
         "split",

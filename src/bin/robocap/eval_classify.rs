@@ -44,7 +44,7 @@ pub struct EvalClassifyArgs {
     #[arg(long = "model", value_name = "M", required = true)]
     pub models: Vec<PathBuf>,
     /// Output folder for table1.txt, eval.json and the confusion matrices.
-    #[arg(long, value_name = "DIR", default_value = "out/eval-classify")]
+    #[arg(long, value_name = "DIR", default_value = "runs/eval-classify")]
     pub out: PathBuf,
     /// Also write the full container x substance confusion matrix of each model.
     #[arg(long)]
