@@ -3,9 +3,9 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Longest time any `control` duration may be, s (an hour: far above any pour, far below
-/// what overflows a tick count or a `Duration`).
-pub const MAX_SECONDS: f64 = 3600.0;
+/// Longest time any `control` duration may be, s (a day: far above any pour or
+/// `bench-loop` run, far below what overflows a tick count or a `Duration`).
+pub const MAX_SECONDS: f64 = 86_400.0;
 
 /// How the controller pours and when it gives up.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

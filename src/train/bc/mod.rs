@@ -496,10 +496,13 @@ pub fn train_bc(job: BcTrainJob<'_>) -> Result<BcTrainOutcome> {
         .collect();
     let (mut out, mut dout) = (Vec::new(), Vec::new());
     let mut batch = Batch::default();
+    // Written under a temporary name and renamed over the old log only when the run
+    // succeeds (crate::output): a failed run never truncates the previous log.
     let mut log = match &job.log_path {
-        Some(p) => Some(std::io::BufWriter::new(
-            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
-        )),
+        Some(p) => Some(
+            crate::output::PendingFile::create(p)
+                .with_context(|| format!("creating {}", p.display()))?,
+        ),
         None => None,
     };
     if job.progress {
@@ -596,6 +599,11 @@ pub fn train_bc(job: BcTrainJob<'_>) -> Result<BcTrainOutcome> {
         history.push(rec);
     }
     let (best_score, best_epoch, best_params) = best.expect("at least one epoch");
+    if let Some(f) = log {
+        let dest = f.dest().to_owned();
+        f.commit()
+            .with_context(|| format!("writing {}", dest.display()))?;
+    }
     let mlp = ResidualMlp::from_params(spec, best_params);
     let chosen = &history[best_epoch - 1];
     let mut metrics = serde_json::Map::new();

@@ -313,10 +313,13 @@ pub fn train_classifier(job: ClassifyTrainJob<'_>) -> Result<ClassifyTrainOutcom
         ..AdamConfig::default()
     };
     let mut adam = Adam::new(trainee.params().len());
+    // Written under a temporary name and renamed over the old log only when the run
+    // succeeds (crate::output): a failed run never truncates the previous log.
     let mut log = match &job.log_path {
-        Some(p) => Some(std::io::BufWriter::new(
-            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
-        )),
+        Some(p) => Some(
+            crate::output::PendingFile::create(p)
+                .with_context(|| format!("creating {}", p.display()))?,
+        ),
         None => None,
     };
     let what = format!("{} {}", network.name(), job.split.as_str());
@@ -394,6 +397,11 @@ pub fn train_classifier(job: ClassifyTrainJob<'_>) -> Result<ClassifyTrainOutcom
     }
     bar.finish_and_clear();
     let (_, best_epoch, best_params) = best.expect("at least one validated epoch");
+    if let Some(f) = log {
+        let dest = f.dest().to_owned();
+        f.commit()
+            .with_context(|| format!("writing {}", dest.display()))?;
+    }
     trainee.set_params(&best_params);
     let chosen = history
         .iter()
