@@ -389,6 +389,22 @@ fn emitted_lines_parse_back() {
 }
 
 #[test]
+fn emit_ohaus_refuses_a_mass_wider_than_its_field() {
+    // Issue 15.6: an absurd mass gave a line the parser reads as a banner.
+    let mut buf = [0u8; 64];
+    for g in [1e30, -1e12, 123_456_789.0] {
+        assert_eq!(
+            emit_ohaus(g, true, 2, &mut buf),
+            Err(EmitError::OutOfRange),
+            "{g}"
+        );
+    }
+    // The widest that fits still reads back.
+    let n = emit_ohaus(-999_999.99, true, 2, &mut buf).unwrap();
+    assert!(matches!(parse_line(&buf[..n]), ScaleLine::Reading(r) if r.grams == -999_999.99));
+}
+
+#[test]
 fn decoder_streams_a_session_at_random_splits() {
     let mut rng = Rng::seed_from_u64(22);
     for iter in 0..200 {

@@ -586,9 +586,18 @@ pub fn emit_ohaus(
 ) -> Result<usize, EmitError> {
     let v = rounded(grams, decimals)?;
     let mark = if stable { ' ' } else { '?' };
-    emit_with(buf, |w| {
-        write!(w, "{:>10.*} g {mark}\r\n", usize::from(decimals), v)
+    // The weight field is 10 characters wide: a longer value is not a line an OHAUS balance
+    // sends (the parser reads it as a banner), so it is refused like the other formats'.
+    let mut field = [0u8; 32];
+    let n = emit_with(&mut field, |w| {
+        write!(w, "{:>10.*}", usize::from(decimals), v)
     })
+    .map_err(|_| EmitError::OutOfRange)?;
+    if n != 10 {
+        return Err(EmitError::OutOfRange);
+    }
+    let value = core::str::from_utf8(&field[..n]).map_err(|_| EmitError::OutOfRange)?;
+    emit_with(buf, |w| write!(w, "{value} g {mark}\r\n"))
 }
 
 /// Counters of a [`ScaleLineDecoder`].
