@@ -60,8 +60,9 @@ Examples:
 
 #[derive(Debug, Args)]
 pub struct PourArgs {
-    /// Grams to pour.
-    #[arg(long, value_name = "G")]
+    /// Grams to pour (0 < G <= 10000). Negative numbers are taken as values, so `--target -5`
+    /// is refused as a target, not as an unknown argument.
+    #[arg(long, value_name = "G", allow_negative_numbers = true)]
     pub target: f64,
     /// What is in the container (a substance the PWP knows and calibration/ has a file for), or
     /// `auto`: close the gripper first, classify (as `robocap classify`), and pour the
@@ -140,10 +141,13 @@ fn pour_policy(args: &PourArgs) -> Result<PourPolicy> {
     })
 }
 
+/// Largest `--target` accepted, grams.
+pub const MAX_TARGET_G: f64 = 10_000.0;
+
 pub fn run(args: PourArgs) -> Result<()> {
-    if !(args.target.is_finite() && args.target > 0.0) {
+    if !(args.target.is_finite() && args.target > 0.0 && args.target <= MAX_TARGET_G) {
         return Err(Refused::Target(format!(
-            "--target must be a positive number of grams, got {}",
+            "--target must be a number of grams in (0, {MAX_TARGET_G}], got {}",
             args.target
         ))
         .into());
@@ -489,5 +493,25 @@ fn print_report(r: &PourReport) {
     println!("  report {}", r.report.display());
     for p in &r.save_problems {
         println!("  not kept: {p}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::PourArgs;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        pour: PourArgs,
+    }
+
+    #[test]
+    fn a_negative_target_is_a_value_not_an_unknown_argument() {
+        // Issue 15.6: clap said `unexpected argument '-5'`; now run() refuses it as a target.
+        let cli = Cli::try_parse_from(["pour", "--target", "-5", "--substance", "water"])
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(cli.pour.target, -5.0);
     }
 }
