@@ -25,6 +25,11 @@
 //!   the middle of a recording leaves no half-written trial for the reader (which skips hidden
 //!   entries of `trials/`). Files that are rewritten in place are replaced atomically, too.
 //!
+//! * **Cut files are refused.** The writer ends every CSV line with a newline, the last one
+//!   included, so a file whose last line has none was cut short (`...,555,6` for
+//!   `...,555,682`) and is refused naming file and line. Counts are whole touchRead counts
+//!   `0..=65535`, in both directions.
+//!
 //! Lenient only where no information is at stake: `\r\n` line endings, blank lines at the end of
 //! a CSV file, a UTF-8 byte-order mark. Other files in a trial directory are ignored (and not
 //! copied by [`Dataset::write`]).

@@ -520,6 +520,16 @@ pub(crate) fn validate_capacitance(c: &Capacitance) -> Result<(), String> {
         if let Some(e) = sample.iter().position(|x| !x.is_finite()) {
             return Err(format!("counts[{i}][{e}] = {} is not finite", sample[e]));
         }
+        // What the reader accepts (`count`): whole touchRead counts.
+        if let Some(e) = sample
+            .iter()
+            .position(|x| x.fract() != 0.0 || !(0.0..=MAX_COUNT).contains(x))
+        {
+            return Err(format!(
+                "counts[{i}][{e}] = {} is not a touchRead count (a whole number 0..=65535)",
+                sample[e]
+            ));
+        }
     }
     c.extra.validate(rows, &["t_s"], is_electrode_name)
 }

@@ -1050,6 +1050,12 @@ fn writer_refuses_what_the_reader_would_reject() {
     let mut t = simple_trial("t", 3);
     t.capacitance.counts[1][4] = f32::NAN;
     assert_invalid(t.write(dir), CAPACITANCE_FILE, "counts[1][4]");
+    // The writer refuses what the reader would (issue 15.2).
+    for bad in [600.5, -5.0, 70000.0] {
+        let mut t = simple_trial("t", 3);
+        t.capacitance.counts[1][4] = bad;
+        assert_invalid(t.write(dir), CAPACITANCE_FILE, "touchRead count");
+    }
 
     assert_invalid(
         simple_trial("t", 0).write(dir),
