@@ -65,3 +65,27 @@ fn an_existing_model_or_log_is_not_replaced_without_force() {
     assert_eq!(std::fs::read_to_string(&out).unwrap(), "old");
     assert!(Path::new(&out).exists());
 }
+
+#[test]
+fn an_existing_bc_model_is_not_replaced_without_force() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("bc.safetensors");
+    std::fs::write(&out, "shipped").unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_robocap-train"))
+        .args([
+            "bc",
+            "--dataset",
+            "no-such-dir",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("bc.safetensors") && stderr.contains("--force"),
+        "{stderr}"
+    );
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), "shipped");
+}

@@ -141,6 +141,10 @@ pub struct TrainArgs {
     /// Output weight file; the card goes beside it with the extension .json.
     #[arg(long, default_value = "models/bc.safetensors")]
     pub out: PathBuf,
+    /// Replace OUT (and its card, log and loss curve) when they exist; without it the command
+    /// refuses before training.
+    #[arg(long)]
+    pub force: bool,
     /// Hyperparameters as TOML (keys as in `BcTrainConfig`); flags override the file.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -225,8 +229,13 @@ fn loss_curve(path: &Path, epochs: &[BcEpochLog]) -> Result<()> {
 }
 
 pub fn run_train(args: TrainArgs) -> Result<()> {
-    let dataset = Dataset::load(&args.dataset)?;
     let config = args.config()?;
+    robocap::output::refuse_overwrite(
+        super::outputs_of(&args.out).iter().map(|p| p.as_path()),
+        args.force,
+    )
+    .map_err(anyhow::Error::msg)?;
+    let dataset = Dataset::load(&args.dataset)?;
     if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
