@@ -114,8 +114,9 @@ fn ten_thousand_ticks_with_the_real_pwp_allocate_nothing() {
                 });
                 while let Ok(r) = telemetry_rx.pop() {
                     records.fetch_add(1, Ordering::Relaxed);
-                    if r.phase == Phase::Forward && r.pwp.is_some() {
-                        forward.fetch_add(1, Ordering::Relaxed);
+                    if r.phase == Phase::Forward {
+                        let ran = r.frames.as_slice().iter().filter(|f| f.pwp.is_some());
+                        forward.fetch_add(ran.count() as u64, Ordering::Relaxed);
                     }
                 }
                 robocap_rt::sleep_until_ns(now_ns() + 200_000);
@@ -168,9 +169,12 @@ fn ten_thousand_ticks_with_the_real_pwp_allocate_nothing() {
         measured >= TICKS,
         "{measured} ticks inside the measured window"
     );
+    // The PWP runs once per frame the jaws complete; the feeder and the loop are two
+    // independent clocks, so a tick now and then finds no new frame and the next makes two.
+    let frames = forward.load(Ordering::Relaxed);
     assert!(
-        forward.load(Ordering::Relaxed) >= TICKS,
-        "the PWP ran on every tick of the forward pour"
+        frames >= TICKS * 9 / 10,
+        "the PWP ran on {frames} frames of the forward pour in {TICKS} ticks"
     );
     assert_eq!(result.outcome.phase, Phase::Forward, "{:?}", result.outcome);
     assert_eq!(
