@@ -78,7 +78,11 @@ fn pwp_cards_with_absurd_sizes_are_refused_naming_the_field() {
         ("/window_samples", u64::MAX.into(), "window_samples"),
         // Within the bounds, but far more values than the file holds: refused by the file's
         // own tensor shapes before the buffer is allocated, naming the weight file.
-        ("/architecture/hidden", 2048.into(), "pwp.safetensors: tensor `"),
+        (
+            "/architecture/hidden",
+            2048.into(),
+            "pwp.safetensors: tensor `",
+        ),
     ];
     for (pointer, value, field) in cases {
         let w = copy_model(dir.path(), "pwp", |c| set(c, pointer, value));
