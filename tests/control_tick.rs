@@ -469,11 +469,11 @@ fn an_interrupt_rotates_back_and_a_warning_is_not_a_refusal() {
     assert_eq!(c.outcome().fault, Some(Fault::Interrupted));
 }
 
-#[test]
-fn a_model_that_outputs_nan_is_a_fault_not_a_zero() {
+/// A pour with the shipped PWP after `poison` set one of its parameters, past the 0.5 s ready
+/// wait and 0.3 s of pouring: the model runs from the first forward tick.
+fn pour_with_poisoned_model(poison: impl FnOnce(&mut PwpModel)) -> (Controller, Feed) {
     let mut model = model();
-    let n = model.mlp.params().len();
-    model.mlp.params_mut()[n - 1] = f32::NAN; // the last output bias
+    poison(&mut model);
     let row = model.card.substance_row("water").unwrap();
     let plan = OweCalibration::new("water", [0.0; 3]).plan(500.0).unwrap();
     let mut c = Controller::new(
@@ -484,10 +484,18 @@ fn a_model_that_outputs_nan_is_a_fault_not_a_zero() {
     )
     .unwrap();
     let mut f = Feed::new();
-    // Past the 0.5 s ready wait: the model runs from the first forward tick.
     for _ in 0..80 {
         f.tick(&mut c, |_, _, _| {});
     }
+    (c, f)
+}
+
+#[test]
+fn a_model_that_outputs_nan_is_a_fault_not_a_zero() {
+    let (mut c, mut f) = pour_with_poisoned_model(|m| {
+        let n = m.mlp.params().len();
+        m.mlp.params_mut()[n - 1] = f32::NAN; // the last output bias
+    });
     assert_eq!(c.outcome().fault, Some(Fault::ModelNotFinite));
     finish(&mut c, &mut f, |_| {});
     assert_eq!(c.phase(), Phase::Aborted);
@@ -496,29 +504,17 @@ fn a_model_that_outputs_nan_is_a_fault_not_a_zero() {
 #[test]
 fn a_nan_inside_a_residual_block_faults_the_tick() {
     // Inference's ReLU must keep a NaN (as training's does), not read it as 0.
-    let mut model = model();
-    let offset = model
-        .mlp
-        .spec()
-        .tensors()
-        .into_iter()
-        .find(|t| t.name == "linears.3.bias")
-        .expect("a residual block")
-        .offset;
-    model.mlp.params_mut()[offset + 7] = f32::NAN;
-    let row = model.card.substance_row("water").unwrap();
-    let plan = OweCalibration::new("water", [0.0; 3]).plan(500.0).unwrap();
-    let mut c = Controller::new(
-        ControlConfig::default(),
-        plan,
-        PwpPredictor::new(model, 1),
-        row,
-    )
-    .unwrap();
-    let mut f = Feed::new();
-    for _ in 0..80 {
-        f.tick(&mut c, |_, _, _| {});
-    }
+    let (c, _) = pour_with_poisoned_model(|m| {
+        let offset = m
+            .mlp
+            .spec()
+            .tensors()
+            .into_iter()
+            .find(|t| t.name == "linears.3.bias")
+            .expect("a residual block")
+            .offset;
+        m.mlp.params_mut()[offset + 7] = f32::NAN;
+    });
     assert_eq!(c.outcome().fault, Some(Fault::ModelNotFinite));
 }
 
