@@ -339,13 +339,9 @@ fn a_tilted_wrist_refuses_the_pour_and_home_brings_it_upright() {
         id: Some(id.into()),
         stop_at_estimate_g: None,
     };
-    let refused = run_pour(
-        &setup,
-        &job("tilted"),
-        Arc::new(AtomicBool::new(false)),
-        None,
-    )
-    .unwrap();
+    let pour_now =
+        |id: &str| run_pour(&setup, &job(id), Arc::new(AtomicBool::new(false)), None).unwrap();
+    let refused = pour_now("tilted");
     assert_eq!(refused.outcome, "aborted", "{:?}", refused.transitions);
     let fault = refused.fault.clone().unwrap();
     assert!(
@@ -365,13 +361,7 @@ fn a_tilted_wrist_refuses_the_pour_and_home_brings_it_upright() {
     assert!((homed.from_deg - 10.0).abs() < 0.2, "{homed:?}");
     assert!(homed.to_deg.abs() <= 0.3, "{homed:?}");
     drop(client);
-    let poured = run_pour(
-        &setup,
-        &job("homed"),
-        Arc::new(AtomicBool::new(false)),
-        None,
-    )
-    .unwrap();
+    let poured = pour_now("homed");
     assert_eq!(poured.outcome, "done", "{:?}", poured.transitions);
     rig.stop().unwrap();
 }

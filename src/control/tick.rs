@@ -171,8 +171,6 @@ struct ArmView {
     rejected: Option<(u8, u8)>,
     /// Issue time of the newest acknowledged velocity command.
     last_ack_issued_ns: Option<u64>,
-    /// Arrival of the newest acknowledgement of any command.
-    last_ack_ns: Option<u64>,
 }
 
 impl ArmView {
@@ -195,10 +193,8 @@ impl ArmView {
                     register,
                     status,
                     issued_ns,
-                    written_ns,
+                    ..
                 } => {
-                    self.last_ack_ns =
-                        Some(self.last_ack_ns.map_or(written_ns, |t| t.max(written_ns)));
                     if register == reg::VC_SET_JOINTV {
                         self.last_ack_issued_ns = Some(
                             self.last_ack_issued_ns
