@@ -7,10 +7,11 @@
 
 pub mod bc;
 pub mod classify;
-pub mod control;
 pub mod dataset;
 pub mod eval;
+pub mod feed;
 pub mod io;
+pub mod live;
 pub mod nn;
 pub mod output;
 pub mod plot;
@@ -20,4 +21,5 @@ pub mod pwp;
 pub mod rig;
 pub mod rng;
 pub mod sim;
+pub mod stop;
 pub mod train;

@@ -2,11 +2,15 @@
 //! the control tick, and its model files.
 
 use robocap::bc::demos::{find_demo, label_at, stop_tick_of, write_demos, DemoConfig};
-use robocap::bc::{self, paper_architecture, BcCard, BcModel, BcPolicy, WINDOW_LEN};
-use robocap::control::lockstep::{self, LockstepConfig};
-use robocap::control::{ControlConfig, Controller, Phase, Reason, StopRule, TickInputs, TICK_NS};
+use robocap::bc::{paper_architecture, BcCard, BcModel, BcPolicy};
+use robocap::feed::lockstep::{self, LockstepConfig};
+use robocap::stop::bc_controller;
+use robocap_controller::{
+    AckStatus, ArmCommand, ArmEvent, ArmState, CommandKind, ControlConfig, Controller, JawSample,
+    Phase, Reason, TickInputs, TickOutputs, TICK_NS, WINDOW_LEN,
+};
+use std::ops::ControlFlow;
 use robocap::dataset::{ArmPhase, Dataset};
-use robocap::io::{ArmCommand, ArmEvent, JawSample};
 use robocap::nn::{EmbeddingSpec, MlpSpec, ResidualMlp, TrainCache};
 use robocap::pwp::{card_path, Normalization, TrainingInfo};
 use robocap::rng::Rng;
@@ -310,7 +314,7 @@ fn policy_inference_and_bc_ticks_allocate_nothing() {
         max_angle_deg: 180.0,
         ..ControlConfig::default()
     };
-    let mut c = bc::controller_for(&synthetic(-50.0), "water", 100.0, cfg).unwrap();
+    let mut c = bc_controller(&synthetic(-50.0), "water", 100.0, cfg).unwrap();
     let mut feed = Feed::default();
     for _ in 0..200 {
         feed.tick(&mut c);
@@ -326,47 +330,79 @@ fn policy_inference_and_bc_ticks_allocate_nothing() {
 }
 
 /// Both jaws every tick, an arm in velocity mode that reports its integrated wrist angle and
-/// acknowledges each command on the next tick. Every buffer is on the stack.
-#[derive(Default)]
+/// acknowledges each command on the next tick, as a [`robocap_controller::Feed`]. Every buffer
+/// is a fixed array.
 struct Feed {
     k: u64,
     joint7: f32,
     velocity: f32,
     unacked: Option<u64>,
+    jaws: [[JawSample; 1]; 2],
+    events: [ArmEvent; 2],
+}
+
+impl Default for Feed {
+    fn default() -> Self {
+        let report = ArmEvent::Report {
+            received_ns: 0,
+            state: ArmState::Moving,
+            velocity_mode: true,
+            joint7_rad: 0.0,
+        };
+        Feed {
+            k: 0,
+            joint7: 0.0,
+            velocity: 0.0,
+            unacked: None,
+            jaws: Default::default(),
+            events: [report; 2],
+        }
+    }
 }
 
 impl Feed {
     fn tick(&mut self, c: &mut Controller) -> Option<ArmCommand> {
+        let (out, _) = robocap_controller::step(c, self).expect("never runs out");
+        out.command
+    }
+}
+
+impl robocap_controller::Feed for Feed {
+    fn next(&mut self, _c: &Controller) -> Option<TickInputs<'_>> {
         self.k += 1;
-        let now = 3_600_000_000_000 + self.k * TICK_NS;
-        let jaw = |j: usize| JawSample {
-            jaw: j as u8,
-            counts: core::array::from_fn(|i| 600 + ((self.k * 7 + (j * 5 + i) as u64) % 9) as u16),
-            micros: (now / 1000) as u32,
-            received_ns: now,
-            missed_before: 0,
-        };
-        let jaws = [[jaw(0)], [jaw(1)]];
+        let (k, now) = (self.k, 3_600_000_000_000 + self.k * TICK_NS);
+        for (j, slot) in self.jaws.iter_mut().enumerate() {
+            slot[0] = JawSample {
+                jaw: j as u8,
+                counts: core::array::from_fn(|i| 600 + ((k * 7 + (j * 5 + i) as u64) % 9) as u16),
+                micros: (now / 1000) as u32,
+                received_ns: now,
+                missed_before: 0,
+            };
+        }
         self.joint7 += self.velocity * 0.01;
         let report = ArmEvent::Report {
             received_ns: now,
-            state: 1,
-            mode: 4,
+            state: ArmState::Moving,
+            velocity_mode: true,
             joint7_rad: self.joint7,
         };
-        let ack = self.unacked.take().map(|issued_ns| ArmEvent::Sent {
-            register: 81,
+        let ack = self.unacked.take().map(|issued_ns| ArmEvent::Ack {
+            command: CommandKind::Wrist,
             issued_ns,
             written_ns: now,
-            status: 0,
+            status: AckStatus::Accepted,
         });
-        let events = [report, ack.unwrap_or(report)];
-        let out = c.tick(&TickInputs {
+        self.events = [report, ack.unwrap_or(report)];
+        Some(TickInputs {
             now_ns: now,
-            jaws: [&jaws[0], &jaws[1]],
-            arm: &events,
+            jaws: [&self.jaws[0], &self.jaws[1]],
+            arm: &self.events,
             interrupt: false,
-        });
+        })
+    }
+
+    fn apply(&mut self, _c: &Controller, out: &TickOutputs) -> ControlFlow<()> {
         if let Some(ArmCommand::Wrist {
             velocity_rad_s,
             issued_ns,
@@ -376,14 +412,14 @@ impl Feed {
             self.velocity = velocity_rad_s;
             self.unacked = Some(issued_ns);
         }
-        out.command
+        ControlFlow::Continue(())
     }
 }
 
 #[test]
 fn a_policy_that_says_back_turns_the_wrist_back_on_its_first_forward_tick() {
     let mut c =
-        bc::controller_for(&synthetic(50.0), "rice", 75.0, ControlConfig::default()).unwrap();
+        bc_controller(&synthetic(50.0), "rice", 75.0, ControlConfig::default()).unwrap();
     let mut feed = Feed::default();
     let mut forward_ticks = 0;
     for _ in 0..2_000 {
@@ -411,40 +447,31 @@ fn a_policy_that_says_back_turns_the_wrist_back_on_its_first_forward_tick() {
 #[test]
 fn construction_refuses_what_cannot_work() {
     let m = synthetic(0.0);
-    let e = bc::controller_for(&m, "honey", 50.0, ControlConfig::default())
+    let e = bc_controller(&m, "honey", 50.0, ControlConfig::default())
         .err()
         .unwrap();
     assert!(
         e.to_string().contains("honey") && e.to_string().contains("water"),
         "{e}"
     );
-    let e = bc::controller_for(&m, "water", 0.0, ControlConfig::default())
+    let e = bc_controller(&m, "water", 0.0, ControlConfig::default())
         .err()
         .unwrap();
     assert!(e.to_string().contains("target"), "{e}");
-    let rule = StopRule::Bc {
-        policy: Box::new(BcPolicy::new(m).unwrap()),
-        substance_row: 9,
+    // A substance row out of the model and a rule without its model are no longer
+    // representable: the rule finds its row by name, and the controller takes a built rule.
+    let bad = ControlConfig {
+        forward_deg_s: -1.0,
+        ..ControlConfig::default()
     };
-    let e = Controller::with_rule(ControlConfig::default(), bc::bc_plan(50.0), None, rule)
-        .err()
-        .unwrap();
-    assert!(e.contains("substance row 9"), "{e}");
-    let e = Controller::with_rule(
-        ControlConfig::default(),
-        bc::bc_plan(50.0),
-        None,
-        StopRule::Owe,
-    )
-    .err()
-    .unwrap();
-    assert!(e.contains("needs a PWP"), "{e}");
+    let e = bc_controller(&m, "water", 50.0, bad).err().unwrap();
+    assert!(e.to_string().contains("control.forward_deg_s"), "{e}");
 }
 
 #[test]
 fn a_lockstep_pour_with_the_shipped_model_stops_by_the_policy() {
     let model = shipped();
-    let c = bc::controller_for(&model, "water", 75.0, ControlConfig::default()).unwrap();
+    let c = bc_controller(&model, "water", 75.0, ControlConfig::default()).unwrap();
     let world = World::new(WorldConfig {
         substance: Substance::Water,
         seed: 21,
@@ -601,7 +628,7 @@ fn measure_bc_pour_error() {
         for &target in &targets {
             for r in 0..repeats {
                 let c =
-                    bc::controller_for(&model, substance.name(), target, ControlConfig::default())
+                    bc_controller(&model, substance.name(), target, ControlConfig::default())
                         .unwrap();
                 let world = World::new(WorldConfig {
                     substance,

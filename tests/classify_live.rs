@@ -4,8 +4,8 @@
 //! pour a substance its PWP does not know.
 
 use robocap::classify::ClassifierPredictor;
-use robocap::control::grasp::{run_grasp, GraspJob, GraspSetup};
-use robocap::control::session::{virtual_rig_setup, CLASSIFIER_MODEL};
+use robocap::live::grasp::{run_grasp, GraspJob, GraspSetup};
+use robocap::live::session::{virtual_rig_setup, CLASSIFIER_MODEL};
 use robocap::dataset::{Dataset, TrialKind};
 use robocap::rig::{Rig, RigConfig, WorldSettings};
 use robocap::sim::gripper::MAX_OPENING_MM;

@@ -1,7 +1,9 @@
 //! Proof that the real-time loop allocates nothing after start-up: the control thread
-//! ([`robocap::control::realtime`]) runs 10,000 ticks with the shipped PWP on every tick, fed
-//! through its real rtrb rings by a sensor thread and drained by an arm thread and a recorder
-//! thread, while a counting global allocator watches every thread of the process.
+//! ([`robocap::feed::realtime`]) runs 10,000 ticks with the shipped PWP on every tick, fed
+//! through its real rings by a sensor thread, its arm events arriving from two producer
+//! threads (the arm link's command and report threads) through the bounded crossbeam channel,
+//! its commands and records drained by them and a recorder thread, while a counting global
+//! allocator watches every thread of the process.
 //!
 //! One `#[test]` only: the counter is global, and a second test's thread could land inside the
 //! measured window (see tests/pwp_forward_alloc.rs). The loop runs at a 1 ms period instead of
@@ -10,10 +12,13 @@
 mod counting_alloc;
 
 use counting_alloc::allocations;
-use robocap::control::realtime::{spawn_control_thread, LoopConfig, LoopCounters, LoopRings};
-use robocap::control::{ControlConfig, Controller, OweCalibration, Phase, TickRecord};
-use robocap::io::{ArmCommand, ArmEvent, JawSample};
+use robocap::feed::realtime::{spawn_control_thread, LoopConfig, LoopCounters, LoopRings};
 use robocap::pwp::{PwpModel, PwpPredictor};
+use robocap::stop::{owe_controller, OweCalibration};
+use robocap_controller::{
+    AckStatus, ArmCommand, ArmEvent, ArmState, CommandKind, ControlConfig, JawSample, Phase,
+    TickRecord,
+};
 use robocap_rt::{now_ns, Periodic, RtRequest};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -39,7 +44,7 @@ fn ten_thousand_ticks_with_the_real_pwp_allocate_nothing() {
     // The virtual rig's PWP: it reads every window against the resting level, which the tick
     // sets when the pour starts, so that path is measured too.
     let model = PwpModel::load(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join(robocap::control::session::VIRTUAL_RIG_MODEL),
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join(robocap::live::session::VIRTUAL_RIG_MODEL),
     )
     .unwrap();
     assert!(PwpPredictor::new(model.clone(), 1).needs_rest_level());
@@ -53,11 +58,11 @@ fn ten_thousand_ticks_with_the_real_pwp_allocate_nothing() {
         max_angle_deg: 180.0,
         ..ControlConfig::default()
     };
-    let controller = Controller::new(cfg, plan, PwpPredictor::new(model, 1), row).unwrap();
+    let controller = owe_controller(cfg, plan, PwpPredictor::new(model, 1), row).unwrap();
 
     let (jaw0_tx, jaw0_rx) = rtrb::RingBuffer::<JawSample>::new(256);
     let (jaw1_tx, jaw1_rx) = rtrb::RingBuffer::<JawSample>::new(256);
-    let (event_tx, event_rx) = rtrb::RingBuffer::<ArmEvent>::new(256);
+    let (event_tx, event_rx) = crossbeam_channel::bounded::<ArmEvent>(256);
     let (command_tx, mut command_rx) = rtrb::RingBuffer::<ArmCommand>::new(256);
     let (telemetry_tx, mut telemetry_rx) = rtrb::RingBuffer::<TickRecord>::new(4096);
     let stop = Arc::new(AtomicBool::new(false));
@@ -89,29 +94,38 @@ fn ten_thousand_ticks_with_the_real_pwp_allocate_nothing() {
             }
         })
     };
-    // The arm thread (acknowledging commands, reporting) and the recorder.
+    // The arm link's two threads, each a producer of events: the command thread
+    // acknowledging commands, the report thread reporting; and the recorder.
+    let arm_reports = {
+        let (stop, events) = (stop.clone(), event_tx.clone());
+        std::thread::spawn(move || {
+            while !stop.load(Ordering::Relaxed) {
+                let _ = events.try_send(ArmEvent::Report {
+                    received_ns: now_ns(),
+                    state: ArmState::Moving,
+                    velocity_mode: true,
+                    joint7_rad: 0.0,
+                });
+                robocap_rt::sleep_until_ns(now_ns() + 400_000);
+            }
+        })
+    };
     let sink = {
         let (stop, records, forward) = (stop.clone(), records.clone(), forward.clone());
-        let mut events = event_tx;
+        let events = event_tx;
         std::thread::spawn(move || {
             while !stop.load(Ordering::Relaxed) {
                 let now = now_ns();
                 while let Ok(c) = command_rx.pop() {
                     if let ArmCommand::Wrist { issued_ns, .. } = c {
-                        let _ = events.push(ArmEvent::Sent {
-                            register: 81,
+                        let _ = events.try_send(ArmEvent::Ack {
+                            command: CommandKind::Wrist,
                             issued_ns,
                             written_ns: now,
-                            status: 0,
+                            status: AckStatus::Accepted,
                         });
                     }
                 }
-                let _ = events.push(ArmEvent::Report {
-                    received_ns: now,
-                    state: 1,
-                    mode: 4,
-                    joint7_rad: 0.0,
-                });
                 while let Ok(r) = telemetry_rx.pop() {
                     records.fetch_add(1, Ordering::Relaxed);
                     if r.phase == Phase::Forward {
@@ -162,6 +176,7 @@ fn ten_thousand_ticks_with_the_real_pwp_allocate_nothing() {
     stop.store(true, Ordering::Relaxed);
     let result = control.join().unwrap();
     feeder.join().unwrap();
+    arm_reports.join().unwrap();
     sink.join().unwrap();
 
     assert_eq!(result.stats.ticks(), WARM_UP + TICKS);

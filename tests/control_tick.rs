@@ -1,13 +1,15 @@
 //! The control tick and its state machine: whole pours in virtual time on the simulator, and
 //! every fault the tick detects, fed through its inputs exactly as the I/O threads would.
 
-use robocap::control::lockstep::{self, LockstepConfig};
-use robocap::control::{
-    ControlConfig, Controller, Fault, OweCalibration, Phase, Reason, TickInputs, TickOutputs,
-    TICK_NS,
-};
-use robocap::io::{ArmCommand, ArmEvent, JawSample};
+use robocap::feed::lockstep::{self, LockstepConfig};
+use robocap::io::arm::ack_status;
 use robocap::pwp::{PwpModel, PwpPredictor};
+use robocap::stop::{owe_controller, OweCalibration};
+use robocap_controller::{
+    AckStatus, ArmCommand, ArmEvent, ArmState, CommandKind, ControlConfig, Controller, Fault,
+    JawSample, Phase, Reason, Refusal, TickInputs, TickOutputs, TICK_NS,
+};
+use std::ops::ControlFlow;
 use robocap::sim::{Substance, World, WorldConfig};
 use std::path::Path;
 use std::sync::OnceLock;
@@ -28,7 +30,7 @@ fn controller(cfg: ControlConfig, substance: &str, stop_g: f64) -> Controller {
     let plan = OweCalibration::new(substance, [0.0; 3])
         .plan(stop_g)
         .unwrap();
-    Controller::new(cfg, plan, PwpPredictor::new(model, 1), row).unwrap()
+    owe_controller(cfg, plan, PwpPredictor::new(model, 1), row).unwrap()
 }
 
 fn world(substance: &str, seed: u64) -> World {
@@ -140,7 +142,12 @@ fn an_arm_error_mid_pour_stops_the_arm_where_it_is() {
     assert!(
         matches!(
             pour.outcome.fault,
-            Some(Fault::ArmError { code: 31 } | Fault::ArmState { state: 4 })
+            Some(
+                Fault::ArmError { code: 31 }
+                    | Fault::ArmState {
+                        state: ArmState::Stopped
+                    }
+            )
         ),
         "{:?}",
         pour.outcome.fault
@@ -155,9 +162,16 @@ fn an_arm_error_mid_pour_stops_the_arm_where_it_is() {
 /// Where the synthetic clock starts: hours into the machine's uptime, like CLOCK_MONOTONIC.
 const EPOCH_NS: u64 = 7_200 * 1_000_000_000;
 
-/// A synthetic rig for the tick: both jaws deliver noisy counts every tick, the arm reports
-/// in velocity mode and integrates the commanded wrist velocity.
+/// A synthetic rig for the tick, fed through [`robocap_controller::Feed`] like every other
+/// driver: both jaws deliver noisy counts every tick, the arm reports in velocity mode and
+/// integrates the commanded wrist velocity. Each tick's inputs may be edited before the
+/// controller sees them.
 struct Feed {
+    /// This tick's inputs, as built (and edited) by [`Feed::tick`].
+    jaws: [Vec<JawSample>; 2],
+    arm: Vec<ArmEvent>,
+    interrupt: bool,
+    now: u64,
     k: u64,
     joint7: f32,
     velocity: f32,
@@ -171,6 +185,10 @@ struct Feed {
 impl Feed {
     fn new() -> Feed {
         Feed {
+            jaws: Default::default(),
+            arm: Vec::new(),
+            interrupt: false,
+            now: 0,
             k: 0,
             joint7: 0.0,
             velocity: 0.0,
@@ -231,29 +249,44 @@ impl Feed {
         // Far from 0, as the monotonic clock is.
         let now = EPOCH_NS + self.k * TICK_NS;
         self.joint7 += self.velocity * 0.01;
-        let mut jaws = [vec![self.jaw(0, now)], vec![self.jaw(1, now)]];
-        let mut arm = vec![ArmEvent::Report {
+        self.jaws = [vec![self.jaw(0, now)], vec![self.jaw(1, now)]];
+        self.arm = vec![ArmEvent::Report {
             received_ns: now,
-            state: if self.velocity != 0.0 { 1 } else { 2 },
-            mode: 4,
+            state: if self.velocity != 0.0 {
+                ArmState::Moving
+            } else {
+                ArmState::Ready
+            },
+            velocity_mode: true,
             joint7_rad: self.joint7,
         }];
         if let Some(issued_ns) = self.unacked.take() {
-            arm.push(ArmEvent::Sent {
-                register: 81,
+            self.arm.push(ArmEvent::Ack {
+                command: CommandKind::Wrist,
                 issued_ns,
                 written_ns: issued_ns + 50_000,
-                status: 0,
+                status: AckStatus::Accepted,
             });
         }
-        let mut interrupt = false;
-        edit(&mut jaws, &mut arm, &mut interrupt);
-        let out = c.tick(&TickInputs {
-            now_ns: now,
-            jaws: [&jaws[0], &jaws[1]],
-            arm: &arm,
-            interrupt,
-        });
+        self.interrupt = false;
+        self.now = now;
+        edit(&mut self.jaws, &mut self.arm, &mut self.interrupt);
+        let (out, _) = robocap_controller::step(c, self).expect("a scripted feed never runs out");
+        out
+    }
+}
+
+impl robocap_controller::Feed for Feed {
+    fn next(&mut self, _c: &Controller) -> Option<TickInputs<'_>> {
+        Some(TickInputs {
+            now_ns: self.now,
+            jaws: [&self.jaws[0], &self.jaws[1]],
+            arm: &self.arm,
+            interrupt: self.interrupt,
+        })
+    }
+
+    fn apply(&mut self, _c: &Controller, out: &TickOutputs) -> ControlFlow<()> {
         match out.command {
             Some(ArmCommand::Wrist {
                 velocity_rad_s,
@@ -266,9 +299,11 @@ impl Feed {
             Some(ArmCommand::Stop { .. }) => self.velocity = 0.0,
             _ => {}
         }
-        out
+        ControlFlow::Continue(())
     }
+}
 
+impl Feed {
     /// Ticks until the pour is in Forward, then `n` more.
     fn pour_for(&mut self, c: &mut Controller, n: usize) {
         for _ in 0..200 {
@@ -370,7 +405,7 @@ fn arm_faults_stop_the_arm_at_once() {
     let cases: [(&str, Edit, Expected); 5] = [
         (
             "stalled",
-            |a, _| a.retain(|e| !matches!(e, ArmEvent::Sent { .. })),
+            |a, _| a.retain(|e| !matches!(e, ArmEvent::Ack { .. })),
             |f| matches!(f, Fault::ArmStalled { unacknowledged_ms } if (250.0..=270.0).contains(&unacknowledged_ms)),
         ),
         (
@@ -389,12 +424,16 @@ fn arm_faults_stop_the_arm_at_once() {
             |a, now| {
                 a[0] = ArmEvent::Report {
                     received_ns: now,
-                    state: 4,
-                    mode: 4,
+                    state: ArmState::Stopped,
+                    velocity_mode: true,
                     joint7_rad: 0.1,
                 }
             },
-            |f| f == Fault::ArmState { state: 4 },
+            |f| {
+                f == Fault::ArmState {
+                    state: ArmState::Stopped,
+                }
+            },
         ),
         (
             "disconnected",
@@ -409,17 +448,18 @@ fn arm_faults_stop_the_arm_at_once() {
         (
             "rejected",
             |a, now| {
-                a.push(ArmEvent::Sent {
-                    register: 81,
+                a.push(ArmEvent::Ack {
+                    command: CommandKind::Wrist,
                     issued_ns: now,
                     written_ns: now,
-                    status: 0x10,
+                    // The not-ready bit, as the arm thread decodes it.
+                    status: ack_status(0x10),
                 })
             },
             |f| {
                 f == Fault::CommandRejected {
-                    register: 81,
-                    status: 0x10,
+                    command: CommandKind::Wrist,
+                    refusal: Refusal::NotReady,
                 }
             },
         ),
@@ -454,11 +494,12 @@ fn an_interrupt_rotates_back_and_a_warning_is_not_a_refusal() {
     for _ in 0..10 {
         let now = EPOCH_NS + (f.k + 1) * TICK_NS;
         f.tick(&mut c, |_, a, _| {
-            a.push(ArmEvent::Sent {
-                register: 81,
+            a.push(ArmEvent::Ack {
+                command: CommandKind::Wrist,
                 issued_ns: now,
                 written_ns: now,
-                status: 0x20,
+                // The warning bit, as the arm thread decodes it.
+                status: ack_status(0x20),
             })
         });
     }
@@ -476,7 +517,7 @@ fn pour_with_poisoned_model(poison: impl FnOnce(&mut PwpModel)) -> (Controller, 
     poison(&mut model);
     let row = model.card.substance_row("water").unwrap();
     let plan = OweCalibration::new("water", [0.0; 3]).plan(500.0).unwrap();
-    let mut c = Controller::new(
+    let mut c = owe_controller(
         ControlConfig::default(),
         plan,
         PwpPredictor::new(model, 1),
@@ -562,7 +603,7 @@ fn a_rest_referenced_pwp_reads_every_window_against_the_window_before_the_tilt()
     let model = PwpModel { mlp, card };
     let row = model.card.substance_row("water").unwrap();
     let plan = OweCalibration::new("water", [0.0; 3]).plan(60.0).unwrap();
-    let c = Controller::new(
+    let c = owe_controller(
         ControlConfig::default(),
         plan,
         PwpPredictor::new(model.clone(), 1),
@@ -670,7 +711,7 @@ fn a_wrist_off_upright_refuses_the_pour_before_moving() {
 
 /// The estimate after `ticks` forward ticks, with jaw 1's samples from tick `from` on held
 /// back for `hold` ticks and then delivered at once (their stamps as sampled).
-fn estimate_with_stall(from: u64, hold: u64, ticks: u64) -> (f64, robocap::control::Outcome) {
+fn estimate_with_stall(from: u64, hold: u64, ticks: u64) -> (f64, robocap_controller::Outcome) {
     let (mut c, mut f) = pouring();
     let mut held: Vec<JawSample> = Vec::new();
     let start = f.k;

@@ -3,14 +3,13 @@
 //! predict --stride 0.01`'s crossing of the stop weight, the measured/modelled split, and a
 //! target no recording can reach.
 
-use robocap::control::owe;
-use robocap::control::Controller;
 use robocap::dataset::{Dataset, Trial};
 use robocap::eval::choose_model;
 use robocap::eval::replay::{
-    evaluate_replay, replay_control_config, replay_stop, ReplayCalibration, ReplayConfig, StopKind,
-    TiltProfile, WristAngle, CSV_HEADER,
+    evaluate_replay, replay_control_config, ReplayCalibration, ReplayConfig, CSV_HEADER,
 };
+use robocap::feed::replay::{replay_stop, StopKind, TiltProfile, WristAngle};
+use robocap::stop::{owe, owe_controller};
 use robocap::predict::{batch_predictor, predict_trial};
 use robocap::pwp::{PwpCard, PwpModel, PwpPredictor};
 use std::path::{Path, PathBuf};
@@ -146,7 +145,7 @@ fn the_replayed_stop_is_where_predict_at_10_ms_crosses_the_stop_weight() {
         let cal = owe::load_for(&manifest().join("calibration"), &trial.meta.substance).unwrap();
         for target in [50.0, 100.0] {
             let plan = cal.plan(target).unwrap();
-            let controller = Controller::new(
+            let controller = owe_controller(
                 replay_control_config(),
                 plan,
                 PwpPredictor::new(model.clone(), 1),

@@ -14,7 +14,7 @@ use rig_support::{start, wait_until};
 use robocap::io::arm::{
     spawn_arm_link, ArmError, ArmLink, ArmLinkConfig, ArmLinkReport, XarmClient,
 };
-use robocap::io::{ArmCommand, ArmEvent};
+use robocap_controller::{AckStatus, ArmCommand, ArmEvent, ArmState, CommandKind, Refusal};
 use robocap::proto::xarm::cmd::{reg, Reply, ReplyBody, Request, Status};
 use robocap::proto::xarm::frame::{Frame, Header, StreamSplitter};
 use robocap::rig::{RigConfig, RigHandle};
@@ -30,7 +30,7 @@ fn link_config(rig: &RigHandle) -> ArmLinkConfig {
 struct Harness {
     link: Option<ArmLink>,
     commands: rtrb::Producer<ArmCommand>,
-    events: rtrb::Consumer<ArmEvent>,
+    events: crossbeam_channel::Receiver<ArmEvent>,
     /// Every event popped so far, with when it was popped.
     seen: Vec<(Instant, ArmEvent)>,
 }
@@ -50,7 +50,7 @@ impl Harness {
         }
         setup(&mut client);
         let (commands, cmd_rx) = rtrb::RingBuffer::new(64);
-        let (ev_tx, events) = rtrb::RingBuffer::new(8192);
+        let (ev_tx, events) = crossbeam_channel::bounded(8192);
         let stop = Arc::new(AtomicBool::new(false));
         let link = spawn_arm_link(cfg, client, cmd_rx, ev_tx, stop).expect("spawn the arm link");
         Harness {
@@ -62,7 +62,7 @@ impl Harness {
     }
 
     fn pump(&mut self) {
-        while let Ok(e) = self.events.pop() {
+        while let Ok(e) = self.events.try_recv() {
             self.seen.push((Instant::now(), e));
         }
     }
@@ -96,22 +96,22 @@ impl Harness {
         }
     }
 
-    fn sent(&self, register: u8) -> Vec<(u64, u8)> {
+    fn acks(&self, command: CommandKind) -> Vec<(u64, AckStatus)> {
         self.seen
             .iter()
             .filter_map(|(_, e)| match *e {
-                ArmEvent::Sent {
-                    register: r,
+                ArmEvent::Ack {
+                    command: c,
                     issued_ns,
                     status,
                     ..
-                } if r == register => Some((issued_ns, status)),
+                } if c == command => Some((issued_ns, status)),
                 _ => None,
             })
             .collect()
     }
 
-    fn reports(&self) -> Vec<(Instant, u8, f32)> {
+    fn reports(&self) -> Vec<(Instant, ArmState, f32)> {
         self.seen
             .iter()
             .filter_map(|(t, e)| match *e {
@@ -159,7 +159,7 @@ fn velocity_commands_move_the_wrist_and_reports_follow() {
         "moved {moved} rad in {elapsed} s at 0.3 rad/s"
     );
 
-    let sent = h.sent(reg::VC_SET_JOINTV);
+    let sent = h.acks(CommandKind::Wrist);
     let counts = h.link().stats().snapshot();
     assert_eq!(
         sent.len() as u64 + counts.coalesced,
@@ -167,7 +167,10 @@ fn velocity_commands_move_the_wrist_and_reports_follow() {
         "every command sent or coalesced"
     );
     assert!(sent.len() as u64 > n / 2, "{} of {n} sent", sent.len());
-    assert!(sent.iter().all(|(_, s)| *s == 0), "all accepted: {sent:?}");
+    assert!(
+        sent.iter().all(|(_, s)| *s == AckStatus::Accepted),
+        "all accepted: {sent:?}"
+    );
     assert!(h
         .seen
         .iter()
@@ -192,7 +195,11 @@ fn velocity_commands_move_the_wrist_and_reports_follow() {
         last.2,
         truth.wrist_angle_rad
     );
-    assert_eq!(last.1, 2, "ready again once the duration expired");
+    assert_eq!(
+        last.1,
+        ArmState::Ready,
+        "ready again once the duration expired"
+    );
 
     let report = h.stop();
     assert!(report.stop_velocity_sent && !report.panicked);
@@ -213,7 +220,7 @@ fn a_wrist_command_stops_by_itself_when_nothing_follows() {
     let issued = h.wrist(0.5, 0.1);
     assert!(h.wait_event(Duration::from_secs(1), |e| matches!(
         e,
-        ArmEvent::Sent { issued_ns, status: 0, .. } if *issued_ns == issued
+        ArmEvent::Ack { issued_ns, status: AckStatus::Accepted, .. } if *issued_ns == issued
     )));
     std::thread::sleep(Duration::from_millis(200));
     let t = rig.truth();
@@ -242,16 +249,19 @@ fn stop_stops_the_arm_and_later_velocities_are_rejected() {
     }));
     assert!(h.wait_event(Duration::from_secs(1), |e| matches!(
         e,
-        ArmEvent::Sent {
-            register: reg::SET_STATE,
+        ArmEvent::Ack {
+            command: CommandKind::Stop,
             ..
         }
     )));
     h.wrist(0.2, 0.1);
     assert!(h.wait_event(Duration::from_secs(1), |e| matches!(
         e,
-        ArmEvent::Sent { register: reg::VC_SET_JOINTV, status, .. }
-            if Status(*status).not_ready()
+        ArmEvent::Ack {
+            command: CommandKind::Wrist,
+            status: AckStatus::Refused(Refusal::NotReady),
+            ..
+        }
     )));
     assert_eq!(
         rig.truth().wrist_velocity_rad_s,
@@ -261,7 +271,10 @@ fn stop_stops_the_arm_and_later_velocities_are_rejected() {
     assert!(h.link().stats().rejected.get() >= 1);
     assert!(h.wait_event(Duration::from_secs(1), |e| matches!(
         e,
-        ArmEvent::Report { state: 4, .. }
+        ArmEvent::Report {
+            state: ArmState::Stopped,
+            ..
+        }
     )));
     h.stop();
     rig.stop().unwrap();
@@ -289,8 +302,8 @@ fn gripper_commands_move_the_gripper() {
     );
     assert!(h.wait_event(Duration::from_secs(1), |e| matches!(
         e,
-        ArmEvent::Sent {
-            register: reg::RS485_RTU,
+        ArmEvent::Ack {
+            command: CommandKind::Gripper,
             ..
         }
     )));
@@ -314,8 +327,8 @@ fn queued_wrist_commands_coalesce_and_the_newest_wins() {
     h.commands.push_entire_slice(&batch).unwrap();
     assert!(h.wait_event(Duration::from_secs(1), |e| matches!(
         e,
-        ArmEvent::Sent {
-            register: reg::VC_SET_JOINTV,
+        ArmEvent::Ack {
+            command: CommandKind::Wrist,
             ..
         }
     )));
@@ -323,7 +336,10 @@ fn queued_wrist_commands_coalesce_and_the_newest_wins() {
     assert!((v - 0.2).abs() < 1e-6, "the last command is in force: {v}");
     std::thread::sleep(Duration::from_millis(50));
     h.pump();
-    assert_eq!(h.sent(reg::VC_SET_JOINTV), vec![(base + 10, 0)]);
+    assert_eq!(
+        h.acks(CommandKind::Wrist),
+        vec![(base + 10, AckStatus::Accepted)]
+    );
     let c = h.link().stats().snapshot();
     assert_eq!((c.commands_sent, c.coalesced), (1, 9));
     h.stop();
@@ -352,8 +368,11 @@ fn an_injected_arm_error_is_reported_and_motion_refused() {
     h.wrist(0.3, 0.1);
     assert!(h.wait_event(Duration::from_secs(1), |e| matches!(
         e,
-        ArmEvent::Sent { register: reg::VC_SET_JOINTV, status, .. }
-            if Status(*status).error()
+        ArmEvent::Ack {
+            command: CommandKind::Wrist,
+            status: AckStatus::Refused(Refusal::ArmError),
+            ..
+        }
     )));
     let report = h.stop();
     assert!(report.counts.rejected >= 1);
@@ -393,7 +412,7 @@ fn dropped_connections_are_reported_and_reconnected() {
     let (cmd_drop, rep_drop) = (pos(true), pos(false));
     let after = |i: usize, f: &dyn Fn(&ArmEvent) -> bool| h.seen[i..].iter().any(|(_, e)| f(e));
     assert!(
-        after(cmd_drop, &|e| matches!(e, ArmEvent::Sent { .. })),
+        after(cmd_drop, &|e| matches!(e, ArmEvent::Ack { .. })),
         "commands flow again after the command port reconnected"
     );
     assert!(
@@ -441,7 +460,7 @@ fn a_stalling_arm_costs_timeouts_not_the_thread() {
     let last_sent = h
         .seen
         .iter()
-        .rposition(|(_, e)| matches!(e, ArmEvent::Sent { .. }))
+        .rposition(|(_, e)| matches!(e, ArmEvent::Ack { .. }))
         .unwrap();
     assert!(
         h.seen[last_sent].0 > t0 + Duration::from_millis(800),

@@ -15,7 +15,8 @@ use robocap::io::scale_reader::{spawn_scale_reader, ScaleReaderConfig};
 use robocap::io::teensy_reader::{
     spawn_teensy_reader, TeensyFormat, TeensyReader, TeensyReaderConfig,
 };
-use robocap::io::{JawSample, ScaleSample};
+use robocap::io::ScaleSample;
+use robocap_controller::JawSample;
 use robocap::rig::{RigConfig, RigHandle, Window};
 use robocap::rng::Rng;
 use serialport::{SerialPort as _, TTYPort};

@@ -5,7 +5,7 @@
 //! the second repeat, more than 90 % of what the PP cup holds of water (337 g), so its world
 //! cannot be built; the first and third draw 224 g and 247 g and pour.
 
-use robocap::control::session::VIRTUAL_RIG_MODEL;
+use robocap::live::session::VIRTUAL_RIG_MODEL;
 use robocap::dataset::Dataset;
 use robocap::eval::owe_collect::{
     collect_owe, world_seed, CollectMode, Collected, OweCollectConfig,

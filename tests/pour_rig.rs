@@ -2,7 +2,7 @@
 //! protocol on loopback TCP, the pinned loop): a pour that lands near its target, and every
 //! injected fault ending in a safe stop with the right reason and the trial kept.
 
-use robocap::control::session::{run_pour, virtual_rig_setup, PourJob, PourReport};
+use robocap::live::session::{run_pour, virtual_rig_setup, PourJob, PourReport};
 use robocap::dataset::Trial;
 use robocap::rig::{Rig, RigConfig, RigHandle, Window, WorldSettings};
 use std::path::Path;
@@ -39,7 +39,7 @@ fn pour(mut cfg: RigConfig, substance: &str, target_g: f64, seed: u64) -> Poured
     );
     // The default jaw timeout (0.4 s) is long enough that a shared CI machine's stalls of tens
     // of ms are caught up, not faults; tests/control_tick.rs tests it exactly.
-    setup.control = robocap::control::ControlConfig::default();
+    setup.control = robocap_controller::ControlConfig::default();
     let job = PourJob {
         target_g,
         substance: substance.into(),
@@ -356,8 +356,8 @@ fn a_tilted_wrist_refuses_the_pour_and_home_brings_it_upright() {
         std::time::Duration::from_millis(500),
     )
     .unwrap();
-    let settings = robocap::control::home::HomeSettings::for_pour(0.0, 2.0);
-    let homed = robocap::control::home::home_wrist(&mut client, &settings, |_| {}).unwrap();
+    let settings = robocap::live::home::HomeSettings::for_pour(0.0, 2.0);
+    let homed = robocap::live::home::home_wrist(&mut client, &settings, |_| {}).unwrap();
     assert!((homed.from_deg - 10.0).abs() < 0.2, "{homed:?}");
     assert!(homed.to_deg.abs() <= 0.3, "{homed:?}");
     drop(client);

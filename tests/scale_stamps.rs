@@ -9,8 +9,8 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use robocap::control::deploy::load_setup;
-use robocap::control::session::scale_reader_config;
+use robocap::live::deploy::load_setup;
+use robocap::live::session::scale_reader_config;
 use robocap::io::scale_reader::{spawn_scale_reader, ScaleReaderConfig};
 use robocap::io::ScaleSample;
 use serialport::{SerialPort as _, TTYPort};

@@ -6,8 +6,9 @@
 //!   within 2 g of 50/75/100/125 g, with their per-tick labels;
 //! - [`model`]: the network ([`paper_architecture`]), its card and checked loading;
 //! - [`policy`]: allocation-free inference, [`BcPolicy::rotate_back_probability`];
-//! - [`controller_for`]: a pour [`Controller`] that rotates back when the policy's probability
-//!   exceeds 0.5 ([`StopRule::Bc`]); `robocap pour --policy bc` does the same live.
+//! - the stop rule [`crate::stop::BcRule`] ([`crate::stop::bc_controller`]): a pour that
+//!   rotates back when the policy's probability exceeds 0.5; `robocap pour --policy bc` does
+//!   the same live.
 //!
 //! The trainer is [`crate::train::bc`] (`robocap-train bc`).
 //!
@@ -57,47 +58,4 @@ pub mod model;
 pub mod policy;
 
 pub use model::{paper_architecture, BcCard, BcModel, BC_MODEL};
-pub use policy::{sigmoid, BcPolicy, WINDOW_LEN};
-
-use crate::control::owe::StopPlan;
-use crate::control::tick::{Controller, StopRule};
-use crate::control::ControlConfig;
-use anyhow::{anyhow, Result};
-
-/// The plan a BC pour carries: the target, with the stop weight set to the target too (the
-/// policy has no stop weight; records and plots show the target there).
-pub fn bc_plan(target_g: f64) -> StopPlan {
-    StopPlan {
-        target_g,
-        stop_weight_g: target_g,
-        expected_overpour_g: 0.0,
-        extrapolated: false,
-    }
-}
-
-/// A controller for one pour of `target_g` of `substance` that rotates back when `model`'s
-/// probability on the current window exceeds its threshold (0.5). It runs no PWP (its
-/// estimate stays 0) and needs no overpour calibration.
-pub fn controller_for(
-    model: &BcModel,
-    substance: &str,
-    target_g: f64,
-    cfg: ControlConfig,
-) -> Result<Controller> {
-    anyhow::ensure!(
-        target_g.is_finite() && target_g > 0.0,
-        "the target must be a positive number of grams, got {target_g}"
-    );
-    let substance_row = model.card.substance_row(substance).ok_or_else(|| {
-        anyhow!(
-            "the BC model knows no substance `{substance}` (it knows: {})",
-            model.card.substances.join(", ")
-        )
-    })?;
-    let policy = BcPolicy::new(model.clone()).map_err(|e| anyhow!("BC model: {e}"))?;
-    let rule = StopRule::Bc {
-        policy: Box::new(policy),
-        substance_row,
-    };
-    Controller::with_rule(cfg, bc_plan(target_g), None, rule).map_err(|e| anyhow!("{e}"))
-}
+pub use policy::{sigmoid, BcPolicy};

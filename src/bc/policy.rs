@@ -1,12 +1,8 @@
 //! Allocation-free BC inference on one 0.1 s window: the control tick's stop decision.
 
 use super::model::BcModel;
-use crate::dataset::ELECTRODES;
 use crate::nn::MlpWorkspace;
-use crate::pwp::WINDOW_SAMPLES;
-
-/// Values in a window: samples x electrodes, sample-major.
-pub const WINDOW_LEN: usize = WINDOW_SAMPLES * ELECTRODES;
+use robocap_controller::{ELECTRODES, WINDOW_LEN, WINDOW_SAMPLES};
 
 /// `1 / (1 + e^-z)` without overflow for either sign; NaN stays NaN (so a broken weight is a
 /// model fault, not a silent "keep pouring").

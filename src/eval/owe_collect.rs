@@ -7,7 +7,7 @@
 //! `OweCalibration::new(s, [0, 0, 0])`), at several stop values and with several repeats; the
 //! final weight on the scale minus `x` is the overpour to fit (`robocap-train owe`).
 //!
-//! Every pour runs the real decision code ([`crate::control::lockstep::run`]) in virtual time
+//! Every pour runs the real decision code ([`crate::feed::lockstep::run`]) in virtual time
 //! against the simulator. Each pour gets its own simulator seed (a function of the collection's
 //! seed, the substance, the stop value and the repeat, so a pour's numbers do not depend on
 //! which other pours were asked for) and its repeat number as the world's `iteration`: the
@@ -26,9 +26,10 @@
 //! they would have had. What happened is returned ([`OweCollectSummary`]) and kept in
 //! `<out>/reports/collect-owe.json`.
 
-use crate::control::lockstep::{self, LockstepConfig, LockstepPour};
-use crate::control::record::{write_keeping_what_it_can, PourFacts};
-use crate::control::{ControlConfig, Controller, OweCalibration, Phase};
+use crate::feed::lockstep::{self, LockstepConfig, LockstepPour};
+use crate::live::record::{write_keeping_what_it_can, PourFacts};
+use crate::stop::OweCalibration;
+use robocap_controller::{ControlConfig, Phase};
 use crate::dataset::{DatasetInfo, DatasetWriter, Trial, TrialKind};
 use crate::pwp::{PwpModel, PwpPredictor};
 use crate::sim::{Substance, World, WorldConfig};
@@ -218,7 +219,7 @@ pub fn pour_once(
     let plan = OweCalibration::new(name, [0.0; 3])
         .plan(stop_g)
         .with_context(|| format!("planning a stop at {stop_g} g"))?;
-    let controller = Controller::new(
+    let controller = crate::stop::owe_controller(
         cfg.control.clone(),
         plan,
         PwpPredictor::new(model.clone(), 1),

@@ -3,8 +3,8 @@
 //! RoboCAP's pour evaluation: 5 substances x 4 targets (50, 75, 100, 125 g) x 10 pours, each
 //! judged by the weight that ends up on the scale (the paper: 3.2 g mean absolute error, against
 //! 23.9 g for behaviour cloning). Here every pour is the real decision code
-//! ([`Controller::tick`](crate::control::Controller::tick), driven by
-//! [`lockstep::run`](crate::control::lockstep::run)) against the simulator, in virtual time.
+//! ([`Controller::tick`](robocap_controller::Controller::tick), driven by
+//! [`lockstep::run`](crate::feed::lockstep::run)) against the simulator, in virtual time.
 //!
 //! - [`GridConfig::cases`]: the grid of [`PourCase`]s (substance x target x repeat). Each pour
 //!   has its own simulator seed, a function of the grid's seed, the substance, the target and
@@ -27,10 +27,11 @@
 //! the last 0.5 s of the run, which ends `settle_s` after the wrist is back upright.
 
 use super::table::TextTable;
-use crate::control::lockstep::{self, LockstepConfig};
-use crate::control::record::PourLog;
-use crate::control::{owe, ControlConfig, Controller, Outcome, OweCalibration, Phase, Reason};
-use crate::control::{StopPlan, TickRecord};
+use crate::feed::lockstep::{self, LockstepConfig};
+use crate::live::record::PourLog;
+use crate::stop::owe::{self, OweCalibration};
+use robocap_controller::{ControlConfig, Controller, Outcome, Phase, Reason};
+use robocap_controller::{StopPlan, TickRecord};
 use crate::plot::{save_grid_png, LinePlot, Series};
 use crate::pwp::{PwpModel, PwpPredictor};
 use crate::rng::Rng;
@@ -326,7 +327,7 @@ impl ControllerFactory {
             .substance_row(name)
             .ok_or_else(|| anyhow!("the PWP knows no substance `{name}`"))?;
         let plan = self.plan(case.substance, case.target_g)?;
-        Controller::new(
+        crate::stop::owe_controller(
             self.control.clone(),
             plan,
             PwpPredictor::new(self.model.clone(), 1),

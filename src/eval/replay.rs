@@ -35,12 +35,11 @@
 use super::crossval::{choose_model, ModelChoice, SkippedTrial};
 use super::pwp::mean;
 use super::table::{grams, TextTable};
-use crate::control::owe::{self, OweCalibration};
-use crate::control::{ControlConfig, Controller, Phase, Reason, StopPlan, TickInputs};
-use crate::dataset::{ArmSeries, Dataset, Trial, ELECTRODES};
-use crate::io::{ArmCommand, ArmEvent, JawSample, JAW_ELECTRODES};
+use crate::stop::owe::{self, OweCalibration};
+use robocap_controller::{ControlConfig, StopPlan};
+use crate::dataset::{Dataset, Trial};
+use crate::feed::replay::{replay_stop, StopKind, TiltProfile, WristAngle, MAX_ANGLE_SLACK_DEG};
 use crate::plot::{save_grid_png, LinePlot, Series};
-use crate::proto::xarm::cmd::{reg, state};
 use crate::pwp::{PwpCard, PwpModel, PwpPredictor};
 use anyhow::{ensure, Context, Result};
 use serde::Serialize;
@@ -57,86 +56,6 @@ pub const DEFAULT_TARGETS_G: [f64; 4] = [50.0, 75.0, 100.0, 125.0];
 
 /// `format` of `summary.json`.
 pub const SUMMARY_FORMAT: &str = "robocap-eval-replay/1";
-
-/// How far below 123.5 deg the replay's maximum angle lies: the f32 wrist angle of a report
-/// holding at exactly 123.5 deg reads 123.499997 deg.
-pub const MAX_ANGLE_SLACK_DEG: f64 = 1e-3;
-
-/// The wrist motion of a recording without `arm.csv`: still until `start_s`, then `deg_s`
-/// until `max_deg`, then held.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct TiltProfile {
-    pub start_s: f64,
-    pub deg_s: f64,
-    pub max_deg: f64,
-}
-
-impl Default for TiltProfile {
-    /// The authors' 40 pours (docs/sim.md, "Timing of a pour").
-    fn default() -> Self {
-        TiltProfile {
-            start_s: 0.15,
-            deg_s: 9.0,
-            max_deg: 123.5,
-        }
-    }
-}
-
-impl TiltProfile {
-    /// Tilt at `t_s`, deg.
-    pub fn angle_deg(&self, t_s: f64) -> f64 {
-        ((t_s - self.start_s).max(0.0) * self.deg_s).min(self.max_deg)
-    }
-}
-
-/// Where a trial's wrist angle comes from.
-#[derive(Debug, Clone, Copy)]
-pub enum WristAngle<'a> {
-    /// `arm.csv`'s `angle_deg`, linearly interpolated, held beyond its ends.
-    Recorded(&'a ArmSeries),
-    /// No `arm.csv`: the recording's known motion.
-    Profile(TiltProfile),
-}
-
-impl WristAngle<'_> {
-    /// The angle of `trial`: its `arm.csv` when it has a non-empty one, else `profile`.
-    pub fn of(trial: &Trial, profile: TiltProfile) -> WristAngle<'_> {
-        match &trial.arm {
-            Some(a) if !a.is_empty() => WristAngle::Recorded(a),
-            _ => WristAngle::Profile(profile),
-        }
-    }
-
-    /// `arm.csv` or `profile`.
-    pub fn source(&self) -> &'static str {
-        match self {
-            WristAngle::Recorded(_) => "arm.csv",
-            WristAngle::Profile(_) => "profile",
-        }
-    }
-
-    /// Tilt at `t_s`, deg.
-    pub fn deg(&self, t_s: f64) -> f64 {
-        match self {
-            WristAngle::Profile(p) => p.angle_deg(t_s),
-            WristAngle::Recorded(a) => interpolate(&a.t_s, &a.angle_deg, t_s),
-        }
-    }
-}
-
-/// Linear interpolation of `ys` over increasing `ts`, held beyond the ends (`ts` non-empty).
-fn interpolate(ts: &[f64], ys: &[f64], t: f64) -> f64 {
-    let n = ts.len().min(ys.len());
-    if t <= ts[0] || n == 1 {
-        return ys[0];
-    }
-    if t >= ts[n - 1] {
-        return ys[n - 1];
-    }
-    let hi = ts[..n].partition_point(|&x| x <= t);
-    let (t0, t1, y0, y1) = (ts[hi - 1], ts[hi], ys[hi - 1], ys[hi]);
-    y0 + (y1 - y0) * (t - t0) / (t1 - t0)
-}
 
 /// The controller settings of the replay: see the module documentation.
 pub fn replay_control_config() -> ControlConfig {
@@ -222,158 +141,6 @@ impl ReplayConfig {
 }
 
 /// How the replayed controller left Forward (or did not).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum StopKind {
-    /// The estimate reached the stop weight.
-    StopWeight,
-    /// The wrist reached the maximum angle first.
-    MaxAngle,
-    /// The forward pour reached the time limit first.
-    TimeLimit,
-    /// The recording ended while the controller was still pouring forward.
-    NoDecision,
-    /// The controller faulted (the message) or never began pouring.
-    Fault(String),
-    /// The overpour calibration gives no stop weight for the target (the message).
-    NoPlan(String),
-}
-
-impl StopKind {
-    /// Whether the controller began rotating back as a normal pour does.
-    pub fn is_stop(&self) -> bool {
-        matches!(
-            self,
-            StopKind::StopWeight | StopKind::MaxAngle | StopKind::TimeLimit
-        )
-    }
-
-    /// Short name (the CSV's `stop` column).
-    pub fn label(&self) -> String {
-        match self {
-            StopKind::StopWeight => "stop_weight".into(),
-            StopKind::MaxAngle => "max_angle".into(),
-            StopKind::TimeLimit => "time_limit".into(),
-            StopKind::NoDecision => "no_decision".into(),
-            StopKind::Fault(m) => format!("fault: {m}"),
-            StopKind::NoPlan(m) => format!("no stop weight: {m}"),
-        }
-    }
-}
-
-/// The controller's side of one replayed pour.
-#[derive(Debug, Clone, PartialEq)]
-pub struct StopReplay {
-    /// How Forward ended.
-    pub kind: StopKind,
-    /// Capacitance sample of the tick that began rotate-back.
-    pub stop_sample: Option<usize>,
-    /// Its time on the recording's clock (`capacitance.csv`'s `t_s`), s.
-    pub stop_s: Option<f64>,
-    /// The estimate when rotate-back began, g.
-    pub estimate_at_stop_g: Option<f64>,
-    /// `(t_s, estimate_g)` of every tick in Forward, the stop tick included.
-    pub trace: Vec<(f64, f64)>,
-    /// Ticks run.
-    pub ticks: usize,
-}
-
-/// Feeds `trial`'s capacitance through `controller`, one tick per sample in virtual time,
-/// until it leaves Forward or the recording ends.
-///
-/// Each tick gets both jaws' samples of that row (e0-e4 jaw 0, e5-e9 jaw 1, received at
-/// `t_s`), an arm report (moving, joint-velocity mode, the wrist at `angle`) and the
-/// acknowledgement of the previous tick's velocity command, as the arm thread delivers it.
-/// Counts are rounded to whole touchRead counts (they are integers in the recordings).
-/// Call [`robocap_rt::flush_denormals`] first on the thread to match the control thread.
-pub fn replay_stop(mut controller: Controller, trial: &Trial, angle: &WristAngle) -> StopReplay {
-    let cap = &trial.capacitance;
-    let t0 = cap.t_s.first().copied().unwrap_or(0.0);
-    let mut trace = Vec::with_capacity(cap.len());
-    let mut unacked: Option<u64> = None;
-    let mut events: Vec<ArmEvent> = Vec::with_capacity(2);
-    let mut ticks = 0;
-    let mut kind = StopKind::NoDecision;
-    let mut stop = None;
-    for (i, (&t, row)) in cap.t_s.iter().zip(&cap.counts).enumerate() {
-        let now = ((t - t0).max(0.0) * 1e9).round() as u64;
-        let counts: [u16; ELECTRODES] =
-            core::array::from_fn(|e| row[e].round().clamp(0.0, 65_535.0) as u16);
-        let jaw = |j: usize| JawSample {
-            jaw: j as u8,
-            counts: core::array::from_fn(|k| counts[j * JAW_ELECTRODES + k]),
-            micros: (now / 1000) as u32,
-            received_ns: now,
-            missed_before: 0,
-        };
-        let jaws = [[jaw(0)], [jaw(1)]];
-        events.clear();
-        events.push(ArmEvent::Report {
-            received_ns: now,
-            state: state::MOVING,
-            mode: 4,
-            joint7_rad: angle.deg(t).to_radians() as f32,
-        });
-        if let Some(issued_ns) = unacked.take() {
-            events.push(ArmEvent::Sent {
-                register: reg::VC_SET_JOINTV,
-                issued_ns,
-                written_ns: issued_ns,
-                status: 0,
-            });
-        }
-        let out = controller.tick(&TickInputs {
-            now_ns: now,
-            jaws: [&jaws[0], &jaws[1]],
-            arm: &events,
-            interrupt: false,
-        });
-        ticks += 1;
-        if let Some(ArmCommand::Wrist { issued_ns, .. }) = out.command {
-            unacked = Some(issued_ns);
-        }
-        let transition = out.record.transition;
-        if out.record.phase == Phase::Forward
-            || transition.is_some_and(|tr| tr.from == Phase::Forward)
-        {
-            trace.push((t, out.record.estimate_g));
-        }
-        if let Some(tr) = transition {
-            if tr.from == Phase::Forward {
-                kind = match tr.reason {
-                    Reason::StopWeight { .. } => StopKind::StopWeight,
-                    Reason::MaxAngle { .. } => StopKind::MaxAngle,
-                    Reason::TimeLimit { .. } => StopKind::TimeLimit,
-                    Reason::Fault(f) => StopKind::Fault(f.to_string()),
-                    other => StopKind::Fault(other.to_string()),
-                };
-                if kind.is_stop() {
-                    stop = Some((i, t, out.record.estimate_g));
-                }
-                break;
-            }
-            if tr.to != Phase::Forward {
-                kind = match tr.reason {
-                    Reason::Fault(f) => StopKind::Fault(f.to_string()),
-                    other => StopKind::Fault(other.to_string()),
-                };
-                break;
-            }
-        }
-    }
-    if kind == StopKind::NoDecision && controller.phase() == Phase::Ready {
-        kind = StopKind::Fault("the controller never began pouring".into());
-    }
-    StopReplay {
-        kind,
-        stop_sample: stop.map(|s| s.0),
-        stop_s: stop.map(|s| s.1),
-        estimate_at_stop_g: stop.map(|s| s.2),
-        trace,
-        ticks,
-    }
-}
-
 /// What a recording says before any stop: its tare, total and flow onset.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct RecordingFacts {
@@ -829,7 +596,7 @@ fn replay_case(
         .card
         .substance_row(&trial.meta.substance)
         .expect("choose_model picks a model that knows the substance");
-    let controller = Controller::new(
+    let controller = crate::stop::owe_controller(
         cfg.control.clone(),
         plan,
         PwpPredictor::new(model.clone(), 1),
@@ -1227,7 +994,8 @@ pub fn save_substance_png(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dataset::{Capacitance, TrialMeta, WeightSeries};
+    use crate::dataset::{ArmSeries, Capacitance, TrialMeta, WeightSeries};
+    use robocap_controller::Controller;
 
     /// A scale that is still until 5 s, then rises at 50 g/s to 150 g.
     fn ramp() -> Trial {
@@ -1260,7 +1028,7 @@ mod tests {
             expected_overpour_g: 0.0,
             extrapolated: false,
         };
-        Controller::new(
+        crate::stop::owe_controller(
             replay_control_config(),
             plan,
             PwpPredictor::new(model, 1),

@@ -32,7 +32,8 @@ use std::time::Duration;
 use serde::{Deserialize, Serialize};
 
 use super::serial::{self, PortEvent, READ_TIMEOUT};
-use super::{Counter, JawSample};
+use super::Counter;
+use robocap_controller::JawSample;
 use crate::proto::teensy::text::{TextDecoder, TextStats};
 use crate::proto::teensy::{DecoderStats, TeensyDecoder};
 

@@ -4,23 +4,7 @@ use super::input::InputEncoder;
 use super::model::PwpModel;
 use crate::nn::MlpWorkspace;
 
-/// One PWP prediction for a window.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PwpOutput {
-    /// Grams predicted to leave the container during the window.
-    pub dw_g: f32,
-    /// Delay from the window's start to when its flow reaches the scale, seconds.
-    pub o_start_s: f32,
-    /// Delay from the window's end to when its flow reaches the scale, seconds.
-    pub o_end_s: f32,
-}
-
-impl PwpOutput {
-    /// True when every field is finite (the control loop stops safely otherwise).
-    pub fn is_finite(&self) -> bool {
-        self.dw_g.is_finite() && self.o_start_s.is_finite() && self.o_end_s.is_finite()
-    }
-}
+pub use robocap_controller::PwpOutput;
 
 /// Runs a [`PwpModel`] on raw capacitance windows with every buffer allocated up front.
 #[derive(Debug, Clone)]

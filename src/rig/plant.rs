@@ -1,6 +1,6 @@
 //! The simulated plant: the world and the arm controller that moves its wrist, stepped together
 //! in 1 ms steps. The rig's world thread steps it on the wall clock; the lockstep runner
-//! ([`crate::control::lockstep`]) steps it in virtual time. One definition of how a command
+//! ([`crate::feed::lockstep`]) steps it in virtual time. One definition of how a command
 //! becomes motion, and when the electrodes and the scale are sampled.
 
 use super::arm::ArmModel;

@@ -15,7 +15,7 @@
 //! estimate of how far a new pour's final weight lands from its target, since the in-sample
 //! RMS is flattered by the three coefficients fitted to the very same points.
 
-use crate::control::OweCalibration;
+use crate::stop::OweCalibration;
 use crate::dataset::Trial;
 use crate::eval::{eval_quadratic, fit_quadratic};
 
@@ -280,7 +280,7 @@ pub fn write_calibration(
     use anyhow::Context;
     let cal = &fit.calibration;
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let path = crate::control::owe::calibration_path(dir, &cal.substance);
+    let path = crate::stop::owe::calibration_path(dir, &cal.substance);
     let body = toml::to_string(cal)
         .with_context(|| format!("serializing the calibration of {}", cal.substance))?;
     let mut text = String::new();
@@ -291,7 +291,7 @@ pub fn write_calibration(
     }
     text.push_str(&body);
     std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
-    let back = crate::control::owe::load_for(dir, &cal.substance)
+    let back = crate::stop::owe::load_for(dir, &cal.substance)
         .with_context(|| format!("reading back {}", path.display()))?;
     anyhow::ensure!(
         [back.c0, back.c1, back.c2] == [cal.c0, cal.c1, cal.c2],

@@ -3,8 +3,8 @@
 
 use anyhow::{Context, Result};
 use clap::Args;
-use robocap::control::session::{run_pour, virtual_rig_setup, LoopHistograms, PourJob};
-use robocap::control::TICK_NS;
+use robocap::live::session::{run_pour, virtual_rig_setup, LoopHistograms, PourJob};
+use robocap_controller::TICK_NS;
 use robocap::plot::{save_grid_png, LinePlot, Series, SeriesStyle};
 use robocap::rig::{Rig, RigConfig, WorldSettings};
 use robocap_rt::{spawn_baseline, spawn_busy_load, write_table, LatencyHistogram, RtRequest};

@@ -1,11 +1,11 @@
-//! `robocap classify`: one live grasp, classified (robocap::control::grasp).
+//! `robocap classify`: one live grasp, classified (robocap::live::grasp).
 
 use crate::common::project_dir;
 use anyhow::{Context, Result};
 use clap::Args;
-use robocap::control::deploy::load_setup;
-use robocap::control::grasp::{run_grasp, GraspJob, GraspReport, GraspSetup};
-use robocap::control::session::{virtual_rig_setup, PourSetup};
+use robocap::live::deploy::load_setup;
+use robocap::live::grasp::{run_grasp, GraspJob, GraspReport, GraspSetup};
+use robocap::live::session::{virtual_rig_setup, PourSetup};
 use robocap::rig::{Rig, RigConfig, RigHandle, WorldSettings};
 use robocap::sim::gripper::MAX_OPENING_MM;
 use robocap::sim::{Container, Substance, WorldConfig};

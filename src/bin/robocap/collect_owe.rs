@@ -4,7 +4,7 @@ use crate::common::{load_model, parse_stops, progress_bar, Stops};
 use crate::exit::{self, Exit};
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use robocap::control::session::VIRTUAL_RIG_MODEL;
+use robocap::live::session::VIRTUAL_RIG_MODEL;
 use robocap::eval::owe_collect::{
     collect_owe, plan_pours, write_summary, CollectMode, Collected, FailedPour, OweCollectConfig,
     OweCollectSummary,
@@ -255,8 +255,8 @@ fn ending(s: &OweCollectSummary, out: &std::path::Path) -> Result<()> {
 /// time with the operator resetting the cups in between. Goes on after a pour that aborts or
 /// fails; stops after Ctrl-C (that pour rotated back and was kept).
 fn run_live(a: &CollectOweArgs, config: &std::path::Path) -> Result<()> {
-    use robocap::control::deploy::load_setup;
-    use robocap::control::session::{run_pour, PourJob, PourStatus};
+    use robocap::live::deploy::load_setup;
+    use robocap::live::session::{run_pour, PourJob, PourStatus};
     use robocap::dataset::DatasetWriter;
     use std::io::BufRead;
     use std::sync::atomic::Ordering;

@@ -3,7 +3,7 @@
 //!
 //! A command that ends in a way a script must tell apart (a pour aborted, refused, or kept
 //! incompletely) returns an [`Exit`] error with its code; any other error is a refusal when it
-//! carries one ([`robocap::control::refusal::is_refusal`]) and a set-up error otherwise.
+//! carries one ([`robocap::live::refusal::is_refusal`]) and a set-up error otherwise.
 
 use std::fmt;
 use std::process::ExitCode;
@@ -69,7 +69,7 @@ impl std::error::Error for Exit {}
 pub fn code_for(e: &anyhow::Error) -> u8 {
     if let Some(x) = e.chain().find_map(|c| c.downcast_ref::<Exit>()) {
         x.code
-    } else if robocap::control::refusal::is_refusal(e) {
+    } else if robocap::live::refusal::is_refusal(e) {
         REFUSED
     } else {
         SETUP
@@ -84,7 +84,7 @@ pub fn exit_code(e: &anyhow::Error) -> ExitCode {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use robocap::control::refusal::Refused;
+    use robocap::live::refusal::Refused;
 
     #[test]
     fn errors_map_to_their_codes() {

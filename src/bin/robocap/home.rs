@@ -3,9 +3,9 @@
 use crate::pour::load_rig_config;
 use anyhow::{Context, Result};
 use clap::Args;
-use robocap::control::deploy::load_setup;
-use robocap::control::home::{home_wrist, HomeSettings};
-use robocap::control::ControlConfig;
+use robocap::live::deploy::load_setup;
+use robocap::live::home::{home_wrist, HomeSettings};
+use robocap_controller::ControlConfig;
 use robocap::io::arm::XarmClient;
 use robocap::rig::Rig;
 use std::path::PathBuf;

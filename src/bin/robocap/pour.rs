@@ -6,10 +6,10 @@ use crate::exit::{self, Exit};
 use anyhow::{Context, Result};
 use clap::Args;
 use robocap::bc::BcModel;
-use robocap::control::deploy::load_setup;
-use robocap::control::grasp::{run_grasp, substance_to_pour, GraspJob, GraspSetup};
-use robocap::control::refusal::Refused;
-use robocap::control::session::{
+use robocap::live::deploy::load_setup;
+use robocap::live::grasp::{run_grasp, substance_to_pour, GraspJob, GraspSetup};
+use robocap::live::refusal::Refused;
+use robocap::live::session::{
     run_pour_with, virtual_rig_setup, PourJob, PourPolicy, PourReport, PourSetup, PourStatus,
 };
 use robocap::pwp::PwpModel;

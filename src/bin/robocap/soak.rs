@@ -4,7 +4,7 @@
 use crate::pour::{load_rig_config, start_load, start_virtual_rig, VirtualRig, VirtualRigSpec};
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use robocap::control::session::{run_pour_with, PourJob, PourPolicy, PourReport};
+use robocap::live::session::{run_pour_with, PourJob, PourPolicy, PourReport};
 use robocap::rig::Device;
 use serde::Serialize;
 use std::collections::BTreeMap;

@@ -8,6 +8,7 @@
 //! * [`thread`]: [`spawn_arm_link`], [`ArmLink`], [`ArmLinkConfig`], the counters.
 
 pub mod client;
+pub mod events;
 pub mod report;
 pub mod thread;
 
@@ -16,8 +17,9 @@ pub use client::{
     XarmClient, GRIPPER_MAX_OPENING_MM, GRIPPER_PULSES_PER_MM, MAX_JOINT_SPEED_RAD_S,
     MAX_VELOCITY_DURATION_S, MIN_FIRMWARE,
 };
+pub use events::{ack_status, acknowledged_command, arm_state, is_velocity_mode};
 pub use report::ReportStream;
 pub use thread::{
     spawn_arm_link, ArmLink, ArmLinkConfig, ArmLinkCounts, ArmLinkReport, ArmLinkStats,
-    SENT_REGISTERS, STOP_VELOCITY_DURATION_S,
+    STOP_VELOCITY_DURATION_S,
 };

@@ -2,8 +2,8 @@
 //!
 //! ```text
 //!  control ─ rtrb<ArmCommand> ─▶ command thread ─ XarmClient (502) ─▶ xArm
-//!     ▲                              │  Sent, ErrWarn, Disconnected
-//!     └──────── rtrb<ArmEvent> ◀─────┤
+//!     ▲                              │  Ack, ErrWarn, Disconnected
+//!     └─ crossbeam bounded<ArmEvent> ◀┤
 //!                                    │  Report, Disconnected
 //!                report thread ◀─ ReportStream (30003) ◀─ xArm
 //! ```
@@ -29,27 +29,31 @@
 //!   `reconnect_every`. Wrist commands that arrive meanwhile are discarded (counted); a Stop
 //!   or a Gripper target waits for the new connection. Reconnecting does not enable the arm
 //!   again: whatever state the arm is in stays.
-//! * **Events.** Both threads push into the one event ring, each under a `Mutex` around the
-//!   producer that only these two I/O threads take (the control thread pops without any
-//!   lock). A full ring is counted (`events_dropped`), never waited on.
+//! * **Events.** Both threads send into one bounded crossbeam channel (many producers, one
+//!   consumer; its slots are allocated when it is made, and `try_send` / `try_recv` take no
+//!   lock while nobody blocks on it, which nobody does). The xArm's state numbers and status
+//!   bits become typed events here ([`super::events`]). A full channel is counted
+//!   (`events_dropped`), never waited on.
 //! * **Stop.** When the stop flag is set, the command thread sends any Stop still queued, then
 //!   a zero velocity with a [`STOP_VELOCITY_DURATION_S`] duration, so that the arm is not left
 //!   moving, and ends; the report thread ends within `io_timeout`.
 
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use robocap_rt::now_ns;
 use serde::Serialize;
 
-use crate::io::{ArmCommand, ArmEvent, Counter};
-use crate::proto::xarm::cmd::{reg, state, ReplyBody, Request};
+use crate::io::Counter;
+use robocap_controller::{ArmCommand, ArmEvent};
+use crate::proto::xarm::cmd::{state, ReplyBody, Request};
 use crate::proto::xarm::modbus::gripper_reg;
 
 use super::client::{ArmError, Expect, OwnedReply, XarmClient};
+use super::events::{ack_status, acknowledged_command, arm_state, is_velocity_mode};
 use super::report::ReportStream;
 use crate::proto::xarm::{CONTROL_PORT, REPORT_REAL_PORT};
 
@@ -272,11 +276,10 @@ impl Drop for ArmLink {
     }
 }
 
-type Events = Arc<Mutex<rtrb::Producer<ArmEvent>>>;
+type Events = crossbeam_channel::Sender<ArmEvent>;
 
 fn push(events: &Events, stats: &ArmLinkStats, ev: ArmEvent) {
-    let mut p = events.lock().unwrap_or_else(|p| p.into_inner());
-    if p.push(ev).is_err() {
+    if events.try_send(ev).is_err() {
         stats.events_dropped.add(1);
     }
 }
@@ -290,7 +293,7 @@ pub fn spawn_arm_link(
     cfg: ArmLinkConfig,
     client: XarmClient,
     commands: rtrb::Consumer<ArmCommand>,
-    events: rtrb::Producer<ArmEvent>,
+    events: crossbeam_channel::Sender<ArmEvent>,
     stop: Arc<AtomicBool>,
 ) -> Result<ArmLink, ArmError> {
     if client.addr() != cfg.command_addr {
@@ -304,7 +307,6 @@ pub fn spawn_arm_link(
     }
     let reports = ReportStream::connect(cfg.report_addr, cfg.io_timeout)?;
     let stats = Arc::new(ArmLinkStats::default());
-    let events: Events = Arc::new(Mutex::new(events));
     let now = Instant::now();
     let command_thread = CommandThread {
         cfg,
@@ -544,14 +546,17 @@ impl CommandThread {
     }
 
     fn sent_event(&self, reply: OwnedReply, issued_ns: u64) {
+        let Some(command) = acknowledged_command(reply.register()) else {
+            return;
+        };
         push(
             &self.events,
             &self.stats,
-            ArmEvent::Sent {
-                register: reply.register(),
+            ArmEvent::Ack {
+                command,
                 issued_ns,
                 written_ns: reply.written_ns,
-                status: reply.status().0,
+                status: ack_status(reply.status().0),
             },
         );
     }
@@ -665,8 +670,8 @@ impl ReportThread {
                     stats,
                     ArmEvent::Report {
                         received_ns: now_ns(),
-                        state: r.state,
-                        mode: r.mode,
+                        state: arm_state(r.state),
+                        velocity_mode: is_velocity_mode(r.mode),
                         joint7_rad: r.joint_angles[6],
                     },
                 );
@@ -693,6 +698,3 @@ impl ReportThread {
         }
     }
 }
-
-/// Registers whose replies [`ArmEvent::Sent`] carries: 81 (Wrist), 12 (Stop), 124 (Gripper).
-pub const SENT_REGISTERS: [u8; 3] = [reg::VC_SET_JOINTV, reg::SET_STATE, reg::RS485_RTU];

@@ -12,21 +12,21 @@
 //! same code runs against the lab's devices and against the virtual rig: only the paths and
 //! addresses in [`Devices`] differ.
 
-use super::config::ControlConfig;
-use super::owe::{self, StopPlan};
-use super::realtime::{spawn_control_thread, LoopConfig, LoopCounters, LoopResult, LoopRings};
+use crate::stop::owe;
+use crate::feed::realtime::{spawn_control_thread, LoopConfig, LoopCounters, LoopResult, LoopRings};
 use super::record::{write_keeping_what_it_can, PourFacts, PourLog};
 use super::refusal::Refused;
-use super::tick::{Controller, Outcome, TickRecord};
+use robocap_controller::{ControlConfig, Controller, Outcome, StopPlan, TickRecord};
 use crate::dataset::{DatasetInfo, DatasetWriter, TrialKind};
 use crate::io::arm::{spawn_arm_link, ArmLinkConfig, ArmLinkReport, XarmClient};
 use crate::io::scale_reader::{spawn_scale_reader, ScaleReaderConfig, ScaleReaderReport};
 use crate::io::teensy_reader::{
     spawn_teensy_reader, TeensyFormat, TeensyReaderConfig, TeensyReaderReport,
 };
-use crate::io::{ArmCommand, ArmEvent, JawSample, ScaleSample};
+use crate::io::ScaleSample;
+use robocap_controller::{ArmCommand, ArmEvent, JawSample};
 use crate::pwp::{PwpModel, PwpPredictor};
-use anyhow::{anyhow, Context, Result};
+use anyhow::{Context, Result};
 use robocap_rt::{now_ns, LatencyHistogram, Percentiles, RtGrant, StatsSummary};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
@@ -192,7 +192,7 @@ impl PourReport {
         let fault = self.outcome_detail.as_ref().and_then(|o| o.fault);
         if fault.is_some_and(|f| f.is_refusal()) {
             PourStatus::Refused
-        } else if self.outcome != super::Phase::Done.name() {
+        } else if self.outcome != robocap_controller::Phase::Done.name() {
             PourStatus::Aborted
         } else if self.save_problems.is_empty() {
             PourStatus::Done
@@ -242,14 +242,14 @@ pub fn build_controller_with(
         );
         let bc_model = crate::bc::BcModel::load(model)
             .with_context(|| format!("loading the BC model {}", model.display()))?;
-        let controller = crate::bc::controller_for(
+        let controller = crate::stop::bc_controller(
             &bc_model,
             &job.substance,
             job.target_g,
             setup.control.clone(),
         )
         .with_context(|| format!("the BC model {}", model.display()))?;
-        return Ok((controller, crate::bc::bc_plan(job.target_g)));
+        return Ok((controller, StopPlan::at_target(job.target_g)));
     }
     let model = PwpModel::load(&setup.model)
         .with_context(|| format!("loading the PWP {}", setup.model.display()))?;
@@ -275,13 +275,12 @@ pub fn build_controller_with(
             .and_then(|c| c.plan(job.target_g))
             .map_err(refused_by_calibration)?,
     };
-    let controller = Controller::new(
+    let controller = crate::stop::owe_controller(
         setup.control.clone(),
         plan,
         PwpPredictor::new(model, 1),
         row,
-    )
-    .map_err(|e| anyhow!("{e}"))?;
+    )?;
     Ok((controller, plan))
 }
 
@@ -388,7 +387,7 @@ pub fn run_pour_with(
     client.prepare_for_velocity()?;
 
     let (cmd_tx, cmd_rx) = rtrb::RingBuffer::<ArmCommand>::new(COMMAND_RING);
-    let (ev_tx, ev_rx) = rtrb::RingBuffer::<ArmEvent>::new(EVENT_RING);
+    let (ev_tx, ev_rx) = crossbeam_channel::bounded::<ArmEvent>(EVENT_RING);
     let (tel_tx, tel_rx) = rtrb::RingBuffer::<TickRecord>::new(TELEMETRY_RING);
     let io_stop = Arc::new(AtomicBool::new(false));
     let arm_stop = Arc::new(AtomicBool::new(false));
@@ -439,7 +438,7 @@ pub fn run_pour_with(
         let until = now_ns() + AFTER_LOOP_LISTEN.as_nanos() as u64;
         while now_ns() < until {
             let mut events = Vec::new();
-            while let Ok(e) = r.rings.arm_events.pop() {
+            while let Ok(e) = r.rings.arm_events.try_recv() {
                 events.push(e);
             }
             r.controller.observe_arm(&events);
@@ -621,7 +620,7 @@ fn write_partial(
 ) -> Result<PathBuf> {
     let last = log.ticks.last();
     let outcome = Outcome {
-        phase: last.map_or(super::Phase::Ready, |r| r.phase),
+        phase: last.map_or(robocap_controller::Phase::Ready, |r| r.phase),
         fault: None,
         plan: StopPlan {
             target_g: job.target_g,

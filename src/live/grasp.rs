@@ -22,7 +22,7 @@ use crate::classify::ClassifierPredictor;
 use crate::dataset::{Capacitance, Trial, TrialKind, TrialMeta};
 use crate::io::arm::XarmClient;
 use crate::io::teensy_reader::{spawn_teensy_reader, TeensyReaderConfig, TeensyReaderReport};
-use crate::io::{JawSample, JAW_ELECTRODES};
+use robocap_controller::{JawSample, JAW_ELECTRODES};
 use anyhow::{bail, Context, Result};
 use robocap_rt::now_ns;
 use serde::Serialize;

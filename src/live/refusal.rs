@@ -8,7 +8,7 @@
 //! controller refused before the wrist moved ([`super::Fault::is_refusal`]: not upright, not
 //! ready), which ends as a pour report rather than an error.
 
-use super::owe::OweError;
+use crate::stop::owe::OweError;
 use std::path::PathBuf;
 
 /// A pour robocap will not start, and why. Nothing has moved when this is returned.

@@ -3,6 +3,33 @@
 
 use serde::{Deserialize, Serialize};
 
+/// A `[control]` setting that makes no sense; the message names the field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// A number outside the interval it must lie in.
+    #[error("control.{field} must be a number in {interval}, got {value}")]
+    OutOfRange {
+        /// The field, as in robocap.toml.
+        field: &'static str,
+        /// The interval, written out (`(0, 360]`).
+        interval: String,
+        /// What was given.
+        value: f64,
+    },
+    /// Two settings that contradict each other.
+    #[error("control.{field} {value} must be below {other} ({limit})")]
+    NotBelow {
+        /// The field that must be smaller.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// The field it must be below.
+        other: &'static str,
+        /// That field's value.
+        limit: f64,
+    },
+}
+
 /// Longest time any `control` duration may be, s (a day: far above any pour or
 /// `bench-loop` run, far below what overflows a tick count or a `Duration`).
 pub const MAX_SECONDS: f64 = 86_400.0;
@@ -97,7 +124,7 @@ impl Default for ControlConfig {
 
 impl ControlConfig {
     /// Checks that every setting makes sense; the message names the field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         // (field, value, largest accepted). Every number is bounded above as well, so that
         // what validation accepts cannot overflow a tick count or a `Duration` later.
         let positive = [
@@ -118,53 +145,49 @@ impl ControlConfig {
         ];
         for (name, v, max) in positive {
             if !(v.is_finite() && v > 0.0 && v <= max) {
-                return Err(format!(
-                    "control.{name} must be a number in (0, {max}], got {v}"
-                ));
+                return Err(out_of_range(name, format!("(0, {max}]"), v));
             }
         }
-        if !(self.settle_s.is_finite() && self.settle_s <= MAX_SECONDS) {
-            return Err(format!(
-                "control.settle_s must be at most {MAX_SECONDS}, got {}",
-                self.settle_s
-            ));
+        if !(self.settle_s.is_finite() && (0.0..=MAX_SECONDS).contains(&self.settle_s)) {
+            return Err(out_of_range("settle_s", format!("[0, {MAX_SECONDS}]"), self.settle_s));
         }
-        if !(self.ready_min_s.is_finite()
-            && self.ready_min_s >= 0.0
-            && self.ready_min_s < self.start_timeout_s)
-        {
-            return Err(format!(
-                "control.ready_min_s must be >= 0 and below start_timeout_s ({}), got {}",
-                self.start_timeout_s, self.ready_min_s
-            ));
+        if !(self.ready_min_s.is_finite() && self.ready_min_s >= 0.0) {
+            return Err(out_of_range("ready_min_s", "[0, start_timeout_s)".into(), self.ready_min_s));
         }
-        if !(self.settle_s.is_finite() && self.settle_s >= 0.0) {
-            return Err(format!(
-                "control.settle_s must be >= 0, got {}",
-                self.settle_s
-            ));
-        }
-        if self.max_angle_deg > 180.0 {
-            return Err(format!(
-                "control.max_angle_deg {} is past upside down (180)",
-                self.max_angle_deg
-            ));
+        if self.ready_min_s >= self.start_timeout_s {
+            return Err(ConfigError::NotBelow {
+                field: "ready_min_s",
+                value: self.ready_min_s,
+                other: "start_timeout_s",
+                limit: self.start_timeout_s,
+            });
         }
         if !(self.upright_deg.is_finite() && self.upright_deg.abs() <= 360.0) {
-            return Err(format!(
-                "control.upright_deg must be an angle within +-360 deg, got {}",
-                self.upright_deg
-            ));
+            return Err(out_of_range("upright_deg", "[-360, 360] deg".into(), self.upright_deg));
         }
         if self.max_step_counts == 0 {
-            return Err("control.max_step_counts must be at least 1".into());
-        }
-        if self.counts_min >= self.counts_max {
-            return Err(format!(
-                "control.counts_min {} must be below counts_max {}",
-                self.counts_min, self.counts_max
+            return Err(out_of_range(
+                "max_step_counts",
+                "[1, 65535]".into(),
+                f64::from(self.max_step_counts),
             ));
         }
+        if self.counts_min >= self.counts_max {
+            return Err(ConfigError::NotBelow {
+                field: "counts_min",
+                value: f64::from(self.counts_min),
+                other: "counts_max",
+                limit: f64::from(self.counts_max),
+            });
+        }
         Ok(())
+    }
+}
+
+fn out_of_range(field: &'static str, interval: String, value: f64) -> ConfigError {
+    ConfigError::OutOfRange {
+        field,
+        interval,
+        value,
     }
 }

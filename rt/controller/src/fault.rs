@@ -1,6 +1,7 @@
 //! Everything that ends a pour early, and what each demands of the arm.
 
-use std::fmt;
+use crate::messages::{ArmState, CommandKind, Refusal};
+use core::fmt;
 
 /// Why a pour was aborted.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -31,15 +32,15 @@ pub enum Fault {
     /// The arm reports an error code.
     ArmError { code: u8 },
     /// The arm is in a state it should not be in while pouring (stopped, paused).
-    ArmState { state: u8 },
+    ArmState { state: ArmState },
     /// No report from the arm for longer than `arm_timeout_s`.
     ArmSilent { silent_ms: f64 },
     /// No command issued in the last `arm_ack_timeout_s` was acknowledged.
     ArmStalled { unacknowledged_ms: f64 },
     /// A connection to the arm dropped.
     ArmDisconnected { command_port: bool },
-    /// The arm refused a command (reply status byte).
-    CommandRejected { register: u8, status: u8 },
+    /// The arm refused a command.
+    CommandRejected { command: CommandKind, refusal: Refusal },
     /// The PWP produced a non-finite output.
     ModelNotFinite,
     /// The operator asked to stop (Ctrl-C, SIGTERM).
@@ -139,11 +140,7 @@ impl fmt::Display for Fault {
                 "electrode e{electrode} stuck at {count} for {seconds:.1} s"
             ),
             Fault::ArmError { code } => write!(f, "the arm reports error code {code}"),
-            Fault::ArmState { state } => write!(
-                f,
-                "the arm went to state {state} ({}) while pouring",
-                state_name(state)
-            ),
+            Fault::ArmState { state } => write!(f, "the arm went to state {state} while pouring"),
             Fault::ArmSilent { silent_ms } => {
                 write!(f, "no report from the arm for {silent_ms:.0} ms")
             }
@@ -156,9 +153,10 @@ impl fmt::Display for Fault {
                 "the arm's {} connection dropped",
                 if command_port { "command" } else { "report" }
             ),
-            Fault::CommandRejected { register, status } => write!(
+            Fault::CommandRejected { command, refusal } => write!(
                 f,
-                "the arm refused a command (register {register}, status 0x{status:02x})"
+                "the arm refused a {} command: {refusal}",
+                command.name()
             ),
             Fault::ModelNotFinite => write!(f, "the PWP produced a non-finite output"),
             Fault::Interrupted => write!(f, "interrupted by the operator"),
@@ -178,18 +176,5 @@ impl fmt::Display for Fault {
                 Ok(())
             }
         }
-    }
-}
-
-/// The xArm's name for a state number.
-pub fn state_name(state: u8) -> &'static str {
-    match state {
-        1 => "moving",
-        2 => "ready",
-        3 => "paused",
-        4 => "stopped",
-        5 => "mode changing",
-        6 => "stopped",
-        _ => "unknown",
     }
 }

@@ -36,8 +36,8 @@
 //! Relative paths are taken from the file's folder. Unknown keys are errors that name the key,
 //! so a typo never silently falls back to a default.
 
-use super::config::ControlConfig;
-use super::realtime::LoopConfig;
+use robocap_controller::ControlConfig;
+use crate::feed::realtime::LoopConfig;
 use super::session::{ClassifySettings, Devices, PourSetup};
 use crate::io::arm::ArmLinkConfig;
 use crate::io::teensy_reader::TeensyFormat;
@@ -211,7 +211,7 @@ pub fn load_setup(path: &Path) -> Result<PourSetup> {
     rt.validate()
         .map_err(|e| anyhow!("{}: [realtime]: {e}", path.display()))?;
     // Compared in microseconds: `spin_us * 1000` overflows for absurd values.
-    if file.realtime.spin_us >= super::TICK_NS / 1_000 {
+    if file.realtime.spin_us >= robocap_controller::TICK_NS / 1_000 {
         bail!(
             "{}: realtime.spin_us {} must be shorter than the 10 ms period",
             path.display(),

@@ -29,15 +29,12 @@
 //!
 //! Everything is in fixed buffers: nothing here allocates.
 
-use crate::dataset::ELECTRODES;
-use crate::io::{JawSample, JAW_ELECTRODES};
-use crate::pwp::WINDOW_SAMPLES;
+use crate::messages::JawSample;
+use crate::{ELECTRODES, JAW_ELECTRODES, SAMPLE_PERIOD_NS, WINDOW_LEN, WINDOW_SAMPLES};
 
 /// Samples per jaw held while waiting for the other jaw (0.64 s at 100 Hz: longer than any
 /// delivery stall the jaw timeout allows).
 pub const JAW_BACKLOG: usize = 64;
-/// The boards' sample period, ns.
-pub const SAMPLE_PERIOD_NS: u64 = 10_000_000;
 /// A stamp step of more than this many periods (or a backwards one) is a new time base (a
 /// board restart, a reopened port): counted, and taken as one period.
 const MAX_STEP_PERIODS: u64 = 1_000;
@@ -442,8 +439,8 @@ impl SampleWindow {
     }
 
     /// Writes the window oldest frame first, sample-major (`out[s * 10 + e]`), as raw counts:
-    /// the layout [`crate::pwp::PwpPredictor::predict`] normalizes.
-    pub fn write_to(&self, out: &mut [f32; WINDOW_SAMPLES * ELECTRODES]) {
+    /// the layout a PWP reads ([`crate::Window`]).
+    pub fn write_to(&self, out: &mut [f32; WINDOW_LEN]) {
         let start = if self.is_full() { self.head } else { 0 };
         for s in 0..WINDOW_SAMPLES {
             let frame = &self.frames[(start + s) % WINDOW_SAMPLES];

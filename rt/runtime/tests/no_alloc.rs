@@ -11,7 +11,7 @@ use std::hint::black_box;
 
 use robocap_rt::{now_ns, LatencyHistogram, LoopStats, Periodic};
 
-#[path = "../../tests/counting_alloc/mod.rs"]
+#[path = "../../../tests/counting_alloc/mod.rs"]
 mod counting_alloc;
 
 use counting_alloc::allocations;

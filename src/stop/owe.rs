@@ -23,6 +23,7 @@
 //! Any further keys (fit statistics, the pours it was fitted on) are kept when read and written
 //! back unchanged.
 
+use robocap_controller::StopPlan;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -109,20 +110,6 @@ pub struct OweCalibration {
     /// Keys this version does not know, kept as they were.
     #[serde(flatten)]
     pub extra: toml::Table,
-}
-
-/// The stop decision for one pour.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StopPlan {
-    /// Requested grams.
-    pub target_g: f64,
-    /// Rotate back once the estimate reaches this, grams.
-    pub stop_weight_g: f64,
-    /// What the polynomial expects to follow, grams.
-    pub expected_overpour_g: f64,
-    /// Whether the stop weight lies outside the estimates the polynomial was fitted on (but
-    /// near enough to be used; farther is refused).
-    pub extrapolated: bool,
 }
 
 impl OweCalibration {

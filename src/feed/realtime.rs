@@ -1,11 +1,14 @@
 //! The control thread: the tick on the wall clock, pinned, on absolute 10 ms deadlines.
 //!
-//! Per period: wake at the deadline ([`robocap_rt::Periodic`]), drain the jaws' and the arm's
-//! rings into fixed stack buffers, call [`Controller::tick`], push its command into the arm's
-//! ring and its record into the telemetry ring, and record the latencies. Nothing here
-//! allocates, locks or makes a system call but the sleep and the clock: the rings are rtrb's
-//! wait-free SPSC queues, the buffers are `heapless`, the histograms preallocated. A full ring
-//! is counted, never waited on.
+//! [`RealtimeFeed`] is the controller's feed here. Per period it wakes at the deadline
+//! ([`robocap_rt::Periodic`]), drains the jaws' rings and the arm's event channel into fixed
+//! stack buffers ([`Feed::next`]); the controller ticks; the feed pushes its command into the
+//! arm's ring and its record into the telemetry ring and records the latencies
+//! ([`Feed::apply`]). Nothing here allocates, locks or makes a system call but the sleep and
+//! the clock: the jaws' rings and the command and telemetry rings are rtrb's wait-free SPSC
+//! queues, the arm's events (two producers, the arm link's command and report threads) a
+//! bounded crossbeam channel, the buffers `heapless`, the histograms preallocated. A full
+//! ring is counted, never waited on.
 //!
 //! Latencies, all on [`robocap_rt::now_ns`]:
 //! - wake-up lateness: deadline to wake-up;
@@ -15,11 +18,14 @@
 //! - sample age: a sample's arrival at the reader to its drain (up to a period: the readers
 //!   and the loop are not phase-locked);
 //! - command-to-wire: a command's push to its request being written to the socket by the arm
-//!   thread (reported back by [`ArmEvent::Sent`]).
+//!   thread (reported back by [`ArmEvent::Ack`]).
 
-use super::tick::{Controller, Outcome, TickInputs, TickRecord, TICK_NS};
-use crate::io::{ArmCommand, ArmEvent, Counter, JawSample};
+use robocap_controller::{Controller, Outcome, TickInputs, TickRecord, TICK_NS};
+use crate::io::Counter;
+use robocap_controller::{ArmCommand, ArmEvent, JawSample};
+use robocap_controller::{Feed, Phase, TickOutputs};
 use robocap_rt::{now_ns, LatencyHistogram, LoopStats, Periodic, RtGrant, RtRequest};
+use std::ops::ControlFlow;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -33,9 +39,13 @@ pub const DRAIN_EVENTS: usize = 32;
 
 /// The rings of the control thread.
 pub struct LoopRings {
+    /// Each jaw's samples, from its reader thread.
     pub jaws: [rtrb::Consumer<JawSample>; 2],
-    pub arm_events: rtrb::Consumer<ArmEvent>,
+    /// The arm link's events, from its two threads.
+    pub arm_events: crossbeam_channel::Receiver<ArmEvent>,
+    /// Commands to the arm link's command thread.
     pub commands: rtrb::Producer<ArmCommand>,
+    /// Every tick's record, to the recorder.
     pub telemetry: rtrb::Producer<TickRecord>,
 }
 
@@ -129,23 +139,26 @@ pub fn spawn_control_thread(
         })
 }
 
-/// Takes up to `N` items off a ring into `buf`, dropping (and counting) the oldest beyond.
+/// Takes up to `N` items off a channel into `buf`, dropping (and counting) the oldest beyond
+/// what it held at the start; what arrives meanwhile waits for the next tick.
 fn drain<T: Copy, const N: usize>(
-    ring: &mut rtrb::Consumer<T>,
+    channel: &crossbeam_channel::Receiver<T>,
     buf: &mut heapless::Vec<T, N>,
     dropped: &Counter,
 ) {
     buf.clear();
-    let available = ring.slots();
-    if available > N {
-        if let Ok(chunk) = ring.read_chunk(available - N) {
-            dropped.add(chunk.len() as u64);
-            chunk.commit_all();
+    let available = channel.len();
+    for _ in N..available {
+        if channel.try_recv().is_ok() {
+            dropped.add(1);
         }
     }
-    while let Ok(item) = ring.pop() {
-        if buf.push(item).is_err() {
-            dropped.add(1);
+    while !buf.is_full() {
+        match channel.try_recv() {
+            Ok(item) => {
+                let _ = buf.push(item);
+            }
+            Err(_) => break,
         }
     }
 }
@@ -232,90 +245,144 @@ impl PhaseLock {
     }
 }
 
-/// The loop itself, on the calling thread.
-pub fn run_loop(
-    mut controller: Controller,
-    mut rings: LoopRings,
+/// The control thread's feed: the rings on absolute deadlines (see the module docs).
+pub struct RealtimeFeed<'a> {
+    rings: LoopRings,
     cfg: LoopConfig,
-    interrupt: &AtomicBool,
-    counters: &LoopCounters,
-    grant: RtGrant,
-) -> LoopResult {
-    let mut stats = LoopStats::new();
-    let mut sample_age = LatencyHistogram::new();
-    let mut command_to_wire = LatencyHistogram::new();
-    let mut jaws: [heapless::Vec<JawSample, DRAIN_SAMPLES>; 2] = Default::default();
-    let mut events: heapless::Vec<ArmEvent, DRAIN_EVENTS> = heapless::Vec::new();
-    // The grid wakes `lead` before each deadline: warm the weights, then spin to it.
-    let lead = cfg.warm_ns + cfg.spin_ns;
-    let mut periodic = Periodic::new(cfg.period_ns, 0);
-    let mut phase = PhaseLock::new(cfg.phase_lock_ns);
-    loop {
-        let early = periodic.wait();
-        let deadline = early.deadline_ns + lead;
-        if cfg.warm_ns > 0 {
+    interrupt: &'a AtomicBool,
+    counters: &'a LoopCounters,
+    stats: LoopStats,
+    sample_age: LatencyHistogram,
+    command_to_wire: LatencyHistogram,
+    jaws: [heapless::Vec<JawSample, DRAIN_SAMPLES>; 2],
+    events: heapless::Vec<ArmEvent, DRAIN_EVENTS>,
+    /// The grid wakes this long before each deadline: warm the weights, then spin to it.
+    lead: u64,
+    periodic: Periodic,
+    phase_lock: PhaseLock,
+    /// When the current tick started (its samples were drained).
+    start: u64,
+}
+
+impl<'a> RealtimeFeed<'a> {
+    /// The feed of `rings` as `cfg` says; everything it needs is allocated here.
+    pub fn new(
+        rings: LoopRings,
+        cfg: LoopConfig,
+        interrupt: &'a AtomicBool,
+        counters: &'a LoopCounters,
+    ) -> RealtimeFeed<'a> {
+        RealtimeFeed {
+            rings,
+            interrupt,
+            counters,
+            stats: LoopStats::new(),
+            sample_age: LatencyHistogram::new(),
+            command_to_wire: LatencyHistogram::new(),
+            jaws: Default::default(),
+            events: heapless::Vec::new(),
+            lead: cfg.warm_ns + cfg.spin_ns,
+            periodic: Periodic::new(cfg.period_ns, 0),
+            phase_lock: PhaseLock::new(cfg.phase_lock_ns),
+            start: 0,
+            cfg,
+        }
+    }
+}
+
+impl Feed for RealtimeFeed<'_> {
+    fn next(&mut self, controller: &Controller) -> Option<TickInputs<'_>> {
+        if self.cfg.max_ticks > 0 && self.stats.ticks() >= self.cfg.max_ticks {
+            return None;
+        }
+        let early = self.periodic.wait();
+        let deadline = early.deadline_ns + self.lead;
+        if self.cfg.warm_ns > 0 {
             controller.warm();
         }
         while now_ns() < deadline {
             std::hint::spin_loop();
         }
         let start = now_ns();
-        stats.record_wake(&robocap_rt::Wake {
+        self.start = start;
+        self.stats.record_wake(&robocap_rt::Wake {
             deadline_ns: deadline,
             woke_ns: start,
             lateness_ns: start - deadline,
             ..early
         });
-        for (ring, buf) in rings.jaws.iter_mut().zip(jaws.iter_mut()) {
+        for (ring, buf) in self.rings.jaws.iter_mut().zip(self.jaws.iter_mut()) {
             take_up_to(ring, buf);
         }
-        drain(&mut rings.arm_events, &mut events, &counters.events_dropped);
-        for s in jaws.iter().flat_map(|j| j.iter()) {
-            sample_age.record(start.saturating_sub(s.received_ns));
+        drain(
+            &self.rings.arm_events,
+            &mut self.events,
+            &self.counters.events_dropped,
+        );
+        for s in self.jaws.iter().flat_map(|j| j.iter()) {
+            self.sample_age.record(start.saturating_sub(s.received_ns));
         }
-        for e in &events {
-            if let ArmEvent::Sent {
+        for e in &self.events {
+            if let ArmEvent::Ack {
                 issued_ns,
                 written_ns,
                 ..
             } = *e
             {
-                command_to_wire.record(written_ns.saturating_sub(issued_ns));
+                self.command_to_wire
+                    .record(written_ns.saturating_sub(issued_ns));
             }
         }
-        let out = controller.tick(&TickInputs {
+        Some(TickInputs {
             now_ns: start,
-            jaws: [&jaws[0], &jaws[1]],
-            arm: &events,
-            interrupt: interrupt.load(Ordering::Relaxed),
-        });
-        if let Some(command) = out.command {
-            if rings.commands.push(command).is_err() {
-                counters.commands_dropped.add(1);
-            }
-            stats.record_sample_to_command(now_ns().saturating_sub(start));
-        }
-        if rings.telemetry.push(out.record).is_err() {
-            counters.telemetry_dropped.add(1);
-        }
-        stats.record_compute(now_ns().saturating_sub(start));
-        if controller.phase() == super::Phase::Ready {
-            if let Some(next) = phase.offer(&jaws, start, cfg.period_ns, lead) {
-                periodic = Periodic::starting_at(next - lead, cfg.period_ns, 0);
-            }
-        }
-        if controller.is_finished() || (cfg.max_ticks > 0 && stats.ticks() >= cfg.max_ticks) {
-            break;
-        }
+            jaws: [&self.jaws[0], &self.jaws[1]],
+            arm: &self.events,
+            interrupt: self.interrupt.load(Ordering::Relaxed),
+        })
     }
-    let outcome = controller.outcome();
+
+    fn apply(&mut self, controller: &Controller, out: &TickOutputs) -> ControlFlow<()> {
+        let start = self.start;
+        if let Some(command) = out.command {
+            if self.rings.commands.push(command).is_err() {
+                self.counters.commands_dropped.add(1);
+            }
+            self.stats
+                .record_sample_to_command(now_ns().saturating_sub(start));
+        }
+        if self.rings.telemetry.push(out.record).is_err() {
+            self.counters.telemetry_dropped.add(1);
+        }
+        self.stats.record_compute(now_ns().saturating_sub(start));
+        if controller.phase() == Phase::Ready {
+            let (period, lead) = (self.cfg.period_ns, self.lead);
+            if let Some(next) = self.phase_lock.offer(&self.jaws, start, period, lead) {
+                self.periodic = Periodic::starting_at(next - lead, period, 0);
+            }
+        }
+        ControlFlow::Continue(())
+    }
+}
+
+/// The loop itself, on the calling thread: [`robocap_controller::run`] over a
+/// [`RealtimeFeed`].
+pub fn run_loop(
+    mut controller: Controller,
+    rings: LoopRings,
+    cfg: LoopConfig,
+    interrupt: &AtomicBool,
+    counters: &LoopCounters,
+    grant: RtGrant,
+) -> LoopResult {
+    let mut feed = RealtimeFeed::new(rings, cfg, interrupt, counters);
+    let outcome = robocap_controller::run(&mut controller, &mut feed);
     LoopResult {
-        rings,
+        rings: feed.rings,
         controller,
         outcome,
-        stats,
-        sample_age,
-        command_to_wire,
+        stats: feed.stats,
+        sample_age: feed.sample_age,
+        command_to_wire: feed.command_to_wire,
         grant,
     }
 }

@@ -4,9 +4,9 @@
 //! Both runners fill a [`PourLog`]; the real-time runner from its telemetry ring on the
 //! recorder thread, the lockstep runner directly.
 
-use super::frames::SAMPLE_PERIOD_NS;
-use super::phase::Phase;
-use super::tick::{FrameRecord, Outcome, TickRecord};
+use robocap_controller::SAMPLE_PERIOD_NS;
+use robocap_controller::Phase;
+use robocap_controller::{FrameRecord, Outcome, TickRecord};
 use crate::dataset::{
     ArmPhase, ArmSeries, Capacitance, DatasetError, DatasetWriter, Trial, TrialMeta, WeightSeries,
     ELECTRODES,

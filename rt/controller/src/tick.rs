@@ -3,56 +3,50 @@
 //! [`Controller::tick`] takes what arrived since the last tick (each jaw's samples, the arm's
 //! events, whether the operator asked to stop) and the time, and returns at most one arm
 //! command and one telemetry record. It reads no clock, touches no device and allocates
-//! nothing: the real-time thread ([`super::realtime`]) calls it on the wall clock with samples
-//! from the serial readers, the lockstep runner ([`super::lockstep`]) calls it in virtual time
-//! with samples from the simulator, and both get the very same decisions.
+//! nothing: every driver ([`crate::Feed`]: the real-time thread on the wall clock, the
+//! simulator in lockstep, a recording's replay, the tests) gets the very same decisions.
 //!
-//! Per tick: judge each jaw's new samples by their own stamps and plausibility and join the
-//! jaws slot by slot into 10-electrode frames ([`JawStreams`]: late deliveries are caught up,
-//! rejected or lost samples bridged); for every frame completed (at most
-//! [`MAX_FRAMES_PER_TICK`], so a backlog after a stall is caught up over a few ticks with a
-//! bounded cost per tick) slide the 0.1 s window, run the PWP on it and add the window's grams
-//! scaled by sample / window (0.01 s / 0.1 s, [`crate::predict::accumulate`]). While a delivery
-//! is stalled the stop decision adds the grams the current flow pours over the lag
-//! ([`JawStreams::lag_ns`]). Then step the state machine ([`super::phase`]) and command the
-//! wrist.
+//! Read top to bottom, a tick ([`Controller::tick`]) is:
 //!
-//! Which faults end a pour, and how:
-//! - a jaw silent for `jaw_timeout_s`, a run of rejected samples or a hole in a jaw's stamps
-//!   longer than `max_gap_s`, a stuck electrode, a non-finite model output: rotate back and
-//!   abort, while pouring; after rotate-back began they no longer change the pour (the
-//!   estimate is frozen, the wrist goes back on the arm's reports) and are kept in
-//!   [`Outcome::late_fault`];
-//! - an arm that stops reporting but still acknowledges commands: rotate back on the last
-//!   report plus the commanded motion since (dead reckoning);
-//! - an arm that errs, refuses, changes state, drops its command connection or acknowledges
-//!   nothing: stopped where it stands (`set_state(4)`); the next pour refuses to start until
-//!   the wrist is back upright (`robocap home`).
-//! - before moving: a wrist not within `start_tolerance_deg` of `upright_deg` refuses the pour
-//!   ([`Fault::NotUpright`]).
-//!
-//! What ends the forward tilt is the [`StopRule`] chosen at construction: the PWP's estimate
-//! reaching the overpour plan's stop weight ([`StopRule::Owe`], [`Controller::new`]), or the
-//! behaviour-cloning baseline's probability on the current window exceeding its threshold
-//! ([`StopRule::Bc`], [`Controller::with_rule`], [`crate::bc::controller_for`]).
+//! 1. **Arm.** Take the arm's events ([`ArmView::update`]); between reports, keep the wrist's
+//!    angle by dead reckoning from the commanded velocity ([`Controller::dead_reckon`]).
+//! 2. **Frames.** Judge each jaw's new samples by their own stamps and plausibility and join
+//!    the jaws slot by slot into 10-electrode frames ([`JawStreams`]: late deliveries are
+//!    caught up, rejected or lost samples bridged). For every frame completed (at most
+//!    [`MAX_FRAMES_PER_TICK`], so that a backlog after a stall is caught up over a few ticks
+//!    at a bounded cost) slide the 0.1 s window and, while the wrist moves, hand it to the
+//!    [`StopRule`] ([`Controller::take_frame`]); a PWP's grams, scaled by sample / window
+//!    (0.01 s / 0.1 s, [`accumulate`]), grow the estimate in Forward.
+//! 3. **Lag.** While a delivery is stalled, the grams the current flow pours over the lag
+//!    ([`JawStreams::lag_ns`]) are what the stop decision adds.
+//! 4. **Faults** ([`Controller::detect_fault`]), by what they demand:
+//!    - a jaw silent for `jaw_timeout_s`, a run of rejected samples or a hole in a jaw's
+//!      stamps longer than `max_gap_s`, a stuck electrode, a non-finite model output: rotate
+//!      back and abort, while pouring; after rotate-back began they no longer change the pour
+//!      (the estimate is frozen, the wrist goes back on the arm's reports) and are kept in
+//!      [`Outcome::late_fault`];
+//!    - an arm that stops reporting but still acknowledges commands: rotate back on the last
+//!      report plus the commanded motion since (dead reckoning);
+//!    - an arm that errs, refuses, changes state, drops its command connection or
+//!      acknowledges nothing: stopped where it stands ([`ArmCommand::Stop`]); the next pour
+//!      refuses to start until the wrist is back upright (`robocap home`);
+//!    - before moving: a wrist not within `start_tolerance_deg` of `upright_deg` refuses the
+//!      pour ([`Fault::NotUpright`]).
+//! 5. **State machine** ([`Controller::step_phase`], the phases in [`crate::phase`]): in
+//!    Forward the rule decides ([`StopRule::decide`]: the overpour rule's stop weight, the
+//!    behaviour-cloning policy, ...), then the largest tilt and the time limit; the command
+//!    of the phase entered or continued ([`Controller::command`]).
 
-use super::config::ControlConfig;
-use super::fault::Fault;
-use super::frames::{
+use crate::config::{ConfigError, ControlConfig};
+use crate::fault::Fault;
+use crate::frames::{
     AlignedFrame, ElectrodeHealth, Implausible, JawCounts, JawStreams, Plausibility, SampleWindow,
-    SAMPLE_PERIOD_NS,
 };
-use super::owe::StopPlan;
-use super::phase::{Phase, Reason, Transition};
-use crate::bc::BcPolicy;
-use crate::dataset::ELECTRODES;
-use crate::io::{ArmCommand, ArmEvent, JawSample};
-use crate::predict::accumulate;
-use crate::proto::xarm::cmd::{reg, state, Status};
-use crate::pwp::{rest_level, PwpOutput, PwpPredictor, WINDOW_SAMPLES};
-
-/// The tick period, ns: one sample of each jaw.
-pub const TICK_NS: u64 = 10_000_000;
+use crate::messages::{AckStatus, ArmCommand, ArmEvent, ArmState, CommandKind, JawSample, Refusal};
+use crate::phase::{Phase, Reason, Transition};
+use crate::plan::StopPlan;
+use crate::stop::{accumulate, Decision, PwpOutput, StopQuery, StopRule, Window};
+use crate::{ELECTRODES, SAMPLE_PERIOD_NS, WINDOW_LEN, WINDOW_SAMPLES};
 /// Samples per frame (the window slides by one sample).
 const STRIDE_SAMPLES: usize = 1;
 /// Frames one tick makes at most: a backlog after a delivery stall is caught up at this rate
@@ -104,7 +98,7 @@ impl FrameBatch {
 /// What arrived since the last tick.
 #[derive(Debug, Clone, Copy)]
 pub struct TickInputs<'a> {
-    /// Now, ns on the loop's clock ([`robocap_rt::now_ns`], or virtual time).
+    /// Now, ns on the loop's clock (the runtime's monotonic clock, or virtual time).
     pub now_ns: u64,
     /// Each jaw's new samples, oldest first.
     pub jaws: [&'a [JawSample]; 2],
@@ -163,12 +157,12 @@ pub struct TickRecord {
 #[derive(Debug, Clone, Copy, Default)]
 struct ArmView {
     last_report_ns: Option<u64>,
-    state: u8,
-    mode: u8,
+    state: ArmState,
+    velocity_mode: bool,
     joint7_rad: f32,
     error: u8,
     disconnected: Option<bool>,
-    rejected: Option<(u8, u8)>,
+    rejected: Option<(CommandKind, Refusal)>,
     /// Issue time of the newest acknowledged velocity command.
     last_ack_issued_ns: Option<u64>,
 }
@@ -180,34 +174,30 @@ impl ArmView {
                 ArmEvent::Report {
                     received_ns,
                     state,
-                    mode,
+                    velocity_mode,
                     joint7_rad,
                 } => {
                     self.last_report_ns = Some(received_ns);
                     self.state = state;
-                    self.mode = mode;
+                    self.velocity_mode = velocity_mode;
                     self.joint7_rad = joint7_rad;
                 }
                 ArmEvent::ErrWarn { error, .. } => self.error = error,
-                ArmEvent::Sent {
-                    register,
+                ArmEvent::Ack {
+                    command: CommandKind::Wrist,
                     status,
                     issued_ns,
                     ..
                 } => {
-                    if register == reg::VC_SET_JOINTV {
-                        self.last_ack_issued_ns = Some(
-                            self.last_ack_issued_ns
-                                .map_or(issued_ns, |t| t.max(issued_ns)),
-                        );
-                    }
-                    // Warnings (0x20) are not refusals; error, not-ready and invalid are.
-                    let s = Status(status);
-                    if register == reg::VC_SET_JOINTV && (s.error() || s.not_ready() || s.invalid())
-                    {
-                        self.rejected.get_or_insert((register, status));
+                    self.last_ack_issued_ns = Some(
+                        self.last_ack_issued_ns
+                            .map_or(issued_ns, |t| t.max(issued_ns)),
+                    );
+                    if let AckStatus::Refused(refusal) = status {
+                        self.rejected.get_or_insert((CommandKind::Wrist, refusal));
                     }
                 }
+                ArmEvent::Ack { .. } => {}
                 ArmEvent::Disconnected { command_port, .. } => {
                     self.disconnected.get_or_insert(command_port);
                 }
@@ -215,9 +205,9 @@ impl ArmView {
         }
     }
 
-    /// Whether the arm may move: state ready or moving, velocity mode.
+    /// Whether the arm may move: state ready or moving, joint-velocity mode.
     fn ready(&self) -> bool {
-        matches!(self.state, state::MOVING | state::SLEEPING) && self.mode == 4
+        self.state.may_move() && self.velocity_mode
     }
 }
 
@@ -255,34 +245,18 @@ pub struct Outcome {
 /// Transitions kept for the outcome (a pour makes at most five).
 const LOG_CAP: usize = 8;
 
-/// What ends the forward tilt (besides the largest tilt, the time limit and faults).
-pub enum StopRule {
-    /// Rotate back once the PWP's estimate reaches the plan's stop weight (the OWE rule).
-    Owe,
-    /// Rotate back once the behaviour-cloning policy's probability on the current window, for
-    /// the plan's target, exceeds the policy's threshold (0.5). The PWP, if any, only reports.
-    Bc {
-        /// The policy, its buffers allocated.
-        policy: Box<BcPolicy>,
-        /// The substance's embedding row in the policy's model.
-        substance_row: usize,
-    },
-}
-
 /// The controller of one pour: everything the tick needs, allocated before the first tick.
 pub struct Controller {
     cfg: ControlConfig,
     plan: StopPlan,
-    /// The PWP and its substance row; optional under [`StopRule::Bc`].
-    predictor: Option<PwpPredictor>,
-    substance_row: usize,
-    rule: StopRule,
+    /// What decides rotate-back (and runs the PWP, if the rule has one).
+    rule: Box<dyn StopRule>,
     streams: JawStreams,
     window: SampleWindow,
     health: ElectrodeHealth,
     stuck_samples: u32,
     arm: ArmView,
-    input: [f32; WINDOW_SAMPLES * ELECTRODES],
+    input: Window,
     phase: Phase,
     phase_since_ns: u64,
     /// When the wrist was first commanded (the pour began).
@@ -310,69 +284,14 @@ pub struct Controller {
 }
 
 impl Controller {
-    /// A controller for one pour of the predictor's substance row `substance_row`, stopping
-    /// as `plan` says. Fails when the settings are inconsistent.
+    /// A controller for one pour, stopping as `rule` decides on `plan`. Fails when the
+    /// settings are inconsistent.
     pub fn new(
         cfg: ControlConfig,
         plan: StopPlan,
-        predictor: PwpPredictor,
-        substance_row: usize,
-    ) -> Result<Controller, String> {
-        Self::with_rule(cfg, plan, Some((predictor, substance_row)), StopRule::Owe)
-    }
-
-    /// A controller that stops as `rule` says. `pwp` (the predictor and the substance's row
-    /// in it) is required by [`StopRule::Owe`]; under [`StopRule::Bc`] it is optional and only
-    /// fills the estimate in the records.
-    pub fn with_rule(
-        cfg: ControlConfig,
-        plan: StopPlan,
-        pwp: Option<(PwpPredictor, usize)>,
-        rule: StopRule,
-    ) -> Result<Controller, String> {
+        rule: Box<dyn StopRule>,
+    ) -> Result<Controller, ConfigError> {
         cfg.validate()?;
-        if let Some((predictor, substance_row)) = &pwp {
-            let substances = predictor.model().card.substances.len();
-            if *substance_row >= substances {
-                return Err(format!(
-                    "substance row {substance_row} is not in the model's {substances} substances"
-                ));
-            }
-            if predictor.window_len() != WINDOW_SAMPLES * ELECTRODES {
-                return Err(format!(
-                    "the model reads windows of {} values; the controller makes {}",
-                    predictor.window_len(),
-                    WINDOW_SAMPLES * ELECTRODES
-                ));
-            }
-        }
-        match &rule {
-            StopRule::Owe if pwp.is_none() => {
-                return Err("the OWE stop rule needs a PWP".into());
-            }
-            StopRule::Owe => {}
-            StopRule::Bc {
-                policy,
-                substance_row,
-            } => {
-                if *substance_row >= policy.substances() {
-                    return Err(format!(
-                        "substance row {substance_row} is not in the BC model's {} substances",
-                        policy.substances()
-                    ));
-                }
-                if !(plan.target_g.is_finite() && plan.target_g > 0.0) {
-                    return Err(format!(
-                        "the BC policy needs a positive target, got {}",
-                        plan.target_g
-                    ));
-                }
-            }
-        }
-        let (predictor, substance_row) = match pwp {
-            Some((p, row)) => (Some(p), row),
-            None => (None, 0),
-        };
         let stuck_samples = (cfg.stuck_s * 1e9 / SAMPLE_PERIOD_NS as f64).ceil() as u32;
         let max_gap_frames = (cfg.max_gap_s * 1e9 / SAMPLE_PERIOD_NS as f64).round() as u64;
         let upright_rad = cfg.upright_deg.to_radians() as f32;
@@ -384,15 +303,13 @@ impl Controller {
         Ok(Controller {
             cfg,
             plan,
-            predictor,
-            substance_row,
             rule,
             streams: JawStreams::new(limits),
             window: SampleWindow::default(),
             health: ElectrodeHealth::default(),
             stuck_samples,
             arm: ArmView::default(),
-            input: [0.0; WINDOW_SAMPLES * ELECTRODES],
+            input: [0.0; WINDOW_LEN],
             phase: Phase::Ready,
             phase_since_ns: 0,
             moving_since_ns: None,
@@ -453,13 +370,9 @@ impl Controller {
         }
     }
 
-    /// Pulls the models' weights into the cache ahead of a tick (see [`PwpPredictor::warm`]).
+    /// Pulls the rule's weights into the cache ahead of a tick ([`StopRule::warm`]).
     pub fn warm(&self) -> f32 {
-        let pwp = self.predictor.as_ref().map_or(0.0, |p| p.warm());
-        match &self.rule {
-            StopRule::Owe => pwp,
-            StopRule::Bc { policy, .. } => pwp + policy.warm(),
-        }
+        self.rule.warm()
     }
 
     /// Takes arm events without ticking: after the pour ends, so that an error code polled
@@ -486,19 +399,13 @@ impl Controller {
         let mut frames = FrameBatch::default();
         let mut stuck = None;
         let mut model_fault = false;
-        // The BC policy decides in Forward only: its highest probability this tick.
-        let mut back_probability: Option<f32> = None;
         while !frames.is_full() {
             let Some(frame) = self.streams.next_frame() else {
                 break;
             };
-            let (record, verdict, fault, p) = self.take_frame(&frame);
+            let (record, verdict, fault) = self.take_frame(&frame);
             stuck = stuck.or(verdict);
             model_fault |= fault;
-            back_probability = match (back_probability, p) {
-                (Some(a), Some(b)) => Some(a.max(b)),
-                (a, b) => a.or(b),
-            };
             frames.push(record);
         }
 
@@ -515,8 +422,7 @@ impl Controller {
         };
 
         let fault = self.detect_fault(now, inputs.interrupt, stuck, model_fault);
-        let (transition, command) =
-            self.step_phase(now, t_s, fault, extrapolated_g, back_probability);
+        let (transition, command) = self.step_phase(now, t_s, fault, extrapolated_g);
         if let Some(ArmCommand::Wrist { velocity_rad_s, .. }) = command {
             self.velocity_rad_s = velocity_rad_s;
         } else if matches!(command, Some(ArmCommand::Stop { .. })) {
@@ -557,24 +463,21 @@ impl Controller {
         }
     }
 
-    /// One frame into the window, the PWP and the estimate: its record, whether an electrode
-    /// is stuck, whether the model's output was not finite, and the BC policy's probability.
-    fn take_frame(
-        &mut self,
-        frame: &AlignedFrame,
-    ) -> (FrameRecord, Option<Implausible>, bool, Option<f32>) {
+    /// One frame into the window, the rule and the estimate: its record, whether an
+    /// electrode is stuck, and whether the rule's model gave a non-finite number.
+    fn take_frame(&mut self, frame: &AlignedFrame) -> (FrameRecord, Option<Implausible>, bool) {
         self.window.push(frame.counts);
         let stuck = self.health.check(frame, self.stuck_samples);
-        // The PWP runs while the wrist moves; the estimate grows in Forward only. It is the
+        // The rule reads while the wrist moves; the estimate grows in Forward only. It is the
         // stop decision's variable, and what flows after rotate-back is the overpour
         // calibration's business (the model never saw a cup rotating back).
         let mut pwp = None;
         let mut model_fault = false;
-        let mut back_probability = None;
         if self.phase.is_moving() && self.window.is_full() {
             self.window.write_to(&mut self.input);
-            if let Some(predictor) = self.predictor.as_mut() {
-                let out = predictor.predict(&self.input, self.substance_row);
+            let reading = self.rule.read(&self.input, self.phase);
+            model_fault = reading.not_finite;
+            if let Some(out) = reading.pwp {
                 if !out.is_finite() {
                     model_fault = true;
                 } else if self.phase == Phase::Forward {
@@ -585,25 +488,6 @@ impl Controller {
                 }
                 pwp = Some(out);
             }
-            if let (
-                StopRule::Bc {
-                    policy,
-                    substance_row,
-                },
-                Phase::Forward,
-            ) = (&mut self.rule, self.phase)
-            {
-                let p = policy.rotate_back_probability(
-                    &self.input,
-                    *substance_row,
-                    self.plan.target_g as f32,
-                );
-                if p.is_finite() {
-                    back_probability = Some(p);
-                } else {
-                    model_fault = true;
-                }
-            }
         }
         let record = FrameRecord {
             slot: frame.slot,
@@ -613,7 +497,7 @@ impl Controller {
             pwp,
             estimate_g: self.estimate_g,
         };
-        (record, stuck, model_fault, back_probability)
+        (record, stuck, model_fault)
     }
 
     /// Keeps the wrist's angle known between the arm's reports: the motion commanded since
@@ -677,8 +561,8 @@ impl Controller {
         if let Some(command_port) = self.arm.disconnected {
             return Some(Fault::ArmDisconnected { command_port });
         }
-        if let Some((register, status)) = self.arm.rejected {
-            return Some(Fault::CommandRejected { register, status });
+        if let Some((command, refusal)) = self.arm.rejected {
+            return Some(Fault::CommandRejected { command, refusal });
         }
         if self.phase == Phase::Ready {
             if let Some(tilt_deg) = self
@@ -710,7 +594,7 @@ impl Controller {
         if arm_ms > self.cfg.arm_timeout_s * 1e3 {
             return Some(Fault::ArmSilent { silent_ms: arm_ms });
         }
-        if self.phase.is_moving() && !matches!(self.arm.state, state::MOVING | state::SLEEPING) {
+        if self.phase.is_moving() && !self.arm.state.may_move() {
             return Some(Fault::ArmState {
                 state: self.arm.state,
             });
@@ -790,7 +674,6 @@ impl Controller {
         t_s: f64,
         fault: Option<Fault>,
         extrapolated_g: f64,
-        back_probability: Option<f32>,
     ) -> (Option<Transition>, Option<ArmCommand>) {
         let in_phase_s = now.saturating_sub(self.phase_since_ns) as f64 * 1e-9;
         let tilt_deg = self.tilt_deg();
@@ -831,27 +714,16 @@ impl Controller {
                 }
             }
             (Phase::Forward, None) => {
-                let policy_back = match &self.rule {
-                    StopRule::Bc { policy, .. } => {
-                        back_probability.filter(|p| *p > policy.threshold())
-                    }
-                    StopRule::Owe => None,
-                };
-                if let Some(probability) = policy_back {
-                    (Phase::Back, Reason::PolicyBack { probability })
-                } else if matches!(self.rule, StopRule::Owe)
-                    && self.estimate_g + extrapolated_g >= self.plan.stop_weight_g
-                {
-                    // Decided on the extrapolation: it becomes the estimate at rotate-back.
-                    self.estimate_g += extrapolated_g;
-                    (
-                        Phase::Back,
-                        Reason::StopWeight {
-                            estimate_g: self.estimate_g,
-                            stop_weight_g: self.plan.stop_weight_g,
-                            extrapolated_g,
-                        },
-                    )
+                let decision = self.rule.decide(&StopQuery {
+                    plan: self.plan,
+                    estimate_g: self.estimate_g,
+                    extrapolated_g,
+                });
+                if let Decision::RotateBack { reason, estimate_g } = decision {
+                    // What the rule decided on (with an extrapolation over a stalled delivery,
+                    // if it counted one) is the estimate at rotate-back.
+                    self.estimate_g = estimate_g;
+                    (Phase::Back, reason)
                 } else if tilt_deg >= self.cfg.max_angle_deg {
                     (Phase::Back, Reason::MaxAngle { tilt_deg })
                 } else if in_phase_s >= self.cfg.pour_time_limit_s {
@@ -903,9 +775,7 @@ impl Controller {
                 // The cup still stands: the last window is the pour's resting level, what a
                 // rest-referenced PWP reads every later window against.
                 self.window.write_to(&mut self.input);
-                if let Some(predictor) = self.predictor.as_mut() {
-                    predictor.set_rest_level(&rest_level(&self.input));
-                }
+                self.rule.begin(&self.input);
             }
             let t = Transition {
                 t_s,

@@ -10,7 +10,7 @@
 //!    └──────────── arm fault anywhere: set_state(4), stop where it is ◀───────┘ (fault)
 //! ```
 
-use super::fault::Fault;
+use crate::fault::Fault;
 use std::fmt;
 
 /// Where a pour is.

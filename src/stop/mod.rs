@@ -1,0 +1,65 @@
+//! The rules that decide rotate-back, each a [`robocap_controller::StopRule`]:
+//!
+//! - [`OweRule`]: the paper's rule. The PWP's estimate of grams poured reaches the stop weight
+//!   that the substance's overpour polynomial ([`owe`], `calibration/owe-<substance>.toml`)
+//!   gives for the target.
+//! - [`BcRule`]: the behaviour-cloning baseline. The policy's probability of "rotate back" on
+//!   the current window, for the target, exceeds its threshold.
+//!
+//! A new rule (a flow-aware overpour, say) is a new type implementing the trait; the tick
+//! does not change.
+
+pub mod bc;
+pub mod owe;
+pub mod owe_rule;
+
+pub use bc::{bc_controller, BcRule};
+pub use owe::{OweCalibration, OweError};
+pub use owe_rule::{owe_controller, OweRule};
+
+use robocap_controller::ConfigError;
+
+/// Why a rule (or the controller around it) cannot be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RuleError {
+    /// The model does not know the substance.
+    #[error("the {model} knows no substance `{substance}` (it knows: {known})")]
+    UnknownSubstance {
+        /// Which model: "PWP", "BC model".
+        model: &'static str,
+        /// The substance asked for.
+        substance: String,
+        /// The substances it knows, comma-separated.
+        known: String,
+    },
+    /// The substance's row is not in the model.
+    #[error("substance row {row} is not in the model's {substances} substances")]
+    NoSuchSubstance {
+        /// The row asked for.
+        row: usize,
+        /// Rows the model has.
+        substances: usize,
+    },
+    /// The model reads windows of another shape than the controller makes.
+    #[error("the model reads windows of {model} values; the controller makes {controller}")]
+    WindowShape {
+        /// Values per window the model reads.
+        model: usize,
+        /// Values per window the controller makes.
+        controller: usize,
+    },
+    /// A target that is not a positive number of grams.
+    #[error("the target must be a positive number of grams, got {0}")]
+    Target(f64),
+    /// The model itself is unusable.
+    #[error("{model}: {message}")]
+    Model {
+        /// Which model.
+        model: &'static str,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// The controller's settings.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+}
