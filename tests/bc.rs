@@ -3,23 +3,23 @@
 
 use robocap::bc::demos::{find_demo, label_at, stop_tick_of, write_demos, DemoConfig};
 use robocap::bc::{paper_architecture, BcCard, BcModel, BcPolicy};
-use robocap::feed::lockstep::{self, LockstepConfig};
-use robocap::stop::bc_controller;
-use robocap_controller::{
-    AckStatus, ArmCommand, ArmEvent, ArmState, CommandKind, ControlConfig, Controller, JawSample,
-    Phase, Reason, TickInputs, TickOutputs, TICK_NS, WINDOW_LEN,
-};
-use std::ops::ControlFlow;
 use robocap::dataset::{ArmPhase, Dataset};
+use robocap::feed::lockstep::{self, LockstepConfig};
 use robocap::nn::{EmbeddingSpec, MlpSpec, ResidualMlp, TrainCache};
 use robocap::pwp::{card_path, Normalization, TrainingInfo};
 use robocap::rng::Rng;
 use robocap::sim::pour::record_pour;
 use robocap::sim::{Substance, World, WorldConfig};
+use robocap::stop::bc_controller;
 use robocap::train::bc::loss::weighted_bce;
+use robocap_controller::{
+    AckStatus, ArmCommand, ArmEvent, ArmState, CommandKind, ControlConfig, Controller, JawSample,
+    Phase, Reason, TickInputs, TickOutputs, TICK_NS, WINDOW_LEN,
+};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::hint::black_box;
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -418,8 +418,7 @@ impl robocap_controller::Feed for Feed {
 
 #[test]
 fn a_policy_that_says_back_turns_the_wrist_back_on_its_first_forward_tick() {
-    let mut c =
-        bc_controller(&synthetic(50.0), "rice", 75.0, ControlConfig::default()).unwrap();
+    let mut c = bc_controller(&synthetic(50.0), "rice", 75.0, ControlConfig::default()).unwrap();
     let mut feed = Feed::default();
     let mut forward_ticks = 0;
     for _ in 0..2_000 {
@@ -627,9 +626,8 @@ fn measure_bc_pour_error() {
     for &substance in &substances {
         for &target in &targets {
             for r in 0..repeats {
-                let c =
-                    bc_controller(&model, substance.name(), target, ControlConfig::default())
-                        .unwrap();
+                let c = bc_controller(&model, substance.name(), target, ControlConfig::default())
+                    .unwrap();
                 let world = World::new(WorldConfig {
                     substance,
                     seed: 1000 + r * 17 + target as u64,

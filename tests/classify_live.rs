@@ -4,9 +4,10 @@
 //! pour a substance its PWP does not know.
 
 use robocap::classify::ClassifierPredictor;
-use robocap::live::grasp::{run_grasp, GraspJob, GraspSetup};
-use robocap::live::session::{virtual_rig_setup, CLASSIFIER_MODEL};
 use robocap::dataset::{Dataset, TrialKind};
+use robocap::live::grasp::{run_grasp, GraspJob, GraspSetup};
+use robocap::live::session::CLASSIFIER_MODEL;
+use robocap::rig::virtual_rig_setup;
 use robocap::rig::{Rig, RigConfig, WorldSettings};
 use robocap::sim::gripper::MAX_OPENING_MM;
 use std::path::Path;

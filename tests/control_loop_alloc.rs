@@ -44,7 +44,7 @@ fn ten_thousand_ticks_with_the_real_pwp_allocate_nothing() {
     // The virtual rig's PWP: it reads every window against the resting level, which the tick
     // sets when the pour starts, so that path is measured too.
     let model = PwpModel::load(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join(robocap::live::session::VIRTUAL_RIG_MODEL),
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join(robocap::rig::VIRTUAL_RIG_MODEL),
     )
     .unwrap();
     assert!(PwpPredictor::new(model.clone(), 1).needs_rest_level());

@@ -4,13 +4,13 @@
 use robocap::feed::lockstep::{self, LockstepConfig};
 use robocap::io::arm::ack_status;
 use robocap::pwp::{PwpModel, PwpPredictor};
+use robocap::sim::{Substance, World, WorldConfig};
 use robocap::stop::{owe_controller, OweCalibration};
 use robocap_controller::{
     AckStatus, ArmCommand, ArmEvent, ArmState, CommandKind, ControlConfig, Controller, Fault,
     JawSample, Phase, Reason, Refusal, TickInputs, TickOutputs, TICK_NS,
 };
 use std::ops::ControlFlow;
-use robocap::sim::{Substance, World, WorldConfig};
 use std::path::Path;
 use std::sync::OnceLock;
 

@@ -3,14 +3,14 @@
 //! with a recomputation from results.csv; the same grid gives the same pours on any number of
 //! threads; aborted, unfinished and unset-up pours are counted as failures; the CLI runs.
 
-use robocap::feed::lockstep::LockstepConfig;
-use robocap::live::session::{VIRTUAL_RIG_CALIBRATION, VIRTUAL_RIG_MODEL};
-use robocap_controller::ControlConfig;
 use robocap::eval::pour_eval::{
     mark_traces, results_csv, run_cases, save_fig8, save_traces, summarize, ControllerFactory,
     GridConfig, PourCase, PourResult, PourStatus, StopReason,
 };
+use robocap::feed::lockstep::LockstepConfig;
+use robocap::rig::{VIRTUAL_RIG_CALIBRATION, VIRTUAL_RIG_MODEL};
 use robocap::sim::Substance;
+use robocap_controller::ControlConfig;
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

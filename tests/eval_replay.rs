@@ -9,9 +9,9 @@ use robocap::eval::replay::{
     evaluate_replay, replay_control_config, ReplayCalibration, ReplayConfig, CSV_HEADER,
 };
 use robocap::feed::replay::{replay_stop, StopKind, TiltProfile, WristAngle};
-use robocap::stop::{owe, owe_controller};
 use robocap::predict::{batch_predictor, predict_trial};
 use robocap::pwp::{PwpCard, PwpModel, PwpPredictor};
+use robocap::stop::{owe, owe_controller};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;

@@ -14,10 +14,10 @@ use rig_support::{start, wait_until};
 use robocap::io::arm::{
     spawn_arm_link, ArmError, ArmLink, ArmLinkConfig, ArmLinkReport, XarmClient,
 };
-use robocap_controller::{AckStatus, ArmCommand, ArmEvent, ArmState, CommandKind, Refusal};
-use robocap::proto::xarm::cmd::{reg, Reply, ReplyBody, Request, Status};
+use robocap::proto::xarm::cmd::{reg, Reply, ReplyBody, Request};
 use robocap::proto::xarm::frame::{Frame, Header, StreamSplitter};
 use robocap::rig::{RigConfig, RigHandle};
+use robocap_controller::{AckStatus, ArmCommand, ArmEvent, ArmState, CommandKind, Refusal};
 use robocap_rt::now_ns;
 
 fn link_config(rig: &RigHandle) -> ArmLinkConfig {

@@ -16,9 +16,9 @@ use robocap::io::teensy_reader::{
     spawn_teensy_reader, TeensyFormat, TeensyReader, TeensyReaderConfig,
 };
 use robocap::io::ScaleSample;
-use robocap_controller::JawSample;
 use robocap::rig::{RigConfig, RigHandle, Window};
 use robocap::rng::Rng;
+use robocap_controller::JawSample;
 use serialport::{SerialPort as _, TTYPort};
 
 fn drain<T>(c: &mut rtrb::Consumer<T>) -> Vec<T> {

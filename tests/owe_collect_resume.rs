@@ -5,12 +5,12 @@
 //! the second repeat, more than 90 % of what the PP cup holds of water (337 g), so its world
 //! cannot be built; the first and third draw 224 g and 247 g and pour.
 
-use robocap::live::session::VIRTUAL_RIG_MODEL;
 use robocap::dataset::Dataset;
 use robocap::eval::owe_collect::{
     collect_owe, world_seed, CollectMode, Collected, OweCollectConfig,
 };
 use robocap::pwp::PwpModel;
+use robocap::rig::VIRTUAL_RIG_MODEL;
 use robocap::sim::Substance;
 use std::path::Path;
 use std::process::Command;

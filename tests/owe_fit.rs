@@ -1,12 +1,12 @@
 //! The overpour (OWE) fit: the fit itself on synthetic pours, the collection of uncorrected
 //! pours on the virtual rig, and `robocap-train owe` on what was collected.
 
-use robocap::stop::owe::load_for;
-use robocap::live::session::VIRTUAL_RIG_MODEL;
 use robocap::dataset::{Capacitance, Dataset, Trial, TrialMeta};
 use robocap::eval::owe_collect::{collect_owe, CollectMode, Collected, OweCollectConfig};
 use robocap::pwp::PwpModel;
+use robocap::rig::VIRTUAL_RIG_MODEL;
 use robocap::sim::Substance;
+use robocap::stop::owe::load_for;
 use robocap::train::owe::{fit_owe, OweFitError};
 use serde_json::json;
 use std::path::{Path, PathBuf};

@@ -1,8 +1,8 @@
 //! `robocap pour` and `robocap bench-loop` as a lab runs them: processes on the virtual rig,
 //! their printed summary, the files they leave, and Ctrl-C mid-pour.
 
-use robocap::live::session::{VIRTUAL_RIG_CALIBRATION, VIRTUAL_RIG_MODEL};
 use robocap::dataset::{Dataset, Trial};
+use robocap::rig::{VIRTUAL_RIG_CALIBRATION, VIRTUAL_RIG_MODEL};
 use std::io::Read;
 use std::path::Path;
 use std::process::{Command, Stdio};

@@ -2,8 +2,9 @@
 //! protocol on loopback TCP, the pinned loop): a pour that lands near its target, and every
 //! injected fault ending in a safe stop with the right reason and the trial kept.
 
-use robocap::live::session::{run_pour, virtual_rig_setup, PourJob, PourReport};
 use robocap::dataset::Trial;
+use robocap::live::session::{run_pour, PourJob, PourReport};
+use robocap::rig::virtual_rig_setup;
 use robocap::rig::{Rig, RigConfig, RigHandle, Window, WorldSettings};
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
@@ -126,6 +127,76 @@ fn water_lands_within_a_few_grams_of_the_target() {
     let age = p.report.sample_age.p50_us;
     assert!(age < 4_000.0, "median sample age {age} us");
     assert!(p.report.teensy.iter().all(|t| t.counts.frames > 500));
+}
+
+/// The recorded live pour, replayed through the replay feed with a fresh controller on the
+/// same model and plan, rotates back at the same frame with the same estimate: the live loop
+/// and the replay are the same tick fed two ways. The replay starts its pour where the
+/// recording's did (`ready_min_s` up to the frame before the first that the PWP read).
+#[test]
+fn a_recorded_live_pour_replays_to_the_same_stop() {
+    use robocap::feed::replay::{replay_stop, StopKind, TiltProfile, WristAngle};
+    let p = pour(RigConfig::default(), "water", 60.0, 11);
+    assert_recorded(&p, "done", None);
+    let cap = &p.trial.capacitance;
+    let column = |name: &str| cap.extra.column(name).expect(name).to_vec();
+    let (phase, dw, estimate) = (column("phase"), column("dw_g"), column("estimate_g"));
+    // The first frame the PWP read in Forward, and the stop tick's first frame (a tick's
+    // frames carry the phase after it).
+    let first_read = (0..cap.len())
+        .find(|&i| phase[i] == "forward" && !dw[i].is_empty())
+        .expect("the PWP read the pour");
+    let first_back = (first_read..cap.len())
+        .find(|&i| phase[i] == "back")
+        .expect("the pour rotated back");
+
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let model = robocap::pwp::PwpModel::load(&root.join(robocap::rig::VIRTUAL_RIG_MODEL)).unwrap();
+    let row = model.card.substance_row("water").unwrap();
+    let plan =
+        robocap::stop::owe::load_for(&root.join(robocap::rig::VIRTUAL_RIG_CALIBRATION), "water")
+            .unwrap()
+            .plan(60.0)
+            .unwrap();
+    let cfg = robocap_controller::ControlConfig {
+        ready_min_s: cap.t_s[first_read - 1] - cap.t_s[0],
+        ..robocap_controller::ControlConfig::default()
+    };
+    let controller =
+        robocap::stop::owe_controller(cfg, plan, robocap::pwp::PwpPredictor::new(model, 1), row)
+            .unwrap();
+    robocap_rt::flush_denormals();
+    let angle = WristAngle::of(&p.trial, TiltProfile::default());
+    assert_eq!(angle.source(), "arm.csv");
+    let replay = replay_stop(controller, &p.trial, &angle);
+    assert_eq!(replay.kind, StopKind::StopWeight, "{replay:?}");
+    let stop = replay.stop_sample.unwrap();
+    // The live stop tick may have caught up more than one frame; the replay decides on the
+    // first of them at which the estimate crossed.
+    let live_stop_tick_frames = first_back
+        ..=(first_back..cap.len())
+            .take_while(|&i| phase[i] == "back" && !dw[i].is_empty())
+            .last()
+            .unwrap_or(first_back);
+    assert!(
+        live_stop_tick_frames.contains(&stop),
+        "replay stopped at frame {stop}, live in frames {live_stop_tick_frames:?}"
+    );
+    let recorded: f64 = estimate[stop].parse().unwrap();
+    let replayed = replay.estimate_at_stop_g.unwrap();
+    assert!(
+        (recorded - replayed).abs() < 1e-3,
+        "estimate at the stop: live {recorded} g, replayed {replayed} g"
+    );
+    // And every frame of the forward pour carries the same estimate.
+    for (k, &(t, g)) in replay.trace.iter().enumerate() {
+        let i = cap.t_s.iter().position(|&x| x == t).unwrap();
+        let live: f64 = estimate[i].parse().unwrap();
+        assert!(
+            (live - g).abs() < 1e-3,
+            "frame {i} ({k}): live {live}, replayed {g}"
+        );
+    }
 }
 
 #[test]

@@ -9,10 +9,10 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use robocap::live::deploy::load_setup;
-use robocap::live::session::scale_reader_config;
 use robocap::io::scale_reader::{spawn_scale_reader, ScaleReaderConfig};
 use robocap::io::ScaleSample;
+use robocap::live::deploy::load_setup;
+use robocap::live::session::scale_reader_config;
 use serialport::{SerialPort as _, TTYPort};
 
 /// A pty: the master to write, the slave's path for the reader.

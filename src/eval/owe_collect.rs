@@ -26,14 +26,14 @@
 //! they would have had. What happened is returned ([`OweCollectSummary`]) and kept in
 //! `<out>/reports/collect-owe.json`.
 
+use crate::dataset::{DatasetInfo, DatasetWriter, Trial, TrialKind};
 use crate::feed::lockstep::{self, LockstepConfig, LockstepPour};
 use crate::live::record::{write_keeping_what_it_can, PourFacts};
-use crate::stop::OweCalibration;
-use robocap_controller::{ControlConfig, Phase};
-use crate::dataset::{DatasetInfo, DatasetWriter, Trial, TrialKind};
 use crate::pwp::{PwpModel, PwpPredictor};
 use crate::sim::{Substance, World, WorldConfig};
+use crate::stop::OweCalibration;
 use anyhow::{bail, Context, Result};
+use robocap_controller::{ControlConfig, Phase};
 use serde::Serialize;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;

@@ -29,14 +29,14 @@
 use super::table::TextTable;
 use crate::feed::lockstep::{self, LockstepConfig};
 use crate::live::record::PourLog;
-use crate::stop::owe::{self, OweCalibration};
-use robocap_controller::{ControlConfig, Controller, Outcome, Phase, Reason};
-use robocap_controller::{StopPlan, TickRecord};
 use crate::plot::{save_grid_png, LinePlot, Series};
 use crate::pwp::{PwpModel, PwpPredictor};
 use crate::rng::Rng;
 use crate::sim::{Substance, World, WorldConfig};
+use crate::stop::owe::{self, OweCalibration};
 use anyhow::{anyhow, bail, Context, Result};
+use robocap_controller::{ControlConfig, Controller, Outcome, Phase, Reason};
+use robocap_controller::{StopPlan, TickRecord};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;

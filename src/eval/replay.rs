@@ -35,13 +35,13 @@
 use super::crossval::{choose_model, ModelChoice, SkippedTrial};
 use super::pwp::mean;
 use super::table::{grams, TextTable};
-use crate::stop::owe::{self, OweCalibration};
-use robocap_controller::{ControlConfig, StopPlan};
 use crate::dataset::{Dataset, Trial};
 use crate::feed::replay::{replay_stop, StopKind, TiltProfile, WristAngle, MAX_ANGLE_SLACK_DEG};
 use crate::plot::{save_grid_png, LinePlot, Series};
 use crate::pwp::{PwpCard, PwpModel, PwpPredictor};
+use crate::stop::owe::{self, OweCalibration};
 use anyhow::{ensure, Context, Result};
+use robocap_controller::{ControlConfig, StopPlan};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;

@@ -20,9 +20,9 @@
 //! - command-to-wire: a command's push to its request being written to the socket by the arm
 //!   thread (reported back by [`ArmEvent::Ack`]).
 
-use robocap_controller::{Controller, Outcome, TickInputs, TickRecord, TICK_NS};
 use crate::io::Counter;
 use robocap_controller::{ArmCommand, ArmEvent, JawSample};
+use robocap_controller::{Controller, Outcome, TickInputs, TickRecord, TICK_NS};
 use robocap_controller::{Feed, Phase, TickOutputs};
 use robocap_rt::{now_ns, LatencyHistogram, LoopStats, Periodic, RtGrant, RtRequest};
 use std::ops::ControlFlow;

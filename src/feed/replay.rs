@@ -156,7 +156,6 @@ pub struct StopReplay {
     pub ticks: usize,
 }
 
-
 /// The feed of one recording: see the module documentation.
 pub struct ReplayFeed<'a> {
     trial: &'a Trial,

@@ -33,9 +33,9 @@ use serde::{Deserialize, Serialize};
 
 use super::serial::{self, PortEvent, READ_TIMEOUT};
 use super::Counter;
-use robocap_controller::JawSample;
 use crate::proto::teensy::text::{TextDecoder, TextStats};
 use crate::proto::teensy::{DecoderStats, TeensyDecoder};
+use robocap_controller::JawSample;
 
 /// Baud rate the port is opened with (USB CDC ignores it; the firmware's `Serial.begin`).
 pub const TEENSY_BAUD: u32 = 115_200;

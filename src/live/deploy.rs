@@ -36,12 +36,12 @@
 //! Relative paths are taken from the file's folder. Unknown keys are errors that name the key,
 //! so a typo never silently falls back to a default.
 
-use robocap_controller::ControlConfig;
-use crate::feed::realtime::LoopConfig;
 use super::session::{ClassifySettings, Devices, PourSetup};
+use crate::feed::realtime::LoopConfig;
 use crate::io::arm::ArmLinkConfig;
 use crate::io::teensy_reader::TeensyFormat;
 use anyhow::{anyhow, bail, Context, Result};
+use robocap_controller::ControlConfig;
 use robocap_rt::RtRequest;
 use serde::Deserialize;
 use std::net::{SocketAddr, ToSocketAddrs};

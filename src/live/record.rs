@@ -4,15 +4,15 @@
 //! Both runners fill a [`PourLog`]; the real-time runner from its telemetry ring on the
 //! recorder thread, the lockstep runner directly.
 
-use robocap_controller::SAMPLE_PERIOD_NS;
-use robocap_controller::Phase;
-use robocap_controller::{FrameRecord, Outcome, TickRecord};
 use crate::dataset::{
     ArmPhase, ArmSeries, Capacitance, DatasetError, DatasetWriter, Trial, TrialMeta, WeightSeries,
     ELECTRODES,
 };
 use crate::plot::{save_grid_png, LinePlot, Series};
 use anyhow::Result;
+use robocap_controller::Phase;
+use robocap_controller::SAMPLE_PERIOD_NS;
+use robocap_controller::{FrameRecord, Outcome, TickRecord};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 

@@ -12,21 +12,23 @@
 //! same code runs against the lab's devices and against the virtual rig: only the paths and
 //! addresses in [`Devices`] differ.
 
-use crate::stop::owe;
-use crate::feed::realtime::{spawn_control_thread, LoopConfig, LoopCounters, LoopResult, LoopRings};
 use super::record::{write_keeping_what_it_can, PourFacts, PourLog};
 use super::refusal::Refused;
-use robocap_controller::{ControlConfig, Controller, Outcome, StopPlan, TickRecord};
 use crate::dataset::{DatasetInfo, DatasetWriter, TrialKind};
+use crate::feed::realtime::{
+    spawn_control_thread, LoopConfig, LoopCounters, LoopResult, LoopRings,
+};
 use crate::io::arm::{spawn_arm_link, ArmLinkConfig, ArmLinkReport, XarmClient};
 use crate::io::scale_reader::{spawn_scale_reader, ScaleReaderConfig, ScaleReaderReport};
 use crate::io::teensy_reader::{
     spawn_teensy_reader, TeensyFormat, TeensyReaderConfig, TeensyReaderReport,
 };
 use crate::io::ScaleSample;
-use robocap_controller::{ArmCommand, ArmEvent, JawSample};
 use crate::pwp::{PwpModel, PwpPredictor};
+use crate::stop::owe;
 use anyhow::{Context, Result};
+use robocap_controller::{ArmCommand, ArmEvent, JawSample};
+use robocap_controller::{ControlConfig, Controller, Outcome, StopPlan, TickRecord};
 use robocap_rt::{now_ns, LatencyHistogram, Percentiles, RtGrant, StatsSummary};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
@@ -655,38 +657,4 @@ fn write_partial(
     );
     writer.write_trial(&log.to_trial(id, &facts))?;
     Ok(writer.root().join("trials").join(id))
-}
-
-/// The virtual rig's PWP, relative to the project: trained on simulated pours, as a lab trains
-/// its own on its rig's recordings (`models/pwp.safetensors` is the authors' rig's).
-pub const VIRTUAL_RIG_MODEL: &str = "models/sim/pwp.safetensors";
-/// The virtual rig's overpour calibration, fitted for [`VIRTUAL_RIG_MODEL`].
-pub const VIRTUAL_RIG_CALIBRATION: &str = "calibration/sim";
-
-/// A setup against a running virtual rig: its pty Teensys and scale, its TCP arm, its PWP
-/// ([`VIRTUAL_RIG_MODEL`]) and overpour calibration ([`VIRTUAL_RIG_CALIBRATION`]).
-pub fn virtual_rig_setup(
-    rig: &crate::rig::RigHandle,
-    project_dir: &Path,
-    out_dir: PathBuf,
-) -> PourSetup {
-    PourSetup {
-        devices: Devices {
-            teensy: [rig.teensy_path(0).to_owned(), rig.teensy_path(1).to_owned()],
-            teensy_format: TeensyFormat::Binary,
-            scale: Some(rig.scale_path().to_owned()),
-            scale_baud: crate::proto::scale::HX711_BAUD,
-            arm: ArmLinkConfig::new(rig.command_addr(), rig.report_addr()),
-        },
-        realtime: LoopConfig::default(),
-        model: project_dir.join(VIRTUAL_RIG_MODEL),
-        calibration_dir: project_dir.join(VIRTUAL_RIG_CALIBRATION),
-        container: "pp".into(),
-        control: ControlConfig::default(),
-        out_dir,
-        classify: ClassifySettings {
-            model: project_dir.join(CLASSIFIER_MODEL),
-            ..ClassifySettings::default()
-        },
-    }
 }

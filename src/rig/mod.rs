@@ -36,6 +36,7 @@ pub mod config;
 mod engine;
 pub mod link;
 pub mod plant;
+pub mod pour_setup;
 pub mod pty;
 pub mod scale;
 pub mod teensy;
@@ -56,6 +57,7 @@ pub use config::{
     WorldSettings,
 };
 pub use link::{LinkCounts, LinkStats};
+pub use pour_setup::{virtual_rig_setup, VIRTUAL_RIG_CALIBRATION, VIRTUAL_RIG_MODEL};
 
 use arm::ArmModel;
 use clock::RigClock;

@@ -1,11 +1,11 @@
 //! The paper's stop rule: rotate back once the PWP's estimate reaches the overpour plan's stop
 //! weight.
 
-use crate::pwp::{rest_level, PwpPredictor};
 use super::RuleError;
+use crate::pwp::{rest_level, PwpPredictor};
 use robocap_controller::{
-    ControlConfig, Controller, Decision, Phase, Reading, Reason, StopPlan,
-    StopQuery, StopRule, Window, ELECTRODES, WINDOW_LEN,
+    ControlConfig, Controller, Decision, Phase, Reading, Reason, StopPlan, StopQuery, StopRule,
+    Window, ELECTRODES, WINDOW_LEN,
 };
 
 /// Rotate back once the PWP's estimate, plus what a stalled delivery most likely holds,

@@ -15,9 +15,9 @@
 //! estimate of how far a new pour's final weight lands from its target, since the in-sample
 //! RMS is flattered by the three coefficients fitted to the very same points.
 
-use crate::stop::OweCalibration;
 use crate::dataset::Trial;
 use crate::eval::{eval_quadratic, fit_quadratic};
+use crate::stop::OweCalibration;
 
 /// Fewest usable pours a fit accepts (a parabola has three coefficients).
 pub const MIN_POURS: usize = 3;

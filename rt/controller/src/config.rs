@@ -80,8 +80,10 @@ pub struct ControlConfig {
     /// While moving, an arm that acknowledges no command issued in this long is stalled, s
     /// (it stops by itself once the last command's duration runs out).
     pub arm_ack_timeout_s: f64,
-    /// Counts outside `[min, max]` are a fault (65535 is touchRead's overflow).
+    /// Counts below are implausible (0 is a broken read): such a sample is a gap, a run of
+    /// them longer than `max_gap_s` a fault.
     pub counts_min: u16,
+    /// Counts above are implausible (65535 is touchRead's overflow).
     pub counts_max: u16,
     /// An electrode whose fresh samples repeat one count this long is stuck, s (the 40 real
     /// pours never repeat a count for more than 0.34 s).
@@ -149,10 +151,18 @@ impl ControlConfig {
             }
         }
         if !(self.settle_s.is_finite() && (0.0..=MAX_SECONDS).contains(&self.settle_s)) {
-            return Err(out_of_range("settle_s", format!("[0, {MAX_SECONDS}]"), self.settle_s));
+            return Err(out_of_range(
+                "settle_s",
+                format!("[0, {MAX_SECONDS}]"),
+                self.settle_s,
+            ));
         }
         if !(self.ready_min_s.is_finite() && self.ready_min_s >= 0.0) {
-            return Err(out_of_range("ready_min_s", "[0, start_timeout_s)".into(), self.ready_min_s));
+            return Err(out_of_range(
+                "ready_min_s",
+                "[0, start_timeout_s)".into(),
+                self.ready_min_s,
+            ));
         }
         if self.ready_min_s >= self.start_timeout_s {
             return Err(ConfigError::NotBelow {
@@ -163,7 +173,11 @@ impl ControlConfig {
             });
         }
         if !(self.upright_deg.is_finite() && self.upright_deg.abs() <= 360.0) {
-            return Err(out_of_range("upright_deg", "[-360, 360] deg".into(), self.upright_deg));
+            return Err(out_of_range(
+                "upright_deg",
+                "[-360, 360] deg".into(),
+                self.upright_deg,
+            ));
         }
         if self.max_step_counts == 0 {
             return Err(out_of_range(

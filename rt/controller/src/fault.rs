@@ -7,47 +7,95 @@ use core::fmt;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Fault {
     /// No frame from a jaw for longer than `jaw_timeout_s`.
-    JawSilent { jaw: u8, silent_ms: f64 },
+    JawSilent {
+        /// Which jaw: 0 or 1.
+        jaw: u8,
+        /// How long it has been silent, ms.
+        silent_ms: f64,
+    },
     /// A jaw whose samples read outside `[counts_min, counts_max]` for longer than
     /// `max_gap_s` (one such sample is a gap, bridged).
-    CountsOutOfRange { electrode: u8, count: u16 },
+    CountsOutOfRange {
+        /// Electrode e0-e9.
+        electrode: u8,
+        /// The count read.
+        count: u16,
+    },
     /// A jaw whose samples jump implausibly (more than `max_step_counts` per frame) for longer
     /// than `max_gap_s`.
     CountsImplausible {
+        /// Electrode e0-e9 (the first that jumped).
         electrode: u8,
+        /// The count read.
         count: u16,
+        /// Frames rejected in a row.
         frames: u64,
     },
     /// A hole in a jaw's stamps longer than `max_gap_s`: frames lost on the way.
-    FramesLost { jaw: u8, frames: u64 },
+    FramesLost {
+        /// Which jaw: 0 or 1.
+        jaw: u8,
+        /// Frames missing in a row.
+        frames: u64,
+    },
     /// The wrist is not upright (within `start_tolerance_deg` of `upright_deg`) before the
     /// pour: refused before moving.
-    NotUpright { tilt_deg: f64, tolerance_deg: f64 },
+    NotUpright {
+        /// The wrist's tilt from upright, deg.
+        tilt_deg: f64,
+        /// The tolerance, deg.
+        tolerance_deg: f64,
+    },
     /// An electrode repeating one count for longer than `stuck_s`.
     ElectrodeStuck {
+        /// Electrode e0-e9.
         electrode: u8,
+        /// The count it repeats.
         count: u16,
+        /// For how long, s.
         seconds: f64,
     },
     /// The arm reports an error code.
-    ArmError { code: u8 },
+    ArmError {
+        /// The arm's error code.
+        code: u8,
+    },
     /// The arm is in a state it should not be in while pouring (stopped, paused).
-    ArmState { state: ArmState },
+    ArmState {
+        /// The state it went to.
+        state: ArmState,
+    },
     /// No report from the arm for longer than `arm_timeout_s`.
-    ArmSilent { silent_ms: f64 },
+    ArmSilent {
+        /// How long since its last report, ms.
+        silent_ms: f64,
+    },
     /// No command issued in the last `arm_ack_timeout_s` was acknowledged.
-    ArmStalled { unacknowledged_ms: f64 },
+    ArmStalled {
+        /// How long no command was acknowledged, ms.
+        unacknowledged_ms: f64,
+    },
     /// A connection to the arm dropped.
-    ArmDisconnected { command_port: bool },
+    ArmDisconnected {
+        /// The command connection (`true`) or the report stream (`false`).
+        command_port: bool,
+    },
     /// The arm refused a command.
-    CommandRejected { command: CommandKind, refusal: Refusal },
+    CommandRejected {
+        /// Which command.
+        command: CommandKind,
+        /// Why the arm refused it.
+        refusal: Refusal,
+    },
     /// The PWP produced a non-finite output.
     ModelNotFinite,
     /// The operator asked to stop (Ctrl-C, SIGTERM).
     Interrupted,
     /// The sensors or the arm were not ready within `start_timeout_s`.
     NotReady {
+        /// Whether each jaw delivered its frames on time.
         jaws_ready: [bool; 2],
+        /// Whether the arm reported, ready, in velocity mode.
         arm_ready: bool,
     },
 }
@@ -153,11 +201,9 @@ impl fmt::Display for Fault {
                 "the arm's {} connection dropped",
                 if command_port { "command" } else { "report" }
             ),
-            Fault::CommandRejected { command, refusal } => write!(
-                f,
-                "the arm refused a {} command: {refusal}",
-                command.name()
-            ),
+            Fault::CommandRejected { command, refusal } => {
+                write!(f, "the arm refused a {} command: {refusal}", command.name())
+            }
             Fault::ModelNotFinite => write!(f, "the PWP produced a non-finite output"),
             Fault::Interrupted => write!(f, "interrupted by the operator"),
             Fault::NotReady {

@@ -71,22 +71,40 @@ pub enum Reason {
     /// The estimate reached the stop weight (`extrapolated_g` of it added for a stalled
     /// delivery at the flow last seen; 0 normally).
     StopWeight {
+        /// The estimate decided on, g (extrapolation included).
         estimate_g: f64,
+        /// The plan's stop weight, g.
         stop_weight_g: f64,
+        /// How much of the estimate was extrapolated, g.
         extrapolated_g: f64,
     },
     /// The behaviour-cloning policy's probability of "rotate back" exceeded its threshold.
-    PolicyBack { probability: f32 },
+    PolicyBack {
+        /// The policy's probability of "rotate back".
+        probability: f32,
+    },
     /// The wrist reached the largest tilt.
-    MaxAngle { tilt_deg: f64 },
+    MaxAngle {
+        /// The tilt reached, deg.
+        tilt_deg: f64,
+    },
     /// The forward pour lasted `pour_time_limit_s`.
-    TimeLimit { seconds: f64 },
+    TimeLimit {
+        /// How long the forward pour lasted, s.
+        seconds: f64,
+    },
     /// The wrist is back within tolerance of its start.
-    BackAtStart { tilt_deg: f64 },
+    BackAtStart {
+        /// The tilt when back, deg.
+        tilt_deg: f64,
+    },
     /// `settle_s` passed after rotate-back.
     Settled,
     /// Rotating back after a fault took longer than `abort_back_limit_s`.
-    BackTooLong { seconds: f64 },
+    BackTooLong {
+        /// How long rotating back took, s.
+        seconds: f64,
+    },
     /// A fault.
     Fault(Fault),
 }
@@ -140,8 +158,11 @@ impl fmt::Display for Reason {
 pub struct Transition {
     /// Seconds since the controller's first tick.
     pub t_s: f64,
+    /// The phase left.
     pub from: Phase,
+    /// The phase entered.
     pub to: Phase,
+    /// Why.
     pub reason: Reason,
 }
 

@@ -3,10 +3,11 @@
 
 use anyhow::{Context, Result};
 use clap::Args;
-use robocap::live::session::{run_pour, virtual_rig_setup, LoopHistograms, PourJob};
-use robocap_controller::TICK_NS;
+use robocap::live::session::{run_pour, LoopHistograms, PourJob};
 use robocap::plot::{save_grid_png, LinePlot, Series, SeriesStyle};
+use robocap::rig::virtual_rig_setup;
 use robocap::rig::{Rig, RigConfig, WorldSettings};
+use robocap_controller::TICK_NS;
 use robocap_rt::{spawn_baseline, spawn_busy_load, write_table, LatencyHistogram, RtRequest};
 use serde_json::json;
 use std::path::{Path, PathBuf};

@@ -4,11 +4,11 @@ use crate::common::{load_model, parse_stops, progress_bar, Stops};
 use crate::exit::{self, Exit};
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use robocap::live::session::VIRTUAL_RIG_MODEL;
 use robocap::eval::owe_collect::{
     collect_owe, plan_pours, write_summary, CollectMode, Collected, FailedPour, OweCollectConfig,
     OweCollectSummary,
 };
+use robocap::rig::VIRTUAL_RIG_MODEL;
 use robocap::sim::{Container, Substance};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -255,9 +255,9 @@ fn ending(s: &OweCollectSummary, out: &std::path::Path) -> Result<()> {
 /// time with the operator resetting the cups in between. Goes on after a pour that aborts or
 /// fails; stops after Ctrl-C (that pour rotated back and was kept).
 fn run_live(a: &CollectOweArgs, config: &std::path::Path) -> Result<()> {
+    use robocap::dataset::DatasetWriter;
     use robocap::live::deploy::load_setup;
     use robocap::live::session::{run_pour, PourJob, PourStatus};
-    use robocap::dataset::DatasetWriter;
     use std::io::BufRead;
     use std::sync::atomic::Ordering;
     let mut setup = load_setup(config)?;

@@ -4,14 +4,14 @@
 use crate::common::{create_dir, progress_bar};
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use robocap::feed::lockstep::LockstepConfig;
-use robocap::live::session::{VIRTUAL_RIG_CALIBRATION, VIRTUAL_RIG_MODEL};
-use robocap_controller::{ControlConfig, Controller};
 use robocap::eval::pour_eval::{
     mark_traces, results_csv, run_cases, save_fig8, save_traces, summarize, summary_table,
     ControllerFactory, GridConfig, PourCase, PourStatus, TableBasis,
 };
+use robocap::feed::lockstep::LockstepConfig;
+use robocap::rig::{VIRTUAL_RIG_CALIBRATION, VIRTUAL_RIG_MODEL};
 use robocap::sim::Substance;
+use robocap_controller::{ControlConfig, Controller};
 use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -184,7 +184,12 @@ pub fn run(a: EvalPourArgs) -> Result<()> {
             control: control.clone(),
         };
         return finish(a, cases, &substances, &run, &|c| {
-            Ok(robocap::stop::bc_controller(&bc, c.substance.name(), c.target_g, control.clone())?)
+            Ok(robocap::stop::bc_controller(
+                &bc,
+                c.substance.name(),
+                c.target_g,
+                control.clone(),
+            )?)
         });
     }
     let factory = ControllerFactory::load(&a.model, &a.calibration, &substances, control.clone())?;

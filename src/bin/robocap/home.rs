@@ -3,11 +3,11 @@
 use crate::pour::load_rig_config;
 use anyhow::{Context, Result};
 use clap::Args;
+use robocap::io::arm::XarmClient;
 use robocap::live::deploy::load_setup;
 use robocap::live::home::{home_wrist, HomeSettings};
-use robocap_controller::ControlConfig;
-use robocap::io::arm::XarmClient;
 use robocap::rig::Rig;
+use robocap_controller::ControlConfig;
 use std::path::PathBuf;
 
 pub const ABOUT: &str = "Rotate the wrist back upright (after a fault left it tilted)";

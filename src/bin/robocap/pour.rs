@@ -10,9 +10,10 @@ use robocap::live::deploy::load_setup;
 use robocap::live::grasp::{run_grasp, substance_to_pour, GraspJob, GraspSetup};
 use robocap::live::refusal::Refused;
 use robocap::live::session::{
-    run_pour_with, virtual_rig_setup, PourJob, PourPolicy, PourReport, PourSetup, PourStatus,
+    run_pour_with, PourJob, PourPolicy, PourReport, PourSetup, PourStatus,
 };
 use robocap::pwp::PwpModel;
+use robocap::rig::virtual_rig_setup;
 use robocap::rig::{Rig, RigConfig, RigHandle, WorldSettings};
 use robocap::sim::gripper::MAX_OPENING_MM;
 use robocap_rt::{write_table, RtRequest};

@@ -48,9 +48,9 @@ use robocap_rt::now_ns;
 use serde::Serialize;
 
 use crate::io::Counter;
-use robocap_controller::{ArmCommand, ArmEvent};
 use crate::proto::xarm::cmd::{state, ReplyBody, Request};
 use crate::proto::xarm::modbus::gripper_reg;
+use robocap_controller::{ArmCommand, ArmEvent};
 
 use super::client::{ArmError, Expect, OwnedReply, XarmClient};
 use super::events::{ack_status, acknowledged_command, arm_state, is_velocity_mode};
