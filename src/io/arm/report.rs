@@ -10,7 +10,7 @@ use std::time::Duration;
 use crate::proto::xarm::frame::StreamSplitter;
 use crate::proto::xarm::report::{RealReport, RealReportView};
 
-use super::client::{ArmError, Site};
+use super::error::{ArmError, Site};
 
 /// A connection to the report port.
 #[derive(Debug)]

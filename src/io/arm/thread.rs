@@ -49,7 +49,9 @@ use crate::io::{ArmCommand, ArmEvent, Counter};
 use crate::proto::xarm::cmd::{reg, state, ReplyBody, Request};
 use crate::proto::xarm::modbus::gripper_reg;
 
-use super::client::{ArmError, Expect, OwnedReply, XarmClient};
+use super::client::XarmClient;
+use super::error::ArmError;
+use super::reply::{Expect, OwnedReply};
 use super::report::ReportStream;
 use crate::proto::xarm::{CONTROL_PORT, REPORT_REAL_PORT};
 
