@@ -13,8 +13,11 @@
 //! by whoever pushes, never waited on).
 
 pub mod arm;
+pub mod reader;
+pub mod reconnect;
 pub mod scale_reader;
 pub mod serial;
+mod stats;
 pub mod teensy_reader;
 
 use std::sync::atomic::{AtomicU64, Ordering};

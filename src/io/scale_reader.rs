@@ -17,21 +17,19 @@
 //! reading's stamp. [`ScaleSample::lines_after_in_read`] says which it was: 0 for the read's
 //! own time, the number of lines that followed in the same read otherwise.
 
-use std::io;
-use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
-use std::thread::JoinHandle;
 use std::time::Duration;
 
 use serde::Serialize;
 
-use super::serial::{self, PortEvent, READ_TIMEOUT};
-use super::{Counter, ScaleSample};
+use super::reader::{SerialDevice, SerialReader, SpawnError};
+pub use super::reconnect::DEFAULT_REOPEN_EVERY;
+use super::serial::PortHealth;
+use super::stats::counters;
+use super::ScaleSample;
 use crate::proto::scale::{NotReading, ScaleLine, ScaleLineDecoder, HX711_BAUD};
-
-/// Default pause between attempts to reopen a vanished scale.
-pub const DEFAULT_REOPEN_EVERY: Duration = Duration::from_millis(250);
 
 /// What the scale reader reads.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -59,25 +57,31 @@ impl ScaleReaderConfig {
 /// The scale's name in errors and logs.
 pub const ROLE: &str = "scale";
 
-/// Counters of a running scale reader, shared with whoever reports.
-#[derive(Debug, Default)]
-pub struct ScaleReaderStats {
-    /// Non-empty lines seen.
-    pub lines: Counter,
-    /// Lines that were readings (pushed or, when the ring was full, dropped).
-    pub readings: Counter,
-    /// Lines that were not readings (all kinds below and status, overload, unit lines).
-    pub not_readings: Counter,
-    /// Of those, text in no reading format (the HX711 sketch's start banner).
-    pub banners: Counter,
-    /// Of those, damaged lines: garbage, over-long, malformed, `nan`/`inf`, bare numbers.
-    pub bad_lines: Counter,
-    /// Bytes of garbage and over-long lines, and of partial lines dropped at a reopen.
-    pub bytes_dropped: Counter,
-    /// Readings dropped because the ring was full.
-    pub ring_full: Counter,
+counters! {
+    /// Counters of a running scale reader, shared with whoever reports.
+    pub struct ScaleReaderStats;
+    /// A snapshot of [`ScaleReaderStats`].
+    pub struct ScaleCounts;
+    /// The counters now.
+    pub fn counts;
+    {
+        /// Non-empty lines seen.
+        lines,
+        /// Lines that were readings (pushed or, when the ring was full, dropped).
+        readings,
+        /// Lines that were not readings (all kinds below and status, overload, unit lines).
+        not_readings,
+        /// Of those, text in no reading format (the HX711 sketch's start banner).
+        banners,
+        /// Of those, damaged lines: garbage, over-long, malformed, `nan`/`inf`, bare numbers.
+        bad_lines,
+        /// Bytes of garbage and over-long lines, and of partial lines dropped at a reopen.
+        bytes_dropped,
+        /// Readings dropped because the ring was full.
+        ring_full,
+    }
     /// Read errors, reopen attempts and reopens of the port.
-    pub port: serial::PortHealth,
+    port: PortHealth { read_errors, open_failures, reopens }
 }
 
 impl ScaleReaderStats {
@@ -85,38 +89,6 @@ impl ScaleReaderStats {
     pub fn connected(&self) -> bool {
         self.port.connected()
     }
-
-    /// The counters now.
-    pub fn counts(&self) -> ScaleCounts {
-        ScaleCounts {
-            lines: self.lines.get(),
-            readings: self.readings.get(),
-            not_readings: self.not_readings.get(),
-            banners: self.banners.get(),
-            bad_lines: self.bad_lines.get(),
-            bytes_dropped: self.bytes_dropped.get(),
-            ring_full: self.ring_full.get(),
-            read_errors: self.port.read_errors.get(),
-            open_failures: self.port.open_failures.get(),
-            reopens: self.port.reopens.get(),
-        }
-    }
-}
-
-/// A snapshot of [`ScaleReaderStats`]; fields as there.
-#[allow(missing_docs)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
-pub struct ScaleCounts {
-    pub lines: u64,
-    pub readings: u64,
-    pub not_readings: u64,
-    pub banners: u64,
-    pub bad_lines: u64,
-    pub bytes_dropped: u64,
-    pub ring_full: u64,
-    pub read_errors: u64,
-    pub open_failures: u64,
-    pub reopens: u64,
 }
 
 /// What a scale reader did, when it was stopped.
@@ -134,16 +106,10 @@ pub struct ScaleReaderReport {
 }
 
 /// A running scale reader thread.
-#[derive(Debug)]
-pub struct ScaleReader {
-    cfg: ScaleReaderConfig,
-    stats: Arc<ScaleReaderStats>,
-    halt: Arc<AtomicBool>,
-    thread: JoinHandle<()>,
-}
+pub type ScaleReader = SerialReader<ScaleReaderConfig>;
 
 /// Opens the scale at `cfg.path` and starts its reader thread (named `scale-reader`), which
-/// pushes into `producer` until `stop` is set (or [`ScaleReader::stop_and_join`]).
+/// pushes into `producer` until `stop` is set (or [`SerialReader::stop_and_join`]).
 ///
 /// Fails, naming role and path (`scale /dev/ttyUSB0: ...`), if the device cannot be opened now;
 /// once running, a device that vanishes is reopened instead.
@@ -151,56 +117,119 @@ pub fn spawn_scale_reader(
     cfg: ScaleReaderConfig,
     producer: rtrb::Producer<ScaleSample>,
     stop: Arc<AtomicBool>,
-) -> io::Result<ScaleReader> {
-    let port = serial::open(ROLE, &cfg.path, cfg.baud, READ_TIMEOUT)?;
-    let stats = Arc::new(ScaleReaderStats::default());
-    stats.port.set_connected(true);
-    let halt = Arc::new(AtomicBool::new(false));
-    let thread = {
-        let (cfg, stats, halt) = (cfg.clone(), stats.clone(), halt.clone());
-        std::thread::Builder::new()
-            .name(format!("{ROLE}-reader"))
-            .spawn(move || {
-                let _ = robocap_rt::request_priority(robocap_rt::IO_PRIORITY);
-                run(cfg, port, producer, &stats, &stop, &halt)
-            })?
-    };
-    Ok(ScaleReader {
-        cfg,
-        stats,
-        halt,
-        thread,
-    })
+) -> Result<ScaleReader, SpawnError> {
+    SerialReader::spawn(cfg, producer, stop)
 }
 
-impl ScaleReader {
-    /// Its counters, live.
-    pub fn stats(&self) -> &Arc<ScaleReaderStats> {
-        &self.stats
+/// A scale reader's decoding state (made on its thread; opaque): the line decoder, the
+/// stamper, and the decoder's dropped bytes already published.
+pub struct LineDecoding {
+    decoder: ScaleLineDecoder,
+    stamper: ReadStamper,
+    published_dropped: u64,
+}
+
+impl SerialDevice for ScaleReaderConfig {
+    type Sample = ScaleSample;
+    type Stats = ScaleReaderStats;
+    type Decoder = LineDecoding;
+    type Report = ScaleReaderReport;
+
+    fn role(&self) -> String {
+        ROLE.to_owned()
     }
 
-    /// Its configuration.
-    pub fn config(&self) -> &ScaleReaderConfig {
-        &self.cfg
+    fn path(&self) -> &Path {
+        &self.path
     }
 
-    /// Whether its thread has ended (the shared stop flag was set).
-    pub fn is_finished(&self) -> bool {
-        self.thread.is_finished()
+    fn baud(&self) -> u32 {
+        self.baud
     }
 
-    /// Stops this reader (not others watching the same `stop` flag), waits for its thread
-    /// (at most about one read timeout, 20 ms) and reports what it did.
-    pub fn stop_and_join(self) -> ScaleReaderReport {
-        self.halt.store(true, Ordering::Relaxed);
-        let panicked = self.thread.join().is_err();
-        if panicked {
-            tracing::error!("{ROLE} reader thread panicked");
+    fn reopen_every(&self) -> Duration {
+        self.reopen_every
+    }
+
+    fn health(stats: &ScaleReaderStats) -> &PortHealth {
+        &stats.port
+    }
+
+    fn decoder(&self) -> LineDecoding {
+        LineDecoding {
+            decoder: ScaleLineDecoder::new(),
+            stamper: ReadStamper::new(self.baud),
+            published_dropped: 0,
         }
+    }
+
+    fn bytes(
+        &self,
+        state: &mut LineDecoding,
+        bytes: &[u8],
+        read_ns: u64,
+        stats: &ScaleReaderStats,
+        out: &mut rtrb::Producer<ScaleSample>,
+    ) {
+        let LineDecoding {
+            decoder,
+            stamper,
+            published_dropped,
+        } = state;
+        segments(bytes, |seg, bytes_after, lines_after| {
+            decoder.feed(seg, |line| {
+                stats.lines.add(1);
+                match line {
+                    ScaleLine::Reading(r) => {
+                        stats.readings.add(1);
+                        let sample = ScaleSample {
+                            grams: r.grams,
+                            received_ns: stamper.stamp(read_ns, bytes_after),
+                            lines_after_in_read: lines_after.min(255) as u8,
+                        };
+                        if out.push(sample).is_err() {
+                            stats.ring_full.add(1);
+                        }
+                    }
+                    ScaleLine::Other(n) => {
+                        stats.not_readings.add(1);
+                        match n {
+                            NotReading::Banner => stats.banners.add(1),
+                            NotReading::Garbage
+                            | NotReading::TooLong { .. }
+                            | NotReading::Malformed { .. }
+                            | NotReading::NotANumber { .. }
+                            | NotReading::BareNumber => stats.bad_lines.add(1),
+                            _ => {}
+                        }
+                    }
+                }
+            })
+        });
+        let dropped = decoder.stats().bytes_dropped;
+        if dropped > *published_dropped {
+            stats.bytes_dropped.add(dropped - *published_dropped);
+            *published_dropped = dropped;
+        }
+    }
+
+    fn reopened(&self, state: &mut LineDecoding, stats: &ScaleReaderStats) {
+        // The decoder has no reset: drop the partial line and start afresh. The stamper keeps
+        // its last stamp, so stamps go on increasing.
+        stats.bytes_dropped.add(state.decoder.pending() as u64);
+        state.decoder = ScaleLineDecoder::new();
+        state.published_dropped = 0;
+    }
+
+    fn finish(&self, _: &mut LineDecoding, _: &ScaleReaderStats) {
+        // Every read published its dropped bytes already.
+    }
+
+    fn report(self, stats: &ScaleReaderStats, panicked: bool) -> ScaleReaderReport {
         ScaleReaderReport {
-            path: self.cfg.path,
-            baud: self.cfg.baud,
-            counts: self.stats.counts(),
+            path: self.path,
+            baud: self.baud,
+            counts: stats.counts(),
             panicked,
         }
     }
@@ -277,80 +306,6 @@ fn segments(bytes: &[u8], mut on: impl FnMut(&[u8], usize, usize)) {
         on(seg, bytes.len() - end, total - seen);
         start = end;
     }
-}
-
-/// The thread's body.
-fn run(
-    cfg: ScaleReaderConfig,
-    port: serial::SerialIn,
-    mut producer: rtrb::Producer<ScaleSample>,
-    stats: &ScaleReaderStats,
-    stop: &AtomicBool,
-    halt: &AtomicBool,
-) {
-    let mut decoder = ScaleLineDecoder::new();
-    let mut stamper = ReadStamper::new(cfg.baud);
-    let mut published_dropped = 0u64;
-    let mut buf = [0u8; 256];
-    serial::supervise(
-        port,
-        || serial::open(ROLE, &cfg.path, cfg.baud, READ_TIMEOUT),
-        cfg.reopen_every,
-        || stop.load(Ordering::Relaxed) || halt.load(Ordering::Relaxed),
-        &mut buf,
-        |event| match event {
-            PortEvent::Bytes(bytes) => {
-                let read_ns = robocap_rt::now_ns();
-                segments(bytes, |seg, bytes_after, lines_after| {
-                    decoder.feed(seg, |line| {
-                        stats.lines.add(1);
-                        match line {
-                            ScaleLine::Reading(r) => {
-                                stats.readings.add(1);
-                                let sample = ScaleSample {
-                                    grams: r.grams,
-                                    received_ns: stamper.stamp(read_ns, bytes_after),
-                                    lines_after_in_read: lines_after.min(255) as u8,
-                                };
-                                if producer.push(sample).is_err() {
-                                    stats.ring_full.add(1);
-                                }
-                            }
-                            ScaleLine::Other(n) => {
-                                stats.not_readings.add(1);
-                                match n {
-                                    NotReading::Banner => stats.banners.add(1),
-                                    NotReading::Garbage
-                                    | NotReading::TooLong { .. }
-                                    | NotReading::Malformed { .. }
-                                    | NotReading::NotANumber { .. }
-                                    | NotReading::BareNumber => stats.bad_lines.add(1),
-                                    _ => {}
-                                }
-                            }
-                        }
-                    })
-                });
-                let dropped = decoder.stats().bytes_dropped;
-                if dropped > published_dropped {
-                    stats.bytes_dropped.add(dropped - published_dropped);
-                    published_dropped = dropped;
-                }
-            }
-            PortEvent::Lost(_) | PortEvent::OpenFailed(_) => {
-                stats.port.note(ROLE, &cfg.path, cfg.reopen_every, &event)
-            }
-            PortEvent::Reopened => {
-                stats.port.note(ROLE, &cfg.path, cfg.reopen_every, &event);
-                // The decoder has no reset: drop the partial line and start afresh. The
-                // stamper keeps its last stamp, so stamps go on increasing.
-                stats.bytes_dropped.add(decoder.pending() as u64);
-                decoder = ScaleLineDecoder::new();
-                published_dropped = 0;
-            }
-        },
-    );
-    stats.port.set_connected(false);
 }
 
 #[cfg(test)]

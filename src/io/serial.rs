@@ -10,7 +10,7 @@
 //! so neither a timeout nor a read allocates (serialport's own timeout path builds a boxed
 //! `io::Error` each time). [`supervise`] is the loop every reader runs around it: read until
 //! `stop`, and when the device vanishes (a read error, end of file, hang-up), close it and try
-//! to reopen it every `reopen_every`.
+//! to reopen it every `reopen_every`, as the one [reconnect policy](super::reconnect) says.
 
 use std::fmt;
 use std::io::{self, Read as _};
@@ -19,6 +19,8 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use serialport::{ClearBuffer, SerialPort as _, TTYPort};
+
+use super::reconnect::{Attempt, Reconnect};
 
 /// Read timeout of every reader: how long a read waits for bytes before the reader looks at
 /// its `stop` flag again.
@@ -223,7 +225,7 @@ pub fn supervise(
     mut on: impl FnMut(PortEvent<'_>),
 ) {
     let mut port = Some(port);
-    let mut next_try = Instant::now();
+    let mut schedule = Reconnect::new(reopen_every, Instant::now());
     while !stop() {
         match port.as_mut() {
             Some(p) => match p.read(buf) {
@@ -231,27 +233,20 @@ pub fn supervise(
                 Ok(Some(n)) => on(PortEvent::Bytes(&buf[..n])),
                 Err(e) => {
                     port = None;
-                    next_try = Instant::now() + reopen_every;
+                    schedule.lost(Instant::now());
                     on(PortEvent::Lost(&e));
                 }
             },
-            None => {
-                let now = Instant::now();
-                if now < next_try {
-                    std::thread::sleep((next_try - now).min(READ_TIMEOUT));
-                    continue;
+            None => match schedule.attempt(Instant::now(), &mut reopen) {
+                Attempt::NotDue => {
+                    std::thread::sleep(schedule.pause(Instant::now(), READ_TIMEOUT));
                 }
-                match reopen() {
-                    Ok(p) => {
-                        port = Some(p);
-                        on(PortEvent::Reopened);
-                    }
-                    Err(e) => {
-                        next_try = Instant::now() + reopen_every;
-                        on(PortEvent::OpenFailed(&e));
-                    }
+                Attempt::Connected(p) => {
+                    port = Some(p);
+                    on(PortEvent::Reopened);
                 }
-            }
+                Attempt::Failed(e) => on(PortEvent::OpenFailed(&e)),
+            },
         }
     }
 }

@@ -22,24 +22,23 @@
 //!   decoders' fixed buffers, atomics); only failures (logging, `io::Error`s) do.
 //! * It never panics on any input: the decoders do not, and nothing else looks at the bytes.
 
-use std::io;
-use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
-use std::thread::JoinHandle;
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-use super::serial::{self, PortEvent, READ_TIMEOUT};
+use super::reader::{SerialDevice, SerialReader, SpawnError};
+pub use super::reconnect::DEFAULT_REOPEN_EVERY;
+use super::serial::PortHealth;
+use super::stats::counters;
 use super::{Counter, JawSample};
 use crate::proto::teensy::text::{TextDecoder, TextStats};
 use crate::proto::teensy::{DecoderStats, TeensyDecoder};
 
 /// Baud rate the port is opened with (USB CDC ignores it; the firmware's `Serial.begin`).
 pub const TEENSY_BAUD: u32 = 115_200;
-/// Default pause between attempts to reopen a vanished device.
-pub const DEFAULT_REOPEN_EVERY: Duration = Duration::from_millis(250);
 
 /// What the Teensy sends.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
@@ -106,39 +105,47 @@ impl TeensyReaderConfig {
     }
 }
 
-/// Counters of a running Teensy reader, shared with whoever reports.
-///
-/// The decoder's own counters (`bytes_dropped` ... `seq_gaps`) are published after every read,
-/// and add up over reopens.
-#[derive(Debug, Default)]
-pub struct TeensyReaderStats {
-    /// Samples decoded (pushed or, when the ring was full, dropped).
-    pub frames: Counter,
-    /// Samples dropped because the ring was full.
-    pub ring_full: Counter,
+counters! {
+    /// Counters of a running Teensy reader, shared with whoever reports.
+    ///
+    /// The decoder's own counters (`bytes_dropped` ... `seq_gaps`) are published after every
+    /// read, and add up over reopens.
+    pub struct TeensyReaderStats;
+    /// A snapshot of [`TeensyReaderStats`].
+    pub struct TeensyCounts;
+    /// The counters now.
+    pub fn counts;
+    {
+        /// Samples decoded (pushed or, when the ring was full, dropped).
+        frames,
+        /// Samples dropped because the ring was full.
+        ring_full,
+        /// Bytes that ended in no sample (binary: garbage, rejected candidates, partial
+        /// frames, but not untrusted frames, counted in `frames_untrusted`; text: rejected
+        /// lines).
+        bytes_dropped,
+        /// Binary: times the decoder lost alignment.
+        resyncs,
+        /// Binary: `FF FF FF` candidates rejected.
+        candidates_rejected,
+        /// Binary: well-formed frames not delivered because of what came before them (garbage
+        /// that could end in a real frame's tail); the next sample's `missed_before` covers
+        /// them.
+        frames_untrusted,
+        /// Samples whose timestamp step says samples were lost before them (text: any step
+        /// that is not one period).
+        timestamp_gaps,
+        /// Samples estimated lost in those gaps (binary: from timestamps; text: from `seq`).
+        frames_missed,
+        /// Binary: samples after a backwards or very long timestamp step (a new time base).
+        timestamp_jumps,
+        /// Text: lines rejected (not 5 or 7 decimal fields, garbage, too long).
+        lines_rejected,
+        /// Text: samples whose `seq` does not follow the previous one.
+        seq_gaps,
+    }
     /// Read errors, reopen attempts and reopens of the port.
-    pub port: serial::PortHealth,
-    /// Bytes that ended in no sample (binary: garbage, rejected candidates, partial frames,
-    /// but not untrusted frames, counted in `frames_untrusted`; text: rejected lines).
-    pub bytes_dropped: Counter,
-    /// Binary: times the decoder lost alignment.
-    pub resyncs: Counter,
-    /// Binary: `FF FF FF` candidates rejected.
-    pub candidates_rejected: Counter,
-    /// Binary: well-formed frames not delivered because of what came before them (garbage
-    /// that could end in a real frame's tail); the next sample's `missed_before` covers them.
-    pub frames_untrusted: Counter,
-    /// Samples whose timestamp step says samples were lost before them (text: any step that
-    /// is not one period).
-    pub timestamp_gaps: Counter,
-    /// Samples estimated lost in those gaps (binary: from timestamps; text: from `seq`).
-    pub frames_missed: Counter,
-    /// Binary: samples after a backwards or very long timestamp step (a new time base).
-    pub timestamp_jumps: Counter,
-    /// Text: lines rejected (not 5 or 7 decimal fields, garbage, too long).
-    pub lines_rejected: Counter,
-    /// Text: samples whose `seq` does not follow the previous one.
-    pub seq_gaps: Counter,
+    port: PortHealth { read_errors, open_failures, reopens }
 }
 
 impl TeensyReaderStats {
@@ -146,46 +153,6 @@ impl TeensyReaderStats {
     pub fn connected(&self) -> bool {
         self.port.connected()
     }
-
-    /// The counters now.
-    pub fn counts(&self) -> TeensyCounts {
-        TeensyCounts {
-            frames: self.frames.get(),
-            ring_full: self.ring_full.get(),
-            read_errors: self.port.read_errors.get(),
-            open_failures: self.port.open_failures.get(),
-            reopens: self.port.reopens.get(),
-            bytes_dropped: self.bytes_dropped.get(),
-            resyncs: self.resyncs.get(),
-            candidates_rejected: self.candidates_rejected.get(),
-            frames_untrusted: self.frames_untrusted.get(),
-            timestamp_gaps: self.timestamp_gaps.get(),
-            frames_missed: self.frames_missed.get(),
-            timestamp_jumps: self.timestamp_jumps.get(),
-            lines_rejected: self.lines_rejected.get(),
-            seq_gaps: self.seq_gaps.get(),
-        }
-    }
-}
-
-/// A snapshot of [`TeensyReaderStats`]; fields as there.
-#[allow(missing_docs)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
-pub struct TeensyCounts {
-    pub frames: u64,
-    pub ring_full: u64,
-    pub read_errors: u64,
-    pub open_failures: u64,
-    pub reopens: u64,
-    pub bytes_dropped: u64,
-    pub resyncs: u64,
-    pub candidates_rejected: u64,
-    pub frames_untrusted: u64,
-    pub timestamp_gaps: u64,
-    pub frames_missed: u64,
-    pub timestamp_jumps: u64,
-    pub lines_rejected: u64,
-    pub seq_gaps: u64,
 }
 
 /// What a Teensy reader did, when it was stopped.
@@ -205,16 +172,10 @@ pub struct TeensyReaderReport {
 }
 
 /// A running Teensy reader thread.
-#[derive(Debug)]
-pub struct TeensyReader {
-    cfg: TeensyReaderConfig,
-    stats: Arc<TeensyReaderStats>,
-    halt: Arc<AtomicBool>,
-    thread: JoinHandle<()>,
-}
+pub type TeensyReader = SerialReader<TeensyReaderConfig>;
 
 /// Opens the Teensy at `cfg.path` and starts its reader thread (named `teensy<jaw>-reader`),
-/// which pushes into `producer` until `stop` is set (or [`TeensyReader::stop_and_join`]).
+/// which pushes into `producer` until `stop` is set (or [`SerialReader::stop_and_join`]).
 ///
 /// Fails, naming role and path (`teensy0 /dev/ttyACM0: ...`), if the device cannot be opened
 /// now; once running, a device that vanishes is reopened instead.
@@ -222,104 +183,74 @@ pub fn spawn_teensy_reader(
     cfg: TeensyReaderConfig,
     producer: rtrb::Producer<JawSample>,
     stop: Arc<AtomicBool>,
-) -> io::Result<TeensyReader> {
-    let role = cfg.role();
-    let port = serial::open(&role, &cfg.path, TEENSY_BAUD, READ_TIMEOUT)?;
-    let stats = Arc::new(TeensyReaderStats::default());
-    stats.port.set_connected(true);
-    let halt = Arc::new(AtomicBool::new(false));
-    let thread = {
-        let (cfg, stats, halt) = (cfg.clone(), stats.clone(), halt.clone());
-        std::thread::Builder::new()
-            .name(format!("{role}-reader"))
-            .spawn(move || {
-                // Below the control thread, above ordinary work: starved last on a busy host.
-                let _ = robocap_rt::request_priority(robocap_rt::IO_PRIORITY);
-                run(cfg, role, port, producer, &stats, &stop, &halt)
-            })?
-    };
-    Ok(TeensyReader {
-        cfg,
-        stats,
-        halt,
-        thread,
-    })
+) -> Result<TeensyReader, SpawnError> {
+    SerialReader::spawn(cfg, producer, stop)
 }
 
-impl TeensyReader {
-    /// Its counters, live.
-    pub fn stats(&self) -> &Arc<TeensyReaderStats> {
-        &self.stats
+impl SerialDevice for TeensyReaderConfig {
+    type Sample = JawSample;
+    type Stats = TeensyReaderStats;
+    type Decoder = JawDecoding;
+    type Report = TeensyReaderReport;
+
+    fn role(&self) -> String {
+        TeensyReaderConfig::role(self)
     }
 
-    /// Its configuration.
-    pub fn config(&self) -> &TeensyReaderConfig {
-        &self.cfg
+    fn path(&self) -> &Path {
+        &self.path
     }
 
-    /// Whether its thread has ended (the shared stop flag was set).
-    pub fn is_finished(&self) -> bool {
-        self.thread.is_finished()
+    fn baud(&self) -> u32 {
+        TEENSY_BAUD
     }
 
-    /// Stops this reader (not others watching the same `stop` flag), waits for its thread
-    /// (at most about one read timeout, 20 ms) and reports what it did.
-    pub fn stop_and_join(self) -> TeensyReaderReport {
-        self.halt.store(true, Ordering::Relaxed);
-        let panicked = self.thread.join().is_err();
-        if panicked {
-            tracing::error!("{} reader thread panicked", self.cfg.role());
-        }
+    fn reopen_every(&self) -> Duration {
+        self.reopen_every
+    }
+
+    fn health(stats: &TeensyReaderStats) -> &PortHealth {
+        &stats.port
+    }
+
+    fn decoder(&self) -> JawDecoding {
+        JawDecoding(Decoder::new(self.format))
+    }
+
+    fn bytes(
+        &self,
+        JawDecoding(decoder): &mut JawDecoding,
+        bytes: &[u8],
+        read_ns: u64,
+        stats: &TeensyReaderStats,
+        out: &mut rtrb::Producer<JawSample>,
+    ) {
+        decoder.feed(bytes, self.jaw, read_ns, stats, |sample| {
+            stats.frames.add(1);
+            if out.push(sample).is_err() {
+                stats.ring_full.add(1);
+            }
+        });
+        decoder.publish(stats);
+    }
+
+    fn reopened(&self, JawDecoding(decoder): &mut JawDecoding, stats: &TeensyReaderStats) {
+        decoder.reset(stats);
+    }
+
+    fn finish(&self, JawDecoding(decoder): &mut JawDecoding, stats: &TeensyReaderStats) {
+        decoder.publish(stats);
+    }
+
+    fn report(self, stats: &TeensyReaderStats, panicked: bool) -> TeensyReaderReport {
         TeensyReaderReport {
-            jaw: self.cfg.jaw,
-            path: self.cfg.path,
-            format: self.cfg.format,
-            counts: self.stats.counts(),
+            jaw: self.jaw,
+            path: self.path,
+            format: self.format,
+            counts: stats.counts(),
             panicked,
         }
     }
-}
-
-/// The thread's body.
-fn run(
-    cfg: TeensyReaderConfig,
-    role: String,
-    port: serial::SerialIn,
-    mut producer: rtrb::Producer<JawSample>,
-    stats: &TeensyReaderStats,
-    stop: &AtomicBool,
-    halt: &AtomicBool,
-) {
-    let mut decoder = Decoder::new(cfg.format);
-    let mut buf = [0u8; 256];
-    serial::supervise(
-        port,
-        || serial::open(&role, &cfg.path, TEENSY_BAUD, READ_TIMEOUT),
-        cfg.reopen_every,
-        || stop.load(Ordering::Relaxed) || halt.load(Ordering::Relaxed),
-        &mut buf,
-        |event| match event {
-            PortEvent::Bytes(bytes) => {
-                let received_ns = robocap_rt::now_ns();
-                decoder.feed(bytes, cfg.jaw, received_ns, stats, |sample| {
-                    stats.frames.add(1);
-                    if producer.push(sample).is_err() {
-                        stats.ring_full.add(1);
-                    }
-                });
-                decoder.publish(stats);
-            }
-            PortEvent::Lost(_) | PortEvent::OpenFailed(_) => {
-                stats.port.note(&role, &cfg.path, cfg.reopen_every, &event)
-            }
-            PortEvent::Reopened => {
-                stats.port.note(&role, &cfg.path, cfg.reopen_every, &event);
-                decoder.reset(stats);
-            }
-        },
-    );
-    decoder.publish(stats);
-    stats.port.set_connected(false);
 }
 
 /// Adds to `counter` what `now` has beyond what was published (`published`), and remembers it.
@@ -329,6 +260,9 @@ fn publish_delta(counter: &Counter, now: u64, published: &mut u64) {
         *published = now;
     }
 }
+
+/// A Teensy reader's decoding state (made on its thread; opaque).
+pub struct JawDecoding(Decoder);
 
 /// Either decoder, with the counters already published from it.
 enum Decoder {

@@ -26,9 +26,10 @@
 //!   out meanwhile. A Wrist command is never retried: its duration makes the arm stop by
 //!   itself.
 //! * **Dropped connections** push [`ArmEvent::Disconnected`]; the thread reconnects every
-//!   `reconnect_every`. Wrist commands that arrive meanwhile are discarded (counted); a Stop
-//!   or a Gripper target waits for the new connection. Reconnecting does not enable the arm
-//!   again: whatever state the arm is in stays.
+//!   `reconnect_every`, as the one [reconnect policy](crate::io::reconnect) says. Wrist commands
+//!   that arrive meanwhile are discarded (counted); a Stop or a Gripper target waits for the
+//!   new connection. Reconnecting does not enable the arm again: whatever state the arm is in
+//!   stays.
 //! * **Events.** Both threads push into the one event ring, each under a `Mutex` around the
 //!   producer that only these two I/O threads take (the control thread pops without any
 //!   lock). A full ring is counted (`events_dropped`), never waited on.
@@ -39,13 +40,15 @@
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use robocap_rt::now_ns;
 use serde::Serialize;
 
-use crate::io::{ArmCommand, ArmEvent, Counter};
+use crate::io::reader::{ReaderThread, StopFlags};
+use crate::io::reconnect::{Attempt, Reconnect};
+use crate::io::stats::counters;
+use crate::io::{ArmCommand, ArmEvent};
 use crate::proto::xarm::cmd::{reg, state, ReplyBody, Request};
 use crate::proto::xarm::modbus::gripper_reg;
 
@@ -99,92 +102,45 @@ impl ArmLinkConfig {
     }
 }
 
-/// What the arm link did, counted as it happens (read them any time).
-#[derive(Debug, Default)]
-pub struct ArmLinkStats {
-    /// Command requests answered (Wrist, Stop, Gripper, and the final zero velocity).
-    pub commands_sent: Counter,
-    /// Commands replaced by a newer one of their kind before they were sent.
-    pub coalesced: Counter,
-    /// Commands answered with the error, not-ready or invalid bit (or a Modbus exception),
-    /// or refused by the client's own checks.
-    pub rejected: Counter,
-    /// Requests (commands or error polls) with no reply within `io_timeout`.
-    pub timeouts: Counter,
-    /// Replies dropped because they came after their request timed out.
-    pub stale_replies: Counter,
-    /// `get_err_warn` polls answered.
-    pub err_polls: Counter,
-    /// Connections lost (both ports).
-    pub disconnects: Counter,
-    /// Connections made again after a loss (both ports).
-    pub reconnects: Counter,
-    /// Wrist commands discarded while the command port was down.
-    pub discarded_offline: Counter,
-    /// Other failures on the command port (malformed replies).
-    pub errors: Counter,
-    /// Reports received and pushed (or dropped, if the ring was full).
-    pub reports: Counter,
-    /// Report-stream frames that were not real reports.
-    pub bad_reports: Counter,
-    /// Report reads that waited `io_timeout` for nothing.
-    pub report_timeouts: Counter,
-    /// Events not pushed because the event ring was full.
-    pub events_dropped: Counter,
-}
-
-/// A snapshot of [`ArmLinkStats`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
-pub struct ArmLinkCounts {
-    /// See [`ArmLinkStats::commands_sent`].
-    pub commands_sent: u64,
-    /// See [`ArmLinkStats::coalesced`].
-    pub coalesced: u64,
-    /// See [`ArmLinkStats::rejected`].
-    pub rejected: u64,
-    /// See [`ArmLinkStats::timeouts`].
-    pub timeouts: u64,
-    /// See [`ArmLinkStats::stale_replies`].
-    pub stale_replies: u64,
-    /// See [`ArmLinkStats::err_polls`].
-    pub err_polls: u64,
-    /// See [`ArmLinkStats::disconnects`].
-    pub disconnects: u64,
-    /// See [`ArmLinkStats::reconnects`].
-    pub reconnects: u64,
-    /// See [`ArmLinkStats::discarded_offline`].
-    pub discarded_offline: u64,
-    /// See [`ArmLinkStats::errors`].
-    pub errors: u64,
-    /// See [`ArmLinkStats::reports`].
-    pub reports: u64,
-    /// See [`ArmLinkStats::bad_reports`].
-    pub bad_reports: u64,
-    /// See [`ArmLinkStats::report_timeouts`].
-    pub report_timeouts: u64,
-    /// See [`ArmLinkStats::events_dropped`].
-    pub events_dropped: u64,
-}
-
-impl ArmLinkStats {
+counters! {
+    /// What the arm link did, counted as it happens (read them any time).
+    pub struct ArmLinkStats;
+    /// A snapshot of [`ArmLinkStats`].
+    pub struct ArmLinkCounts;
     /// The counts so far.
-    pub fn snapshot(&self) -> ArmLinkCounts {
-        ArmLinkCounts {
-            commands_sent: self.commands_sent.get(),
-            coalesced: self.coalesced.get(),
-            rejected: self.rejected.get(),
-            timeouts: self.timeouts.get(),
-            stale_replies: self.stale_replies.get(),
-            err_polls: self.err_polls.get(),
-            disconnects: self.disconnects.get(),
-            reconnects: self.reconnects.get(),
-            discarded_offline: self.discarded_offline.get(),
-            errors: self.errors.get(),
-            reports: self.reports.get(),
-            bad_reports: self.bad_reports.get(),
-            report_timeouts: self.report_timeouts.get(),
-            events_dropped: self.events_dropped.get(),
-        }
+    pub fn snapshot;
+    {
+        /// Command requests answered (Wrist, Stop, Gripper, and the final zero velocity).
+        commands_sent,
+        /// Commands replaced by a newer one of their kind before they were sent.
+        coalesced,
+        /// Commands answered with the error, not-ready or invalid bit (or a Modbus
+        /// exception), or refused by the client's own checks.
+        rejected,
+        /// Requests (commands or error polls) with no reply within `io_timeout`.
+        timeouts,
+        /// Replies dropped because they came after their request timed out.
+        stale_replies,
+        /// `get_err_warn` polls answered.
+        err_polls,
+        /// Connections lost (both ports).
+        disconnects,
+        /// Connections made again after a loss (both ports).
+        reconnects,
+        /// Attempts to connect again that failed (both ports).
+        reconnect_failures,
+        /// Wrist commands discarded while the command port was down.
+        discarded_offline,
+        /// Other failures on the command port (malformed replies).
+        errors,
+        /// Reports received and pushed (or dropped, if the ring was full).
+        reports,
+        /// Report-stream frames that were not real reports.
+        bad_reports,
+        /// Report reads that waited `io_timeout` for nothing.
+        report_timeouts,
+        /// Events not pushed because the event ring was full.
+        events_dropped,
     }
 }
 
@@ -213,8 +169,8 @@ pub struct ArmLink {
     cfg: ArmLinkConfig,
     stop: Arc<AtomicBool>,
     stats: Arc<ArmLinkStats>,
-    command: Option<JoinHandle<CommandExit>>,
-    report: Option<JoinHandle<()>>,
+    command: Option<ReaderThread<CommandExit>>,
+    report: Option<ReaderThread<()>>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -249,20 +205,13 @@ impl ArmLink {
     }
 
     fn join(&mut self) -> (Option<CommandExit>, bool) {
+        // Both threads are told at once; the command thread is waited for first (it sends
+        // the zero velocity while the report thread still listens).
         self.stop.store(true, Ordering::SeqCst);
-        let mut panicked = false;
-        let exit = match self.command.take().map(JoinHandle::join) {
-            Some(Ok(e)) => Some(e),
-            Some(Err(_)) => {
-                panicked = true;
-                None
-            }
-            None => None,
-        };
-        if let Some(Err(_)) = self.report.take().map(JoinHandle::join) {
-            panicked = true;
-        }
-        (exit, panicked)
+        let exit = self.command.take().map(ReaderThread::join);
+        let report = self.report.take().map(ReaderThread::join);
+        let panicked = matches!(exit, Some(None)) || matches!(report, Some(None));
+        (exit.flatten(), panicked)
     }
 }
 
@@ -314,34 +263,26 @@ pub fn spawn_arm_link(
         commands,
         events: events.clone(),
         stats: stats.clone(),
-        stop: stop.clone(),
         pending: Pending::default(),
         next_err_poll: now,
-        next_reconnect: now,
+        reconnect: Reconnect::new(cfg.reconnect_every, now),
     };
-    let command = std::thread::Builder::new()
-        .name("arm-command".into())
-        .spawn(move || {
-            let _ = robocap_rt::request_priority(robocap_rt::IO_PRIORITY);
-            command_thread.run()
-        })
-        .map_err(|source| ArmError::Spawn {
-            what: "cannot spawn the arm command thread",
-            source,
-        })?;
+    let command = ReaderThread::spawn("arm-command".into(), stop.clone(), move |stop| {
+        command_thread.run(&stop)
+    })
+    .map_err(|source| ArmError::Spawn {
+        what: "cannot spawn the arm command thread",
+        source,
+    })?;
     let report_thread = ReportThread {
         cfg,
         stream: Some(reports),
         events,
         stats: stats.clone(),
-        stop: stop.clone(),
     };
-    let report = match std::thread::Builder::new()
-        .name("arm-report".into())
-        .spawn(move || {
-            let _ = robocap_rt::request_priority(robocap_rt::IO_PRIORITY);
-            report_thread.run()
-        }) {
+    let report = match ReaderThread::spawn("arm-report".into(), stop.clone(), move |stop| {
+        report_thread.run(&stop)
+    }) {
         Ok(h) => h,
         Err(source) => {
             stop.store(true, Ordering::SeqCst);
@@ -378,10 +319,9 @@ struct CommandThread {
     commands: rtrb::Consumer<ArmCommand>,
     events: Events,
     stats: Arc<ArmLinkStats>,
-    stop: Arc<AtomicBool>,
     pending: Pending,
     next_err_poll: Instant,
-    next_reconnect: Instant,
+    reconnect: Reconnect,
 }
 
 /// What came of one request.
@@ -396,8 +336,8 @@ enum Outcome {
 }
 
 impl CommandThread {
-    fn run(mut self) -> CommandExit {
-        while !self.stop.load(Ordering::Relaxed) {
+    fn run(mut self, stop: &StopFlags) -> CommandExit {
+        while !stop.is_set() {
             self.drain();
             if self.client.is_none() {
                 self.try_reconnect();
@@ -597,7 +537,7 @@ impl CommandThread {
     fn lost(&mut self) {
         self.client = None;
         self.stats.disconnects.add(1);
-        self.next_reconnect = Instant::now() + self.cfg.reconnect_every;
+        self.reconnect.lost(Instant::now());
         push(
             &self.events,
             &self.stats,
@@ -609,20 +549,21 @@ impl CommandThread {
     }
 
     fn try_reconnect(&mut self) {
-        let now = Instant::now();
-        if now < self.next_reconnect {
-            return;
-        }
-        match XarmClient::connect(self.cfg.command_addr, self.cfg.io_timeout) {
-            Ok(c) => {
+        let (addr, timeout) = (self.cfg.command_addr, self.cfg.io_timeout);
+        match self
+            .reconnect
+            .attempt(Instant::now(), || XarmClient::connect(addr, timeout))
+        {
+            Attempt::NotDue => {}
+            Attempt::Connected(c) => {
                 tracing::info!(addr = %self.cfg.command_addr, "xArm command port reconnected");
                 self.client = Some(c);
                 self.stats.reconnects.add(1);
                 self.next_err_poll = Instant::now();
             }
-            Err(e) => {
+            Attempt::Failed(e) => {
                 tracing::debug!(error = %e, "xArm command port: reconnect failed");
-                self.next_reconnect = Instant::now() + self.cfg.reconnect_every;
+                self.stats.reconnect_failures.add(1);
             }
         }
     }
@@ -633,28 +574,30 @@ struct ReportThread {
     stream: Option<ReportStream>,
     events: Events,
     stats: Arc<ArmLinkStats>,
-    stop: Arc<AtomicBool>,
 }
 
+/// How long the report thread sleeps at most while its stream is down, so that it still sees
+/// its stop flag.
+const REPORT_RECONNECT_NAP: Duration = Duration::from_millis(20);
+
 impl ReportThread {
-    fn run(mut self) {
-        let mut next_reconnect = Instant::now();
-        while !self.stop.load(Ordering::Relaxed) {
+    fn run(mut self, stop: &StopFlags) {
+        let mut reconnect = Reconnect::new(self.cfg.reconnect_every, Instant::now());
+        while !stop.is_set() {
             let Some(stream) = self.stream.as_mut() else {
-                let now = Instant::now();
-                if now < next_reconnect {
-                    std::thread::sleep((next_reconnect - now).min(Duration::from_millis(20)));
-                    continue;
-                }
-                match ReportStream::connect(self.cfg.report_addr, self.cfg.io_timeout) {
-                    Ok(s) => {
+                let (addr, timeout) = (self.cfg.report_addr, self.cfg.io_timeout);
+                match reconnect.attempt(Instant::now(), || ReportStream::connect(addr, timeout)) {
+                    Attempt::NotDue => {
+                        std::thread::sleep(reconnect.pause(Instant::now(), REPORT_RECONNECT_NAP));
+                    }
+                    Attempt::Connected(s) => {
                         tracing::info!(addr = %self.cfg.report_addr, "xArm report stream reconnected");
                         self.stream = Some(s);
                         self.stats.reconnects.add(1);
                     }
-                    Err(e) => {
+                    Attempt::Failed(e) => {
                         tracing::debug!(error = %e, "xArm report stream: reconnect failed");
-                        next_reconnect = Instant::now() + self.cfg.reconnect_every;
+                        self.stats.reconnect_failures.add(1);
                     }
                 }
                 continue;
@@ -681,7 +624,7 @@ impl ReportThread {
                     tracing::warn!(error = %e, "xArm report stream lost");
                     self.stream = None;
                     self.stats.disconnects.add(1);
-                    next_reconnect = Instant::now() + self.cfg.reconnect_every;
+                    reconnect.lost(Instant::now());
                     push(
                         &self.events,
                         &self.stats,
