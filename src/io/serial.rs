@@ -12,7 +12,6 @@
 //! `stop`, and when the device vanishes (a read error, end of file, hang-up), close it and try
 //! to reopen it every `reopen_every`, as the one [reconnect policy](super::reconnect) says.
 
-use std::fmt;
 use std::io::{self, Read as _};
 use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
@@ -27,7 +26,8 @@ use super::reconnect::{Attempt, Reconnect};
 pub const READ_TIMEOUT: Duration = Duration::from_millis(20);
 
 /// A device could not be opened; says which one.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
+#[error("{role} {}: {source}", path.display())]
 pub struct OpenError {
     /// What the device is to robocap (`teensy0`, `scale`).
     pub role: String,
@@ -35,30 +35,6 @@ pub struct OpenError {
     pub path: PathBuf,
     /// What serialport said.
     pub source: serialport::Error,
-}
-
-impl fmt::Display for OpenError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{} {}: {}", self.role, self.path.display(), self.source)
-    }
-}
-
-impl std::error::Error for OpenError {
-    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
-        Some(&self.source)
-    }
-}
-
-impl From<OpenError> for io::Error {
-    fn from(e: OpenError) -> io::Error {
-        let kind = match e.source.kind() {
-            serialport::ErrorKind::NoDevice => io::ErrorKind::NotFound,
-            serialport::ErrorKind::InvalidInput => io::ErrorKind::InvalidInput,
-            serialport::ErrorKind::Io(kind) => kind,
-            serialport::ErrorKind::Unknown => io::ErrorKind::Other,
-        };
-        io::Error::new(kind, e)
-    }
 }
 
 /// An open serial device, read side.

@@ -51,17 +51,20 @@ pub enum TeensyFormat {
     Text,
 }
 
+/// A Teensy format name that is neither `binary` nor `text`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown Teensy format `{0}`: expected `binary` or `text`")]
+pub struct UnknownFormat(pub String);
+
 impl std::str::FromStr for TeensyFormat {
-    type Err = String;
+    type Err = UnknownFormat;
 
     /// `binary` or `text`.
-    fn from_str(s: &str) -> Result<Self, String> {
+    fn from_str(s: &str) -> Result<Self, UnknownFormat> {
         match s {
             "binary" => Ok(TeensyFormat::Binary),
             "text" => Ok(TeensyFormat::Text),
-            _ => Err(format!(
-                "unknown Teensy format `{s}`: expected `binary` or `text`"
-            )),
+            _ => Err(UnknownFormat(s.to_owned())),
         }
     }
 }
