@@ -10,9 +10,8 @@
 //! so neither a timeout nor a read allocates (serialport's own timeout path builds a boxed
 //! `io::Error` each time). [`supervise`] is the loop every reader runs around it: read until
 //! `stop`, and when the device vanishes (a read error, end of file, hang-up), close it and try
-//! to reopen it every `reopen_every`.
+//! to reopen it every `reopen_every`, as the one [reconnect policy](super::reconnect) says.
 
-use std::fmt;
 use std::io::{self, Read as _};
 use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
@@ -20,12 +19,15 @@ use std::time::{Duration, Instant};
 
 use serialport::{ClearBuffer, SerialPort as _, TTYPort};
 
+use super::reconnect::{Attempt, Reconnect};
+
 /// Read timeout of every reader: how long a read waits for bytes before the reader looks at
 /// its `stop` flag again.
 pub const READ_TIMEOUT: Duration = Duration::from_millis(20);
 
 /// A device could not be opened; says which one.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
+#[error("{role} {}: {source}", path.display())]
 pub struct OpenError {
     /// What the device is to robocap (`teensy0`, `scale`).
     pub role: String,
@@ -33,30 +35,6 @@ pub struct OpenError {
     pub path: PathBuf,
     /// What serialport said.
     pub source: serialport::Error,
-}
-
-impl fmt::Display for OpenError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{} {}: {}", self.role, self.path.display(), self.source)
-    }
-}
-
-impl std::error::Error for OpenError {
-    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
-        Some(&self.source)
-    }
-}
-
-impl From<OpenError> for io::Error {
-    fn from(e: OpenError) -> io::Error {
-        let kind = match e.source.kind() {
-            serialport::ErrorKind::NoDevice => io::ErrorKind::NotFound,
-            serialport::ErrorKind::InvalidInput => io::ErrorKind::InvalidInput,
-            serialport::ErrorKind::Io(kind) => kind,
-            serialport::ErrorKind::Unknown => io::ErrorKind::Other,
-        };
-        io::Error::new(kind, e)
-    }
 }
 
 /// An open serial device, read side.
@@ -223,7 +201,7 @@ pub fn supervise(
     mut on: impl FnMut(PortEvent<'_>),
 ) {
     let mut port = Some(port);
-    let mut next_try = Instant::now();
+    let mut schedule = Reconnect::new(reopen_every, Instant::now());
     while !stop() {
         match port.as_mut() {
             Some(p) => match p.read(buf) {
@@ -231,27 +209,20 @@ pub fn supervise(
                 Ok(Some(n)) => on(PortEvent::Bytes(&buf[..n])),
                 Err(e) => {
                     port = None;
-                    next_try = Instant::now() + reopen_every;
+                    schedule.lost(Instant::now());
                     on(PortEvent::Lost(&e));
                 }
             },
-            None => {
-                let now = Instant::now();
-                if now < next_try {
-                    std::thread::sleep((next_try - now).min(READ_TIMEOUT));
-                    continue;
+            None => match schedule.attempt(Instant::now(), &mut reopen) {
+                Attempt::NotDue => {
+                    std::thread::sleep(schedule.pause(Instant::now(), READ_TIMEOUT));
                 }
-                match reopen() {
-                    Ok(p) => {
-                        port = Some(p);
-                        on(PortEvent::Reopened);
-                    }
-                    Err(e) => {
-                        next_try = Instant::now() + reopen_every;
-                        on(PortEvent::OpenFailed(&e));
-                    }
+                Attempt::Connected(p) => {
+                    port = Some(p);
+                    on(PortEvent::Reopened);
                 }
-            }
+                Attempt::Failed(e) => on(PortEvent::OpenFailed(&e)),
+            },
         }
     }
 }
