@@ -2,6 +2,32 @@
 //!
 //! Written here rather than taken from a crate so that a seed means the same stream forever:
 //! "same seed, same data, identical weight file" must survive dependency upgrades.
+//!
+//! [`splitmix64`] is the one SplitMix64 step of the crate (it seeds [`Rng`] and mixes seeds);
+//! [`mix_seed`] derives a per-item seed (one pour of an evaluation, one pour of a collection)
+//! from an experiment's seed, so an item's numbers do not depend on which other items run.
+
+/// The SplitMix64 increment (2^64 / golden ratio).
+pub const GOLDEN_GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;
+
+/// One SplitMix64 step (Steele, Lea and Flood): the output for state `z`, whose next state is
+/// `z + GOLDEN_GAMMA`. A bijection of `u64` that scatters nearby inputs.
+#[inline]
+pub fn splitmix64(z: u64) -> u64 {
+    let mut z = z.wrapping_add(GOLDEN_GAMMA);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// A seed for one item of an experiment: `seed` salted with `domain` (one constant per kind
+/// of experiment, so two experiments with the same seed draw different worlds), then each of
+/// `parts` (the item's coordinates) folded in by xor and a [`splitmix64`] step.
+pub fn mix_seed(seed: u64, domain: u64, parts: &[u64]) -> u64 {
+    parts
+        .iter()
+        .fold(splitmix64(seed ^ domain), |h, &v| splitmix64(h ^ v))
+}
 
 /// xoshiro256++ (Blackman and Vigna), 256 bits of state.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -12,16 +38,11 @@ pub struct Rng {
 impl Rng {
     /// A generator whose whole stream is a function of `seed`.
     pub fn seed_from_u64(seed: u64) -> Self {
-        let mut sm = seed;
-        let mut next = || {
-            sm = sm.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = sm;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        };
+        // Four consecutive SplitMix64 outputs from state `seed`.
         Rng {
-            s: [next(), next(), next(), next()],
+            s: std::array::from_fn(|i| {
+                splitmix64(seed.wrapping_add(GOLDEN_GAMMA.wrapping_mul(i as u64)))
+            }),
         }
     }
 

@@ -182,22 +182,9 @@ pub fn trial_id_of(substance: &str, stop_g: f64, repeat: u32) -> String {
 /// The simulator seed of one pour: a mix of the collection's seed, the substance, the stop
 /// value and the repeat.
 pub fn world_seed(seed: u64, substance: Substance, stop_g: f64, repeat: u32) -> u64 {
-    let mut h = splitmix(seed ^ 0x0E0E_C011_EC70_0000);
-    for v in [
-        substance.index() as u64,
-        (stop_g * 1000.0).round() as u64,
-        u64::from(repeat),
-    ] {
-        h = splitmix(h ^ v);
-    }
-    h
-}
-
-fn splitmix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    let stop_mg = (stop_g * 1000.0).round() as u64;
+    let parts = [substance.index() as u64, stop_mg, u64::from(repeat)];
+    crate::rng::mix_seed(seed, 0x0E0E_C011_EC70_0000, &parts)
 }
 
 /// Runs one uncorrected pour of `substance` that rotates back at `stop_g`.

@@ -210,22 +210,9 @@ const FILL_STREAM: u64 = 0xF111_F111_0000_0001;
 /// The simulator seed of one pour: a mix of the experiment's seed, the substance, the target
 /// and the repeat.
 pub fn pour_seed(seed: u64, substance: Substance, target_g: f64, repeat: u32) -> u64 {
-    let mut h = splitmix(seed ^ 0x0E7A_1F00_7E5E_0000);
-    for v in [
-        substance.index() as u64,
-        (target_g * 1000.0).round() as u64,
-        u64::from(repeat),
-    ] {
-        h = splitmix(h ^ v);
-    }
-    h
-}
-
-fn splitmix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    let target_mg = (target_g * 1000.0).round() as u64;
+    let parts = [substance.index() as u64, target_mg, u64::from(repeat)];
+    crate::rng::mix_seed(seed, 0x0E7A_1F00_7E5E_0000, &parts)
 }
 
 /// Marks `per_substance` pours of each substance to keep their traces: repeat 1 at every

@@ -6,11 +6,9 @@ pub struct SmallRng(pub u64);
 
 impl SmallRng {
     pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        let out = crate::rng::splitmix64(self.0);
+        self.0 = self.0.wrapping_add(crate::rng::GOLDEN_GAMMA);
+        out
     }
     pub fn next_f32(&mut self) -> f32 {
         ((self.next_u64() >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0

@@ -11,20 +11,19 @@ use super::materials::{Container, Substance};
 use super::pour::{simulate_pour, PourSimConfig, WeightOutput};
 use super::world::WorldConfig;
 use crate::dataset::{DatasetError, DatasetInfo, DatasetWriter, TrialKind};
-use crate::rng::Rng;
+use crate::rng::{splitmix64, Rng, GOLDEN_GAMMA};
 use serde_json::json;
 use std::path::Path;
 
 /// A seed for one trial from the set's seed and the trial's coordinates (SplitMix64 mixing).
+///
+/// Not [`crate::rng::mix_seed`]: a coordinate is added as `h + p * gamma` (then one
+/// [`splitmix64`] step), not xored in, and the base is not mixed first; the generated
+/// datasets' trials are this function's outputs, so it keeps its own fold.
 pub fn trial_seed(base: u64, parts: &[u64]) -> u64 {
-    let mut h = base ^ 0x243F_6A88_85A3_08D3;
-    for &p in parts {
-        h = h.wrapping_add(p.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-        h = (h ^ (h >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        h = (h ^ (h >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        h ^= h >> 31;
-    }
-    h
+    parts.iter().fold(base ^ 0x243F_6A88_85A3_08D3, |h, &p| {
+        splitmix64(h.wrapping_add(p.wrapping_mul(GOLDEN_GAMMA)))
+    })
 }
 
 /// How often a container is filled afresh in the grasp set.
