@@ -460,10 +460,10 @@ fn check_delivery(iter: usize, frames: &[TeensyFrame], pieces: &[Piece], out: &[
 }
 
 /// Everything a decoder says about a stream: the frames, the counters, what it still holds.
-type Outcome = (Vec<Decoded>, robocap::proto::teensy::DecoderStats, usize);
+type DecodedStream = (Vec<Decoded>, robocap::proto::teensy::DecoderStats, usize);
 
 /// Decode `bytes` with a fresh default decoder, fed in chunks of the sizes `sizes` yields.
-fn decode_in(bytes: &[u8], mut sizes: impl FnMut() -> usize) -> Outcome {
+fn decode_in(bytes: &[u8], mut sizes: impl FnMut() -> usize) -> DecodedStream {
     let mut dec = TeensyDecoder::default();
     let mut out = Vec::new();
     let mut rest = bytes;

@@ -36,7 +36,7 @@ pub use clock::{now_ns, sleep_until_ns};
 pub use denormal::flush_denormals;
 pub use periodic::{Periodic, Wake};
 pub use setup::{
-    apply, keep_off_core, prefault_stack, request_priority, Outcome, RtGrant, RtRequest,
+    apply, keep_off_core, prefault_stack, request_priority, GrantStatus, RtGrant, RtRequest,
     RtThrottle, SetupError, IO_PRIORITY,
 };
 pub use stats::{write_table, LatencyHistogram, LoopStats, Percentiles, StatsSummary};

@@ -39,7 +39,7 @@ pub struct RtRequest {
 /// What the OS answered for one item of an [`RtRequest`].
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(tag = "status", rename_all = "snake_case")]
-pub enum Outcome {
+pub enum GrantStatus {
     /// The item is in effect.
     Granted,
     /// The request did not ask for it.
@@ -53,10 +53,10 @@ pub enum Outcome {
     },
 }
 
-impl Outcome {
-    /// True for [`Outcome::Refused`].
+impl GrantStatus {
+    /// True for [`GrantStatus::Refused`].
     pub fn is_refused(&self) -> bool {
-        matches!(self, Outcome::Refused { .. })
+        matches!(self, GrantStatus::Refused { .. })
     }
 }
 
@@ -79,11 +79,11 @@ pub struct RtGrant {
     /// What was asked.
     pub request: RtRequest,
     /// Core pinning.
-    pub core: Outcome,
+    pub core: GrantStatus,
     /// `SCHED_FIFO` at the requested priority.
-    pub priority: Outcome,
+    pub priority: GrantStatus,
     /// `mlockall(MCL_CURRENT | MCL_FUTURE)`.
-    pub lock_memory: Outcome,
+    pub lock_memory: GrantStatus,
     /// Kernel RT throttling, recorded when `SCHED_FIFO` was granted and throttling is on.
     pub rt_throttle: Option<RtThrottle>,
 }
@@ -104,7 +104,7 @@ impl RtGrant {
     }
 
     /// (item label, outcome) in the order they are applied.
-    fn lines(&self) -> [(String, &Outcome); 3] {
+    fn lines(&self) -> [(String, &GrantStatus); 3] {
         let core = match self.request.core {
             Some(id) => format!("core {id}"),
             None => "core".to_string(),
@@ -122,11 +122,11 @@ impl RtGrant {
 }
 
 /// `granted_text` names what a granted item means ("pinned", "locked", ...).
-fn describe(outcome: &Outcome, granted_text: &str) -> String {
+fn describe(outcome: &GrantStatus, granted_text: &str) -> String {
     match outcome {
-        Outcome::Granted => granted_text.to_string(),
-        Outcome::NotRequested => "not requested".to_string(),
-        Outcome::Refused { why, how_to_grant } => {
+        GrantStatus::Granted => granted_text.to_string(),
+        GrantStatus::NotRequested => "not requested".to_string(),
+        GrantStatus::Refused { why, how_to_grant } => {
             format!("refused ({why}) — grant with {how_to_grant}")
         }
     }
@@ -137,11 +137,11 @@ impl fmt::Display for RtGrant {
         let granted = ["pinned", "locked (current and future pages)", "granted"];
         for ((item, outcome), granted_text) in self.lines().iter().zip(granted) {
             let text = match (outcome, item.as_str()) {
-                (Outcome::NotRequested, "core") => "not pinned (not requested)".to_string(),
-                (Outcome::NotRequested, "scheduling") => {
+                (GrantStatus::NotRequested, "core") => "not pinned (not requested)".to_string(),
+                (GrantStatus::NotRequested, "scheduling") => {
                     "SCHED_OTHER (no priority requested)".to_string()
                 }
-                (Outcome::NotRequested, "mlockall") => "not locked (not requested)".to_string(),
+                (GrantStatus::NotRequested, "mlockall") => "not locked (not requested)".to_string(),
                 _ => describe(outcome, granted_text),
             };
             writeln!(f, "{item}: {text}")?;
@@ -263,20 +263,20 @@ pub fn apply(request: &RtRequest) -> Result<RtGrant, SetupError> {
 /// is recorded as refused.
 pub(crate) fn apply_validated(request: &RtRequest) -> RtGrant {
     let core = match request.core {
-        None => Outcome::NotRequested,
+        None => GrantStatus::NotRequested,
         Some(id) => pin(id),
     };
     let lock_memory = if request.lock_memory {
         lock_all_memory()
     } else {
-        Outcome::NotRequested
+        GrantStatus::NotRequested
     };
     let (priority, rt_throttle) = match request.priority {
-        None => (Outcome::NotRequested, None),
+        None => (GrantStatus::NotRequested, None),
         Some(p) => {
             let outcome = set_fifo(p);
             // Throttling only concerns a thread that does run at real-time priority.
-            let throttle = (outcome == Outcome::Granted)
+            let throttle = (outcome == GrantStatus::Granted)
                 .then(read_rt_throttle)
                 .flatten();
             (outcome, throttle)
@@ -335,12 +335,12 @@ pub fn keep_off_core(core: usize) -> bool {
     }
 }
 
-fn pin(id: usize) -> Outcome {
+fn pin(id: usize) -> GrantStatus {
     if core_affinity::set_for_current(core_affinity::CoreId { id }) {
-        Outcome::Granted
+        GrantStatus::Granted
     } else {
         let err = std::io::Error::last_os_error();
-        Outcome::Refused {
+        GrantStatus::Refused {
             why: format!("sched_setaffinity: {err}"),
             how_to_grant: "check that the core is in the process's cpuset (`taskset -p $$`, \
                            `cat /sys/fs/cgroup/cpuset.cpus.effective`) and not taken offline"
@@ -349,11 +349,11 @@ fn pin(id: usize) -> Outcome {
     }
 }
 
-fn lock_all_memory() -> Outcome {
+fn lock_all_memory() -> GrantStatus {
     // SAFETY: mlockall takes only flags and touches no memory of ours.
     let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
     if rc == 0 {
-        return Outcome::Granted;
+        return GrantStatus::Granted;
     }
     let errno = std::io::Error::last_os_error().raw_os_error().unwrap_or(0);
     memlock_refusal(
@@ -366,7 +366,7 @@ fn lock_all_memory() -> Outcome {
     )
 }
 
-fn set_fifo(priority: i32) -> Outcome {
+fn set_fifo(priority: i32) -> GrantStatus {
     // SAFETY: sched_param is a plain C struct of integers; all-zero is a valid value.
     let mut param: libc::sched_param = unsafe { std::mem::zeroed() };
     param.sched_priority = priority;
@@ -374,7 +374,7 @@ fn set_fifo(priority: i32) -> Outcome {
     // reads during it.
     let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
     if rc == 0 {
-        return Outcome::Granted;
+        return GrantStatus::Granted;
     }
     fifo_refusal(
         rc,
@@ -407,7 +407,7 @@ fn limit_text(limit: Option<libc::rlim_t>, unit: &str) -> String {
 }
 
 /// The refusal of `mlockall` with `errno`.
-fn memlock_refusal(errno: i32, p: &Privileges) -> Outcome {
+fn memlock_refusal(errno: i32, p: &Privileges) -> GrantStatus {
     let limit = limit_text(p.limit, " bytes");
     let usual = format!(
         "/etc/security/limits.conf: `@realtime - memlock unlimited` (user in group realtime, \
@@ -435,11 +435,11 @@ fn memlock_refusal(errno: i32, p: &Privileges) -> Outcome {
         ),
         _ => (std::io::Error::from_raw_os_error(errno).to_string(), usual),
     };
-    Outcome::Refused { why, how_to_grant }
+    GrantStatus::Refused { why, how_to_grant }
 }
 
 /// The refusal of `SCHED_FIFO` at `priority` with error code `errno`.
-fn fifo_refusal(errno: i32, priority: i32, p: &Privileges) -> Outcome {
+fn fifo_refusal(errno: i32, priority: i32, p: &Privileges) -> GrantStatus {
     let ceiling = priority.max(SUGGESTED_RTPRIO);
     let rlimit_allows = matches!(p.limit,
         Some(r) if r == libc::RLIM_INFINITY || r >= libc::rlim_t::try_from(priority).unwrap_or(0));
@@ -476,7 +476,7 @@ fn fifo_refusal(errno: i32, priority: i32, p: &Privileges) -> Outcome {
         ),
         _ => (std::io::Error::from_raw_os_error(errno).to_string(), usual),
     };
-    Outcome::Refused { why, how_to_grant }
+    GrantStatus::Refused { why, how_to_grant }
 }
 
 /// The type of getrlimit's first argument differs between C libraries.
@@ -638,7 +638,7 @@ mod tests {
             };
             req.validate().unwrap();
             let grant = apply(&req).unwrap();
-            assert_eq!(grant.core, Outcome::Granted);
+            assert_eq!(grant.core, GrantStatus::Granted);
         })
         .join()
         .unwrap();
@@ -651,13 +651,13 @@ mod tests {
                 priority: Some(80),
                 lock_memory: true,
             },
-            core: Outcome::Granted,
-            priority: Outcome::Refused {
+            core: GrantStatus::Granted,
+            priority: GrantStatus::Refused {
                 why: "EPERM: RLIMIT_RTPRIO is 0 (< 80) and the process lacks CAP_SYS_NICE"
                     .to_string(),
                 how_to_grant: "/etc/security/limits.conf: `@realtime - rtprio 90`".to_string(),
             },
-            lock_memory: Outcome::Refused {
+            lock_memory: GrantStatus::Refused {
                 why: "EPERM: RLIMIT_MEMLOCK is 0 bytes".to_string(),
                 how_to_grant: "/etc/security/limits.conf: `@realtime - memlock unlimited`"
                     .to_string(),
@@ -716,9 +716,9 @@ mod tests {
         }
     }
 
-    fn refusal(outcome: Outcome) -> (String, String) {
+    fn refusal(outcome: GrantStatus) -> (String, String) {
         match outcome {
-            Outcome::Refused { why, how_to_grant } => (why, how_to_grant),
+            GrantStatus::Refused { why, how_to_grant } => (why, how_to_grant),
             other => panic!("expected a refusal, got {other:?}"),
         }
     }
@@ -792,9 +792,9 @@ mod tests {
     #[test]
     fn an_empty_request_grants_nothing_and_warns_of_nothing() {
         let g = apply(&RtRequest::default()).unwrap();
-        assert_eq!(g.core, Outcome::NotRequested);
-        assert_eq!(g.priority, Outcome::NotRequested);
-        assert_eq!(g.lock_memory, Outcome::NotRequested);
+        assert_eq!(g.core, GrantStatus::NotRequested);
+        assert_eq!(g.priority, GrantStatus::NotRequested);
+        assert_eq!(g.lock_memory, GrantStatus::NotRequested);
         assert!(g.warnings().is_empty());
         assert!(g.all_granted());
         let text = g.to_string();

@@ -4,7 +4,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use robocap_rt::{spawn_baseline, spawn_busy_load, Outcome, RtRequest, SetupError};
+use robocap_rt::{spawn_baseline, spawn_busy_load, GrantStatus, RtRequest, SetupError};
 
 const MS: u64 = 1_000_000;
 
@@ -27,7 +27,7 @@ fn the_baseline_records_one_lateness_per_tick_until_stopped() {
     stop.store(true, Ordering::Relaxed);
     let result = handle.join().unwrap();
 
-    assert_eq!(result.grant.core, Outcome::Granted);
+    assert_eq!(result.grant.core, GrantStatus::Granted);
     assert_eq!(result.lateness.count(), result.ticks);
     // 100 ms at 1 ms: about 100 ticks; the bounds only catch a loop that does not run or
     // does not sleep.

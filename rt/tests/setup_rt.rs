@@ -2,7 +2,7 @@
 //! check that the policy really changed and put it back; where it refuses they check that the
 //! grant says how to grant it. Either way the test passes on both kinds of machine.
 
-use robocap_rt::{apply, Outcome, RtRequest};
+use robocap_rt::{apply, GrantStatus, RtRequest};
 
 /// (policy, priority) of the calling thread.
 fn current_policy() -> (i32, i32) {
@@ -36,33 +36,33 @@ fn fifo_priority_ten_on_a_core_is_granted_or_refused_with_a_remedy() {
         };
         let grant = apply(&request).unwrap();
         assert_eq!(grant.request, request);
-        assert_eq!(grant.lock_memory, Outcome::NotRequested);
+        assert_eq!(grant.lock_memory, GrantStatus::NotRequested);
         let text = grant.to_string();
         assert!(text.contains(&format!("core {core}: pinned")), "{text}");
 
         match &grant.priority {
-            Outcome::Granted => {
+            GrantStatus::Granted => {
                 assert_eq!(current_policy(), (libc::SCHED_FIFO, 10));
                 assert!(text.contains("SCHED_FIFO 10: granted"), "{text}");
                 assert!(grant.warnings().is_empty(), "{:?}", grant.warnings());
                 back_to_sched_other();
                 assert_eq!(current_policy(), (libc::SCHED_OTHER, 0));
             }
-            Outcome::Refused { why, how_to_grant } => {
+            GrantStatus::Refused { why, how_to_grant } => {
                 assert!(!why.is_empty());
                 assert!(how_to_grant.contains("rtprio") || how_to_grant.contains("rt_runtime"));
                 assert!(text.contains("SCHED_FIFO 10: refused"), "{text}");
                 assert_eq!(grant.warnings().len(), 1);
                 assert_eq!(current_policy().0, libc::SCHED_OTHER);
             }
-            Outcome::NotRequested => panic!("priority was requested"),
+            GrantStatus::NotRequested => panic!("priority was requested"),
         }
 
         let throttled = std::fs::read_to_string("/proc/sys/kernel/sched_rt_runtime_us")
             .ok()
             .and_then(|s| s.trim().parse::<i64>().ok())
             .is_some_and(|v| v >= 0);
-        let granted = grant.priority == Outcome::Granted;
+        let granted = grant.priority == GrantStatus::Granted;
         assert_eq!(
             grant.rt_throttle.is_some(),
             throttled && granted,
@@ -86,16 +86,16 @@ fn locking_memory_is_granted_or_refused_with_a_remedy() {
     .unwrap();
     println!("{grant}");
     match &grant.lock_memory {
-        Outcome::Granted => {
+        GrantStatus::Granted => {
             // SAFETY: munlockall takes no arguments; it undoes our mlockall for the process.
             let rc = unsafe { libc::munlockall() };
             assert_eq!(rc, 0);
             assert!(grant.to_string().contains("mlockall: locked"));
         }
-        Outcome::Refused { how_to_grant, .. } => {
+        GrantStatus::Refused { how_to_grant, .. } => {
             assert!(how_to_grant.contains("memlock unlimited"), "{how_to_grant}");
             assert!(how_to_grant.contains("cap_ipc_lock"), "{how_to_grant}");
         }
-        Outcome::NotRequested => panic!("memory locking was requested"),
+        GrantStatus::NotRequested => panic!("memory locking was requested"),
     }
 }
