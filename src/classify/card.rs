@@ -1,13 +1,13 @@
 //! The JSON model card beside every classifier's weights: the network, what it reads, the
 //! class lists in order, the standardization, the split and provenance, the metrics reached.
 
-use super::classes::ClassList;
-use super::input::{InputFeatures, Standardization};
+use super::classes::{ClassList, ClassListError};
+use super::input::{InputFeatures, Standardization, StandardizationError};
 use super::slurp::SlurpSpec;
 use super::split::SplitKind;
 use super::CLOSING_SAMPLES;
 use crate::dataset::ELECTRODES;
-use crate::nn::bounds::{bounded, MAX_ROWS, MAX_WIDTH};
+use crate::nn::bounds::{bounded, BoundsError, MAX_ROWS, MAX_WIDTH};
 use crate::nn::MlpSpec;
 use crate::pwp::{TrainingInfo, CARD_FORMAT};
 use serde::{Deserialize, Serialize};
@@ -134,25 +134,24 @@ impl ClassifierCard {
         }
     }
 
-    /// Checks the card's internal consistency; the message names the field.
-    pub fn validate(&self) -> Result<(), String> {
-        if self.format != CARD_FORMAT {
-            return Err(format!(
-                "format is `{}`, expected `{CARD_FORMAT}`",
-                self.format
-            ));
-        }
-        if self.model != CLASSIFIER_MODEL {
-            return Err(format!(
-                "model is `{}`, expected `{CLASSIFIER_MODEL}`",
-                self.model
-            ));
+    /// Checks the card's internal consistency; the error names the field.
+    pub fn validate(&self) -> Result<(), CardError> {
+        for (field, found, expected) in [
+            ("format", &self.format, CARD_FORMAT),
+            ("model", &self.model, CLASSIFIER_MODEL),
+        ] {
+            if found != expected {
+                return Err(CardError::Mismatch {
+                    field,
+                    found: found.clone(),
+                    expected: expected.to_owned(),
+                });
+            }
         }
         if self.electrodes != ELECTRODES {
-            return Err(format!(
-                "electrodes is {}, the gripper has {ELECTRODES}",
-                self.electrodes
-            ));
+            return Err(CardError::Electrodes {
+                found: self.electrodes,
+            });
         }
         // Sizes first, before any product of them is formed (crate::nn::bounds).
         bounded("samples", self.samples, MAX_WIDTH)?;
@@ -175,56 +174,147 @@ impl ClassifierCard {
             }
         }
         if !(self.sample_rate_hz.is_finite() && self.sample_rate_hz > 0.0) {
-            return Err("sample_rate_hz must be positive".into());
+            return Err(CardError::SampleRate {
+                found: self.sample_rate_hz,
+            });
         }
-        self.classes
-            .validate()
-            .map_err(|e| format!("classes.{e}"))?;
+        self.classes.validate().map_err(CardError::Classes)?;
         let (nc, ns) = (self.classes.containers.len(), self.classes.substances.len());
         let inputs = self.input_len();
         match &self.network {
             ClassifierNetwork::Robocap { architecture: a } => {
                 if a.inputs != inputs {
-                    return Err(format!(
-                        "network.architecture.inputs is {}, but samples x electrodes is {inputs}",
-                        a.inputs
-                    ));
+                    return Err(CardError::Inputs {
+                        field: "network.architecture.inputs",
+                        found: a.inputs,
+                        of: "samples x electrodes",
+                        expected: inputs,
+                    });
                 }
                 if a.embedding.is_some() {
-                    return Err("network.architecture.embedding must be null".into());
+                    return Err(CardError::Embedding);
                 }
                 if a.outputs != nc * ns {
-                    return Err(format!(
-                        "network.architecture.outputs is {}, but {nc} containers x {ns} substances is {}",
-                        a.outputs,
-                        nc * ns
-                    ));
+                    return Err(CardError::Outputs {
+                        found: a.outputs,
+                        containers: nc,
+                        substances: ns,
+                    });
                 }
                 if a.output_relu {
-                    return Err(
-                        "network.architecture.output_relu must be false: the outputs are logits"
-                            .into(),
-                    );
+                    return Err(CardError::OutputRelu);
                 }
             }
             ClassifierNetwork::Slurp(s) => {
                 if s.inputs != inputs {
-                    return Err(format!(
-                        "network.inputs is {}, but [f, f'] of samples x electrodes is {inputs}",
-                        s.inputs
-                    ));
+                    return Err(CardError::Inputs {
+                        field: "network.inputs",
+                        found: s.inputs,
+                        of: "[f, f'] of samples x electrodes",
+                        expected: inputs,
+                    });
                 }
                 if s.containers != nc || s.substances != ns {
-                    return Err(format!(
-                        "network has {} containers and {} substances, the class lists {nc} and {ns}",
-                        s.containers, s.substances
-                    ));
+                    return Err(CardError::SlurpClasses {
+                        containers: s.containers,
+                        substances: s.substances,
+                        listed_containers: nc,
+                        listed_substances: ns,
+                    });
                 }
                 if s.hidden.contains(&0) {
-                    return Err("network.hidden holds a zero width".into());
+                    return Err(CardError::ZeroWidth);
                 }
             }
         }
-        self.normalization.validate(inputs)
+        Ok(self.normalization.validate(inputs)?)
     }
+}
+
+/// What is wrong with a classifier's card, or between the card and its network; every
+/// message names the field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CardError {
+    /// `format` or `model` is not the value a classifier card has.
+    #[error("{field} is `{found}`, expected `{expected}`")]
+    Mismatch {
+        /// `format` or `model`.
+        field: &'static str,
+        /// The card's value.
+        found: String,
+        /// A classifier card's value.
+        expected: String,
+    },
+    /// A card for another number of electrodes than the gripper's.
+    #[error("electrodes is {found}, the gripper has {ELECTRODES}")]
+    Electrodes {
+        /// The card's count.
+        found: usize,
+    },
+    /// A size outside [`crate::nn::bounds`].
+    #[error(transparent)]
+    Bounds(#[from] BoundsError),
+    /// `sample_rate_hz` is not a positive number.
+    #[error("sample_rate_hz is {found}, must be positive")]
+    SampleRate {
+        /// The card's rate.
+        found: f64,
+    },
+    /// The class lists.
+    #[error("classes.{0}")]
+    Classes(ClassListError),
+    /// The network reads another number of features than the input gives.
+    #[error("{field} is {found}, but {of} is {expected}")]
+    Inputs {
+        /// `network.architecture.inputs` or `network.inputs`.
+        field: &'static str,
+        /// The network's input width.
+        found: usize,
+        /// What the input is made of.
+        of: &'static str,
+        /// Features of the input.
+        expected: usize,
+    },
+    /// A RoboCAP classifier with a substance embedding.
+    #[error("network.architecture.embedding must be null")]
+    Embedding,
+    /// A RoboCAP classifier without one logit per container x substance.
+    #[error(
+        "network.architecture.outputs is {found}, but {containers} containers x {substances} substances is {}",
+        .containers * .substances
+    )]
+    Outputs {
+        /// The network's outputs.
+        found: usize,
+        /// Containers listed.
+        containers: usize,
+        /// Substances listed.
+        substances: usize,
+    },
+    /// A RoboCAP classifier whose outputs pass a ReLU.
+    #[error("network.architecture.output_relu must be false: the outputs are logits")]
+    OutputRelu,
+    /// A SLURP network for other class counts than the lists'.
+    #[error(
+        "network has {containers} containers and {substances} substances, the class lists {listed_containers} and {listed_substances}"
+    )]
+    SlurpClasses {
+        /// The network's container classes.
+        containers: usize,
+        /// The network's substance classes.
+        substances: usize,
+        /// Containers listed.
+        listed_containers: usize,
+        /// Substances listed.
+        listed_substances: usize,
+    },
+    /// A SLURP hidden layer of width 0.
+    #[error("network.hidden holds a zero width")]
+    ZeroWidth,
+    /// The standardization.
+    #[error(transparent)]
+    Normalization(#[from] StandardizationError),
+    /// The card describes another network than the weights ([`super::ClassifierModel::check`]).
+    #[error("network: the card describes another network than the weights")]
+    WrongNetwork,
 }

@@ -62,25 +62,50 @@ impl ClassList {
         format!("{}/{}", self.containers[c], self.substances[s])
     }
 
-    /// Checks that both lists are non-empty and hold no name twice; the message names the list.
-    pub fn validate(&self) -> Result<(), String> {
-        for (what, names) in [
+    /// Checks that both lists are non-empty and hold no name twice; the error names the list.
+    pub fn validate(&self) -> Result<(), ClassListError> {
+        for (list, names) in [
             ("containers", &self.containers),
             ("substances", &self.substances),
         ] {
             if names.is_empty() {
-                return Err(format!("{what} is empty"));
+                return Err(ClassListError::Empty { list });
             }
             let unique: BTreeSet<&String> = names.iter().collect();
             if unique.len() != names.len() {
-                return Err(format!("{what} lists a name twice"));
+                return Err(ClassListError::Repeated { list });
             }
-            if let Some(i) = names.iter().position(|n| n.trim().is_empty()) {
-                return Err(format!("{what}[{i}] is blank"));
+            if let Some(index) = names.iter().position(|n| n.trim().is_empty()) {
+                return Err(ClassListError::Blank { list, index });
             }
         }
         Ok(())
     }
+}
+
+/// What is wrong with a [`ClassList`]; `list` is `containers` or `substances`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ClassListError {
+    /// The list holds no name.
+    #[error("{list} is empty")]
+    Empty {
+        /// Which list.
+        list: &'static str,
+    },
+    /// The list holds a name twice.
+    #[error("{list} lists a name twice")]
+    Repeated {
+        /// Which list.
+        list: &'static str,
+    },
+    /// A name is empty or whitespace.
+    #[error("{list}[{index}] is blank")]
+    Blank {
+        /// Which list.
+        list: &'static str,
+        /// Index of the blank name.
+        index: usize,
+    },
 }
 
 #[cfg(test)]
@@ -108,6 +133,9 @@ mod tests {
             containers: vec!["pp".into(), "pp".into()],
             substances: vec!["water".into()],
         };
-        assert!(twice.validate().unwrap_err().contains("containers"));
+        assert_eq!(
+            twice.validate(),
+            Err(ClassListError::Repeated { list: "containers" })
+        );
     }
 }

@@ -170,25 +170,62 @@ impl Standardization {
         }
     }
 
-    /// Checks lengths and values; the message names the field.
-    pub fn validate(&self, features: usize) -> Result<(), String> {
+    /// Checks lengths and values; the error names the field.
+    pub fn validate(&self, features: usize) -> Result<(), StandardizationError> {
         if self.mean.len() != features || self.std.len() != features {
-            return Err(format!(
-                "normalization has {} means and {} stds, expected {features} each (one per input feature)",
-                self.mean.len(),
-                self.std.len()
-            ));
+            return Err(StandardizationError::Length {
+                means: self.mean.len(),
+                stds: self.std.len(),
+                features,
+            });
         }
-        if let Some(i) = self.mean.iter().position(|v| !v.is_finite()) {
-            return Err(format!("normalization.mean[{i}] is not finite"));
+        if let Some(index) = self.mean.iter().position(|v| !v.is_finite()) {
+            return Err(StandardizationError::Mean {
+                index,
+                value: self.mean[index],
+            });
         }
-        if let Some(i) = self.std.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
-            return Err(format!(
-                "normalization.std[{i}] must be finite and positive"
-            ));
+        if let Some(index) = self.std.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+            return Err(StandardizationError::Std {
+                index,
+                value: self.std[index],
+            });
         }
         Ok(())
     }
+}
+
+/// What is wrong with a card's `normalization` ([`Standardization::validate`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StandardizationError {
+    /// Not one mean and one standard deviation per input feature.
+    #[error(
+        "normalization has {means} means and {stds} stds, expected {features} each (one per input feature)"
+    )]
+    Length {
+        /// Means given.
+        means: usize,
+        /// Standard deviations given.
+        stds: usize,
+        /// Input features of the network.
+        features: usize,
+    },
+    /// A mean is NaN or infinite.
+    #[error("normalization.mean[{index}] is {value}, not finite")]
+    Mean {
+        /// Index of the feature.
+        index: usize,
+        /// The mean given.
+        value: f32,
+    },
+    /// A standard deviation is not finite and positive.
+    #[error("normalization.std[{index}] is {value}, must be finite and positive")]
+    Std {
+        /// Index of the feature.
+        index: usize,
+        /// The standard deviation given.
+        value: f32,
+    },
 }
 
 #[cfg(test)]
@@ -249,6 +286,10 @@ mod tests {
         }
         let constant = Standardization::fit(&[5.0; 20], 10, StandardizationScope::PerFeature);
         assert_eq!(constant.std, vec![1.0; 10]);
-        assert!(constant.validate(11).unwrap_err().contains("expected 11"));
+        assert!(constant
+            .validate(11)
+            .unwrap_err()
+            .to_string()
+            .contains("expected 11"));
     }
 }

@@ -24,10 +24,10 @@ pub mod predictor;
 pub mod slurp;
 pub mod split;
 
-pub use card::{ClassifierCard, ClassifierNetwork, SplitInfo, CLASSIFIER_MODEL};
-pub use classes::ClassList;
+pub use card::{CardError, ClassifierCard, ClassifierNetwork, SplitInfo, CLASSIFIER_MODEL};
+pub use classes::{ClassList, ClassListError};
 pub use closing::{load_closings, LabeledClosing};
-pub use input::{InputFeatures, Standardization, StandardizationScope};
+pub use input::{InputFeatures, Standardization, StandardizationError, StandardizationScope};
 pub use metrics::{ClassifierScores, Confusion};
 pub use model::{ClassifierModel, ClassifierNet};
 pub use predictor::{Candidate, Classification, ClassifierPredictor, ClosingError};

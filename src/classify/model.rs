@@ -2,7 +2,7 @@
 //! read with the checks every robocap model gets (the shared card reader, then every tensor's
 //! name, shape, dtype and finiteness against the card's network).
 
-use super::card::{ClassifierCard, ClassifierNetwork, CLASSIFIER_MODEL};
+use super::card::{CardError, ClassifierCard, ClassifierNetwork, CLASSIFIER_MODEL};
 use super::slurp::{SlurpNet, SlurpSpec};
 use crate::nn::mlp::TensorSlot;
 use crate::nn::weights::{load_tensors, save_tensors};
@@ -51,7 +51,9 @@ pub struct ClassifierModel {
 impl ClassifierModel {
     /// Loads `<path>` (safetensors) and the card beside it (`<stem>.json`), checking both.
     pub fn load(path: &Path) -> Result<Self, ModelError> {
-        let card: ClassifierCard = read_card(path, CLASSIFIER_MODEL, ClassifierCard::validate)?;
+        let card: ClassifierCard = read_card(path, CLASSIFIER_MODEL, |c: &ClassifierCard| {
+            c.validate().map_err(|e| e.to_string())
+        })?;
         let net = match &card.network {
             ClassifierNetwork::Robocap { architecture } => {
                 let spec = *architecture;
@@ -69,7 +71,7 @@ impl ClassifierModel {
 
     /// Checks that the card is consistent and describes this network (the predictor relies on
     /// it); the message names the field.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), CardError> {
         self.card.validate()?;
         let agrees = match (&self.net, &self.card.network) {
             (ClassifierNet::Robocap(m), ClassifierNetwork::Robocap { architecture }) => {
@@ -81,7 +83,7 @@ impl ClassifierModel {
         if agrees {
             Ok(())
         } else {
-            Err("network: the card describes another network than the weights".into())
+            Err(CardError::WrongNetwork)
         }
     }
 

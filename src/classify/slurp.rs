@@ -10,6 +10,7 @@
 //! the container MLP through them. Both networks live in one flat buffer (container first), as
 //! every robocap model, so Adam and the safetensors writer see one slice.
 
+use crate::nn::bounds::BoundsError;
 use crate::nn::mlp::TensorSlot;
 use crate::nn::plain::{PlainActivations, PlainMlpSpec};
 use crate::rng::Rng;
@@ -41,16 +42,18 @@ impl SlurpSpec {
 
     /// Checks every width and the parameter count within [`crate::nn::bounds`] with checked
     /// arithmetic, before any layout; the message names the field under `field`.
-    pub fn check_bounds(&self, field: &str) -> Result<usize, String> {
-        use crate::nn::bounds::{bounded, layer_params, MAX_LAYERS, MAX_ROWS, MAX_WIDTH};
+    pub fn check_bounds(&self, field: &str) -> Result<usize, BoundsError> {
+        use crate::nn::bounds::{
+            add_params, bounded, layer_params, MAX_LAYERS, MAX_ROWS, MAX_WIDTH,
+        };
         bounded(&format!("{field}.inputs"), self.inputs, MAX_WIDTH)?;
         bounded(&format!("{field}.containers"), self.containers, MAX_ROWS)?;
         bounded(&format!("{field}.substances"), self.substances, MAX_ROWS)?;
         if self.hidden.len() > MAX_LAYERS {
-            return Err(format!(
-                "{field}.hidden has {} layers, at most {MAX_LAYERS}",
-                self.hidden.len()
-            ));
+            return Err(BoundsError::TooManyLayers {
+                field: format!("{field}.hidden"),
+                layers: self.hidden.len(),
+            });
         }
         for (i, w) in self.hidden.iter().enumerate() {
             bounded(&format!("{field}.hidden[{i}]"), *w, MAX_WIDTH)?;
@@ -63,14 +66,7 @@ impl SlurpSpec {
             &format!("{field} (substance MLP)"),
             &self.substance_mlp().widths,
         )?;
-        c.checked_add(s)
-            .filter(|n| *n <= crate::nn::bounds::MAX_PARAMS)
-            .ok_or_else(|| {
-                format!(
-                    "{field} needs more than {} parameters",
-                    crate::nn::bounds::MAX_PARAMS
-                )
-            })
+        add_params(field, c, Some(s))
     }
 
     /// The container MLP: `[f, f']` -> hidden -> container logits.

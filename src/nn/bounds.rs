@@ -18,31 +18,103 @@ pub const MAX_PARAMS: usize = 1 << 26;
 /// Most hidden layers of a plain MLP.
 pub const MAX_LAYERS: usize = 64;
 
-/// `value` of `field` in `1..=max`, or the message naming the field.
-pub fn bounded(field: &str, value: usize, max: usize) -> Result<usize, String> {
+/// A size of a model card outside the limits above; each variant names the field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BoundsError {
+    /// A size outside `min..=max`.
+    #[error("{field} is {value}, must be {min}..={max}")]
+    OutOfRange {
+        /// The field, e.g. `architecture.hidden`.
+        field: String,
+        /// The size the card gives.
+        value: usize,
+        /// Smallest allowed.
+        min: usize,
+        /// Largest allowed.
+        max: usize,
+    },
+    /// The product of two sizes (an embedding's rows x dim) is above [`MAX_PARAMS`] or
+    /// overflows.
+    #[error("{field} ({a} x {b}) is more than {MAX_PARAMS}")]
+    Product {
+        /// The field, e.g. `architecture.embedding`.
+        field: String,
+        /// First factor.
+        a: usize,
+        /// Second factor.
+        b: usize,
+    },
+    /// The layers together need more than [`MAX_PARAMS`] parameters (or overflow).
+    #[error("{field} needs more than {MAX_PARAMS} parameters")]
+    TooManyParams {
+        /// The network, e.g. `architecture` or `network (container MLP)`.
+        field: String,
+    },
+    /// More hidden layers than [`MAX_LAYERS`].
+    #[error("{field} has {layers} layers, at most {MAX_LAYERS}")]
+    TooManyLayers {
+        /// The list of widths, e.g. `network.hidden`.
+        field: String,
+        /// How many the card gives.
+        layers: usize,
+    },
+    /// A dropout probability outside `[0, 1)`.
+    #[error("{field} is {value}, must lie in [0, 1)")]
+    Dropout {
+        /// The field, e.g. `architecture.dropout`.
+        field: String,
+        /// The probability the card gives.
+        value: f32,
+    },
+}
+
+/// The message, for card validators that still report a `String` (the PWP and BC cards).
+impl From<BoundsError> for String {
+    fn from(e: BoundsError) -> String {
+        e.to_string()
+    }
+}
+
+/// `value` of `field` in `1..=max`, or the error naming the field.
+pub fn bounded(field: &str, value: usize, max: usize) -> Result<usize, BoundsError> {
     if value == 0 || value > max {
-        return Err(format!("{field} is {value}, must be 1..={max}"));
+        return Err(BoundsError::OutOfRange {
+            field: field.to_owned(),
+            value,
+            min: 1,
+            max,
+        });
     }
     Ok(value)
 }
 
-/// `a * b` of the named fields, or a message naming both.
-pub fn product(what: &str, a: usize, b: usize) -> Result<usize, String> {
+/// `a * b` of the named fields, or an error naming both.
+pub fn product(field: &str, a: usize, b: usize) -> Result<usize, BoundsError> {
     a.checked_mul(b)
         .filter(|n| *n <= MAX_PARAMS)
-        .ok_or_else(|| format!("{what} ({a} x {b}) is more than {MAX_PARAMS}"))
+        .ok_or_else(|| BoundsError::Product {
+            field: field.to_owned(),
+            a,
+            b,
+        })
+}
+
+/// `total + n` within [`MAX_PARAMS`], or [`BoundsError::TooManyParams`] naming `field`; `n` is
+/// `None` when computing it overflowed.
+pub fn add_params(field: &str, total: usize, n: Option<usize>) -> Result<usize, BoundsError> {
+    n.and_then(|n| n.checked_add(total))
+        .filter(|t| *t <= MAX_PARAMS)
+        .ok_or_else(|| BoundsError::TooManyParams {
+            field: field.to_owned(),
+        })
 }
 
 /// Parameters of the layers whose widths are `widths` (weights and biases), checked.
-pub fn layer_params(field: &str, widths: &[usize]) -> Result<usize, String> {
+pub fn layer_params(field: &str, widths: &[usize]) -> Result<usize, BoundsError> {
     let mut total = 0usize;
     for w in widths.windows(2) {
-        let layer = w[0]
-            .checked_mul(w[1])
-            .and_then(|n| n.checked_add(w[1]))
-            .and_then(|n| n.checked_add(total))
-            .filter(|n| *n <= MAX_PARAMS);
-        total = layer.ok_or_else(|| format!("{field} needs more than {MAX_PARAMS} parameters"))?;
+        let layer = w[0].checked_mul(w[1]).and_then(|n| n.checked_add(w[1]));
+        total = add_params(field, total, layer)?;
     }
     Ok(total)
 }
@@ -52,15 +124,17 @@ impl MlpSpec {
     /// arithmetic, and the dropout probability in `[0, 1)`; the message names the field under
     /// `field` (e.g. `architecture`). Every card's `validate` calls it first, and the weight
     /// loader calls it again before laying out tensors.
-    pub fn check_bounds(&self, field: &str) -> Result<usize, String> {
+    pub fn check_bounds(&self, field: &str) -> Result<usize, BoundsError> {
         bounded(&format!("{field}.inputs"), self.inputs, MAX_WIDTH)?;
         bounded(&format!("{field}.hidden"), self.hidden, MAX_WIDTH)?;
         bounded(&format!("{field}.outputs"), self.outputs, MAX_WIDTH)?;
         if self.blocks > MAX_BLOCKS {
-            return Err(format!(
-                "{field}.blocks is {}, must be 0..={MAX_BLOCKS}",
-                self.blocks
-            ));
+            return Err(BoundsError::OutOfRange {
+                field: format!("{field}.blocks"),
+                value: self.blocks,
+                min: 0,
+                max: MAX_BLOCKS,
+            });
         }
         let mut total = 0usize;
         if let Some(e) = self.embedding {
@@ -69,31 +143,20 @@ impl MlpSpec {
             total = product(&format!("{field}.embedding"), e.rows, e.dim)?;
         }
         let first = self.inputs + self.embedding.map_or(0, |e| e.dim);
-        let too_many = || format!("{field} needs more than {MAX_PARAMS} parameters");
-        let mut add = |n: Option<usize>| -> Result<(), String> {
-            total = n
-                .and_then(|n| n.checked_add(total))
-                .filter(|t| *t <= MAX_PARAMS)
-                .ok_or_else(too_many)?;
-            Ok(())
+        let layer = |inputs: usize, outputs: usize| {
+            inputs
+                .checked_mul(outputs)
+                .and_then(|n| n.checked_add(outputs))
         };
-        add(first
-            .checked_mul(self.hidden)
-            .and_then(|n| n.checked_add(self.hidden)))?;
-        let block = self
-            .hidden
-            .checked_mul(self.hidden)
-            .and_then(|n| n.checked_add(self.hidden));
-        add(block.and_then(|b| b.checked_mul(self.blocks)))?;
-        add(self
-            .hidden
-            .checked_mul(self.outputs)
-            .and_then(|n| n.checked_add(self.outputs)))?;
+        total = add_params(field, total, layer(first, self.hidden))?;
+        let blocks = layer(self.hidden, self.hidden).and_then(|b| b.checked_mul(self.blocks));
+        total = add_params(field, total, blocks)?;
+        total = add_params(field, total, layer(self.hidden, self.outputs))?;
         if !(self.dropout.is_finite() && (0.0..1.0).contains(&self.dropout)) {
-            return Err(format!(
-                "{field}.dropout is {}, must lie in [0, 1)",
-                self.dropout
-            ));
+            return Err(BoundsError::Dropout {
+                field: format!("{field}.dropout"),
+                value: self.dropout,
+            });
         }
         Ok(total)
     }
@@ -150,7 +213,7 @@ mod tests {
         for (change, field) in cases {
             let mut s = spec();
             change(&mut s);
-            let e = s.check_bounds("a").unwrap_err();
+            let e = s.check_bounds("a").unwrap_err().to_string();
             assert!(e.contains(field), "{e}");
         }
     }

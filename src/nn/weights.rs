@@ -4,6 +4,7 @@
 //! and fails with an error that names the file and the tensor, so that a bad file is refused at
 //! start-up, never discovered by the control loop.
 
+use super::bounds::BoundsError;
 use super::mlp::{MlpSpec, ResidualMlp, TensorSlot};
 use safetensors::tensor::{Dtype, TensorView};
 use safetensors::SafeTensors;
@@ -67,14 +68,23 @@ pub enum WeightsError {
         /// Shape expected.
         expected: Vec<usize>,
     },
-    /// The architecture is out of bounds ([`super::bounds`]), or needs more values than the
-    /// file holds.
-    #[error("{path}: {message}")]
+    /// The architecture is out of bounds ([`super::bounds`]).
+    #[error("{path}: {error}")]
+    Bounds {
+        /// The file.
+        path: PathBuf,
+        /// The size at fault, naming the field.
+        error: BoundsError,
+    },
+    /// The architecture needs another number of values than the file's tensors hold.
+    #[error("{path}: the architecture needs {needed} F32 values, the file's tensors hold {found}")]
     Size {
         /// The file.
         path: PathBuf,
-        /// What is wrong, naming the field.
-        message: String,
+        /// Values the architecture lays out.
+        needed: usize,
+        /// Values the file's tensors hold.
+        found: usize,
     },
     /// NaN or infinity inside a tensor.
     #[error("{path}: tensor `{tensor}` holds a non-finite value at flat index {index}")]
@@ -153,9 +163,9 @@ pub fn mlp_from_bytes(
 fn check_spec(path: &Path, spec: &MlpSpec) -> Result<(), WeightsError> {
     spec.check_bounds("architecture")
         .map(|_| ())
-        .map_err(|message| WeightsError::Size {
+        .map_err(|error| WeightsError::Bounds {
             path: path.to_owned(),
-            message,
+            error,
         })
 }
 
@@ -224,9 +234,8 @@ pub fn tensors_from_bytes(
     if in_file != param_count || laid_out.is_some_and(|end| end != Some(param_count)) {
         return Err(WeightsError::Size {
             path: path.to_owned(),
-            message: format!(
-                "the architecture needs {param_count} F32 values, the file's tensors hold {in_file}"
-            ),
+            needed: param_count,
+            found: in_file,
         });
     }
     let mut params = vec![0.0f32; param_count];
