@@ -290,34 +290,38 @@ impl Default for ArmFaults {
 
 impl RigConfig {
     /// Parses a TOML config.
-    pub fn from_toml(text: &str) -> Result<RigConfig, String> {
-        let cfg: RigConfig = toml::from_str(text).map_err(|e| e.to_string())?;
+    pub fn from_toml(text: &str) -> Result<RigConfig, ConfigError> {
+        let cfg: RigConfig = toml::from_str(text).map_err(ConfigError::Syntax)?;
         cfg.validate()?;
         Ok(cfg)
     }
 
-    /// Checks ranges; the message names the key at fault.
-    pub fn validate(&self) -> Result<(), String> {
-        let prob = |key: &str, p: f64| {
-            if (0.0..=1.0).contains(&p) {
+    /// Checks ranges; the error names the key at fault.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let prob = |key: &str, value: f64| {
+            if (0.0..=1.0).contains(&value) {
                 Ok(())
             } else {
-                Err(format!("{key} = {p}: a probability must lie in [0, 1]"))
+                Err(ConfigError::Probability {
+                    key: key.to_owned(),
+                    value,
+                })
             }
         };
         let windows = |key: &str, ws: &[Window]| {
             for w in ws {
                 let ok = |v: f64| v.is_finite() && v <= MAX_FAULT_S;
                 if !(ok(w.at_s) && ok(w.for_s) && w.at_s >= 0.0 && w.for_s > 0.0) {
-                    return Err(format!(
-                        "{key}: window at_s = {}, for_s = {} needs at_s in [0, {MAX_FAULT_S}] \
-                         and for_s in (0, {MAX_FAULT_S}]",
-                        w.at_s, w.for_s
-                    ));
+                    return Err(ConfigError::Window {
+                        key: key.to_owned(),
+                        at_s: w.at_s,
+                        for_s: w.for_s,
+                    });
                 }
             }
             Ok(())
         };
+        let fault_s = format!("[0, {MAX_FAULT_S}]");
         for (name, f) in [
             ("teensy0", &self.faults.teensy0),
             ("teensy1", &self.faults.teensy1),
@@ -325,22 +329,31 @@ impl RigConfig {
             prob(&format!("faults.{name}.drop_p"), f.drop_p)?;
             prob(&format!("faults.{name}.corrupt_p"), f.corrupt_p)?;
             if f.drop_p + f.corrupt_p > 1.0 {
-                return Err(format!("faults.{name}: drop_p + corrupt_p exceeds 1"));
+                return Err(ConfigError::ProbabilitySum {
+                    device: format!("faults.{name}"),
+                });
             }
             windows(&format!("faults.{name}.vanish"), &f.vanish)?;
             windows(&format!("faults.{name}.garbage"), &f.garbage)?;
             windows(&format!("faults.{name}.stall"), &f.stall)?;
-            if !(f.stall_per_s.is_finite() && (0.0..=100.0).contains(&f.stall_per_s)) {
-                return Err(format!(
-                    "faults.{name}.stall_per_s = {}: must lie in [0, 100]",
-                    f.stall_per_s
-                ));
-            }
-            let [lo, hi] = f.stall_ms;
-            if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi && hi <= MAX_FAULT_MS) {
-                return Err(format!(
-                    "faults.{name}.stall_ms = [{lo}, {hi}]: needs 0 < min <= max <= {MAX_FAULT_MS}"
-                ));
+            within(
+                &format!("faults.{name}.stall_per_s"),
+                f.stall_per_s,
+                100.0,
+                "[0, 100]",
+            )?;
+            let [min, max] = f.stall_ms;
+            if !(min.is_finite()
+                && max.is_finite()
+                && min > 0.0
+                && min <= max
+                && max <= MAX_FAULT_MS)
+            {
+                return Err(ConfigError::StallRange {
+                    key: format!("faults.{name}.stall_ms"),
+                    min,
+                    max,
+                });
             }
             prob(&format!("faults.{name}.garbage_frame_p"), f.garbage_frame_p)?;
         }
@@ -348,32 +361,22 @@ impl RigConfig {
         prob("faults.scale.drop_p", s.drop_p)?;
         prob("faults.scale.corrupt_p", s.corrupt_p)?;
         if s.drop_p + s.corrupt_p > 1.0 {
-            return Err("faults.scale: drop_p + corrupt_p exceeds 1".into());
+            return Err(ConfigError::ProbabilitySum {
+                device: "faults.scale".into(),
+            });
         }
         prob("faults.scale.garbage_p", s.garbage_p)?;
         windows("faults.scale.vanish", &s.vanish)?;
         windows("faults.scale.overload", &s.overload)?;
         prob("faults.scale.batch_p", s.batch_p)?;
-        if s.batch_lines > 64 {
-            return Err(format!(
-                "faults.scale.batch_lines = {}: at most 64",
-                s.batch_lines
-            ));
+        if s.batch_lines > MAX_BATCH_LINES {
+            return Err(ConfigError::BatchLines(s.batch_lines));
         }
         let e = &self.faults.electrodes;
-        for &i in e.stuck.iter().chain(&e.saturated) {
-            if i >= 10 {
-                return Err(format!(
-                    "faults.electrodes: electrode {i} does not exist (e0-e9)"
-                ));
-            }
+        if let Some(&i) = e.stuck.iter().chain(&e.saturated).find(|&&i| i >= 10) {
+            return Err(ConfigError::NoSuchElectrode(i));
         }
-        if !(e.from_s.is_finite() && (0.0..=MAX_FAULT_S).contains(&e.from_s)) {
-            return Err(format!(
-                "faults.electrodes.from_s = {}: must lie in [0, {MAX_FAULT_S}]",
-                e.from_s
-            ));
-        }
+        within("faults.electrodes.from_s", e.from_s, MAX_FAULT_S, &fault_s)?;
         let a = &self.faults.arm;
         // Bounded above too: these become `Duration`s in the simulated arm's thread, which
         // panicked on `reply_delay_ms = 1e300`.
@@ -384,55 +387,114 @@ impl RigConfig {
             ("stall_from_s", a.stall_from_s, MAX_FAULT_S),
             ("error_after_motion_s", a.error_after_motion_s, MAX_FAULT_S),
         ] {
-            if !(v.is_finite() && (0.0..=max).contains(&v)) {
-                return Err(format!("faults.arm.{key} = {v}: must lie in [0, {max}]"));
-            }
+            within(&format!("faults.arm.{key}"), v, max, &format!("[0, {max}]"))?;
         }
         prob("faults.arm.stall_p", a.stall_p)?;
         if a.error_code == Some(0) {
-            return Err("faults.arm.error_code = 0: 0 means no error; leave it out".into());
+            return Err(ConfigError::ZeroErrorCode);
         }
         if let Some(d) = a.drop_after_s {
-            if !(d.is_finite() && (0.0..=MAX_FAULT_S).contains(&d)) {
-                return Err(format!(
-                    "faults.arm.drop_after_s = {d}: must lie in [0, {MAX_FAULT_S}]"
-                ));
-            }
+            within("faults.arm.drop_after_s", d, MAX_FAULT_S, &fault_s)?;
         }
         if let Some(d) = a.stop_after_motion_s {
-            if !(d.is_finite() && (0.0..=MAX_FAULT_S).contains(&d)) {
-                return Err(format!(
-                    "faults.arm.stop_after_motion_s = {d}: must lie in [0, {MAX_FAULT_S}]"
-                ));
-            }
+            within("faults.arm.stop_after_motion_s", d, MAX_FAULT_S, &fault_s)?;
         }
         if let Some(d) = self.world.initial_wrist_deg {
-            if !(d.is_finite() && (0.0..=180.0).contains(&d)) {
-                return Err(format!(
-                    "world.initial_wrist_deg = {d}: must lie in 0..=180"
-                ));
-            }
+            within("world.initial_wrist_deg", d, 180.0, "0..=180")?;
         }
-        if !(self.scale_boot_s.is_finite() && (0.0..=10.0).contains(&self.scale_boot_s)) {
-            return Err(format!(
-                "scale_boot_s = {}: must lie in 0..10",
-                self.scale_boot_s
-            ));
-        }
+        within("scale_boot_s", self.scale_boot_s, 10.0, "0..10")?;
         if let Some(f) = self.world.fill_g {
-            if !(f.is_finite() && (0.0..=MAX_FILL_G).contains(&f)) {
-                return Err(format!("world.fill_g = {f}: must lie in [0, {MAX_FILL_G}]"));
-            }
+            within("world.fill_g", f, MAX_FILL_G, &format!("[0, {MAX_FILL_G}]"))?;
         }
         if let Some(o) = self.world.initial_opening_mm {
-            if !(o.is_finite() && (0.0..=crate::sim::gripper::MAX_OPENING_MM).contains(&o)) {
-                return Err(format!(
-                    "world.initial_opening_mm = {o}: must lie in 0..=90 (fully open)"
-                ));
-            }
+            within(
+                "world.initial_opening_mm",
+                o,
+                crate::sim::gripper::MAX_OPENING_MM,
+                "0..=90 (fully open)",
+            )?;
         }
         Ok(())
     }
+}
+
+/// Most lines the scale may send in one burst (`faults.scale.batch_lines`).
+const MAX_BATCH_LINES: usize = 64;
+
+/// `value` of `key` finite and in `0..=max`, or [`ConfigError::OutOfRange`] showing `range`.
+fn within(key: &str, value: f64, max: f64, range: &str) -> Result<(), ConfigError> {
+    if value.is_finite() && (0.0..=max).contains(&value) {
+        Ok(())
+    } else {
+        Err(ConfigError::OutOfRange {
+            key: key.to_owned(),
+            value,
+            range: range.to_owned(),
+        })
+    }
+}
+
+/// What is wrong with a rig config; every message names the TOML key at fault.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// Not TOML, a key the config does not have, or a value of the wrong type.
+    #[error("{0}")]
+    Syntax(toml::de::Error),
+    /// A probability outside `[0, 1]`.
+    #[error("{key} = {value}: a probability must lie in [0, 1]")]
+    Probability {
+        /// The key, e.g. `faults.scale.drop_p`.
+        key: String,
+        /// Its value.
+        value: f64,
+    },
+    /// A device's drop and corruption probabilities add up to more than 1.
+    #[error("{device}: drop_p + corrupt_p exceeds 1")]
+    ProbabilitySum {
+        /// The device's table, e.g. `faults.teensy0`.
+        device: String,
+    },
+    /// A fault window that starts before 0, lasts no time, or lies beyond [`MAX_FAULT_S`].
+    #[error(
+        "{key}: window at_s = {at_s}, for_s = {for_s} needs at_s in [0, {MAX_FAULT_S}] and for_s in (0, {MAX_FAULT_S}]"
+    )]
+    Window {
+        /// The list of windows, e.g. `faults.scale.vanish`.
+        key: String,
+        /// The window's start.
+        at_s: f64,
+        /// The window's length.
+        for_s: f64,
+    },
+    /// A number outside its range (or not finite).
+    #[error("{key} = {value}: must lie in {range}")]
+    OutOfRange {
+        /// The key, e.g. `faults.arm.reply_delay_ms`.
+        key: String,
+        /// Its value.
+        value: f64,
+        /// The range it must lie in, as written in the message (e.g. `[0, 3600]`).
+        range: String,
+    },
+    /// A Teensy's stall length range that is empty, not positive or beyond [`MAX_FAULT_MS`].
+    #[error("{key} = [{min}, {max}]: needs 0 < min <= max <= {MAX_FAULT_MS}")]
+    StallRange {
+        /// The key, e.g. `faults.teensy1.stall_ms`.
+        key: String,
+        /// Shortest stall given.
+        min: f64,
+        /// Longest stall given.
+        max: f64,
+    },
+    /// More scale lines per burst than [`MAX_BATCH_LINES`].
+    #[error("faults.scale.batch_lines = {0}: at most {MAX_BATCH_LINES}")]
+    BatchLines(usize),
+    /// A stuck or saturated electrode that the gripper does not have.
+    #[error("faults.electrodes: electrode {0} does not exist (e0-e9)")]
+    NoSuchElectrode(usize),
+    /// An injected arm error code of 0, which means no error.
+    #[error("faults.arm.error_code = 0: 0 means no error; leave it out")]
+    ZeroErrorCode,
 }
 
 #[cfg(test)]
@@ -484,7 +546,7 @@ mod tests {
             "the default range"
         );
         let e = RigConfig::from_toml("[faults.teensy1]\nstall_ms = [300, 50]").unwrap_err();
-        assert!(e.contains("faults.teensy1.stall_ms"), "{e}");
+        assert!(e.to_string().contains("faults.teensy1.stall_ms"), "{e}");
         // Issue 15.3: accepted before, then panicked the simulated arm's thread
         // (`cannot convert float seconds to Duration`) or overflowed a schedule.
         for (text, key) in [
@@ -528,7 +590,7 @@ mod tests {
             ),
         ] {
             let e = RigConfig::from_toml(text).unwrap_err();
-            assert!(e.contains(key), "{text}: {e}");
+            assert!(e.to_string().contains(key), "{text}: {e}");
         }
         // The largest accepted values are durations the rig's threads can represent.
         let edge = RigConfig::from_toml(
@@ -540,21 +602,21 @@ mod tests {
             assert!(std::time::Duration::try_from_secs_f64(ms * 1e-3).is_ok());
         }
         let e = RigConfig::from_toml("[faults.teensy0]\ngarbage_mode = \"shuffle\"").unwrap_err();
-        assert!(e.contains("shuffle"), "{e}");
+        assert!(e.to_string().contains("shuffle"), "{e}");
         let e = RigConfig::from_toml("[world]\ninitial_wrist_deg = -5").unwrap_err();
-        assert!(e.contains("world.initial_wrist_deg"), "{e}");
+        assert!(e.to_string().contains("world.initial_wrist_deg"), "{e}");
         let e = RigConfig::from_toml("[faults.scale]\nbatch_p = 3").unwrap_err();
-        assert!(e.contains("faults.scale.batch_p"), "{e}");
+        assert!(e.to_string().contains("faults.scale.batch_p"), "{e}");
     }
 
     #[test]
     fn bad_values_are_named() {
         let e = RigConfig::from_toml("[faults.scale]\ngarbage_p = 2.0").unwrap_err();
-        assert!(e.contains("faults.scale.garbage_p"), "{e}");
+        assert!(e.to_string().contains("faults.scale.garbage_p"), "{e}");
         let e = RigConfig::from_toml("[faults.electrodes]\nstuck = [10]").unwrap_err();
-        assert!(e.contains("electrode 10"), "{e}");
+        assert!(e.to_string().contains("electrode 10"), "{e}");
         let e = RigConfig::from_toml("[faults.arm]\nstal_p = 0.1").unwrap_err();
-        assert!(e.contains("stal_p"), "{e}");
+        assert!(e.to_string().contains("stal_p"), "{e}");
         assert_eq!(RigConfig::from_toml("").unwrap(), RigConfig::default());
     }
 }

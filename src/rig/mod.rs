@@ -52,8 +52,8 @@ use crate::rng::Rng;
 use crate::sim::{Container, Substance, World, WorldConfig};
 
 pub use config::{
-    ArmFaults, ElectrodeFaults, Faults, GarbageMode, RigConfig, ScaleFaults, SerialFaults, Window,
-    WorldSettings,
+    ArmFaults, ConfigError, ElectrodeFaults, Faults, GarbageMode, RigConfig, ScaleFaults,
+    SerialFaults, Window, WorldSettings,
 };
 pub use link::{LinkCounts, LinkStats};
 
@@ -66,7 +66,10 @@ use pty::{OnOpen, PtyLink};
 /// Why a rig could not start or stop cleanly.
 #[derive(Debug, thiserror::Error)]
 pub enum RigError {
-    /// A config value is out of range or names something unknown.
+    /// A config value is out of range.
+    #[error("rig config: {0}")]
+    Invalid(#[from] ConfigError),
+    /// A config value names something unknown.
     #[error("rig config: {0}")]
     Config(String),
     /// A device could not be created (pty, symlink, port).
@@ -293,7 +296,7 @@ fn scale_chain(
 impl Rig {
     /// Starts the world, the devices and the servers (see the module docs).
     pub fn start(cfg: RigConfig) -> Result<RigHandle, RigError> {
-        cfg.validate().map_err(RigError::Config)?;
+        cfg.validate()?;
         let mut world = World::try_new(world_config(&cfg.world)?)
             .map_err(|e| RigError::Config(format!("world: {e}")))?;
         if let Some(deg) = cfg.world.initial_wrist_deg {
