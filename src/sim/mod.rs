@@ -36,4 +36,4 @@ pub use grasp::{simulate_grasp, GraspSimConfig};
 pub use materials::{Container, Substance};
 pub use pour::{record_pour, simulate_pour, PourRecording, PourSimConfig, WeightOutput};
 pub use scale::ScaleConfig;
-pub use world::{World, WorldConfig};
+pub use world::{World, WorldConfig, WorldConfigError};

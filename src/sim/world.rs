@@ -123,45 +123,87 @@ impl WorldConfig {
         self.frustum().capacity() * 1e-3 * self.substance.spec().density_g_ml * packing
     }
 
-    /// Checks the configuration; the message names the field.
-    pub fn validate(&self) -> Result<(), String> {
+    /// Checks the configuration; the error names the field.
+    pub fn validate(&self) -> Result<(), WorldConfigError> {
+        use WorldConfigError::*;
         if !(self.fill_g.is_finite() && self.fill_g >= 0.0) {
-            return Err(format!("fill_g = {} must be finite and >= 0", self.fill_g));
+            return Err(FillNotFinite(self.fill_g));
         }
         let cap = self.capacity_g();
         if self.fill_g > 0.9 * cap {
-            return Err(format!(
-                "fill_g = {} g is more than 90 % of what the {} container holds of {} ({:.0} g)",
-                self.fill_g, self.container, self.substance, cap
-            ));
+            return Err(Overfilled {
+                fill_g: self.fill_g,
+                container: self.container,
+                substance: self.substance,
+                capacity_g: cap,
+            });
         }
         if !(self.packing > 0.5 && self.packing < 1.5) {
-            return Err(format!("packing = {} must lie in 0.5..1.5", self.packing));
+            return Err(Packing(self.packing));
         }
         let h = self.grasp_height();
         let spec = self.container.spec();
         if !(h.is_finite() && h > 0.0 && h < spec.height_mm) {
-            return Err(format!(
-                "grasp height {h} mm must lie within the container (0..{} mm)",
-                spec.height_mm
-            ));
+            return Err(GraspHeight {
+                height_mm: h,
+                container_mm: spec.height_mm,
+            });
         }
         if let Some(o) = self.initial_opening_mm {
             if !(o.is_finite() && (0.0..=super::gripper::MAX_OPENING_MM).contains(&o)) {
-                return Err(format!("initial_opening_mm = {o} must lie in 0..90"));
+                return Err(InitialOpening(o));
             }
         }
         if !self.grasp_offset_mm.is_finite() || self.grasp_offset_mm.abs() > 20.0 {
-            return Err(format!(
-                "grasp_offset_mm = {} must lie in -20..20",
-                self.grasp_offset_mm
-            ));
+            return Err(GraspOffset(self.grasp_offset_mm));
         }
         if self.receiver_drop_mm.is_nan() || self.receiver_drop_mm <= 0.0 {
-            return Err("receiver_drop_mm must be positive".into());
+            return Err(ReceiverDrop(self.receiver_drop_mm));
         }
         Ok(())
     }
+}
+
+/// What is wrong with a [`WorldConfig`]; every message names the field.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum WorldConfigError {
+    /// `fill_g` is negative or not finite.
+    #[error("fill_g = {0} must be finite and >= 0")]
+    FillNotFinite(f64),
+    /// More than 90 % of what the container holds of the substance.
+    #[error(
+        "fill_g = {fill_g} g is more than 90 % of what the {container} container holds of {substance} ({capacity_g:.0} g)"
+    )]
+    Overfilled {
+        /// The fill asked for.
+        fill_g: f64,
+        /// The container.
+        container: Container,
+        /// The substance.
+        substance: Substance,
+        /// What the container holds of it at this packing, to the rim.
+        capacity_g: f64,
+    },
+    /// `packing` outside `0.5..1.5`.
+    #[error("packing = {0} must lie in 0.5..1.5")]
+    Packing(f64),
+    /// The grasp height (given or the container's) is not within the container.
+    #[error("grasp height {height_mm} mm must lie within the container (0..{container_mm} mm)")]
+    GraspHeight {
+        /// The grasp height in effect.
+        height_mm: f64,
+        /// The container's height.
+        container_mm: f64,
+    },
+    /// `initial_opening_mm` beyond the gripper's stroke.
+    #[error("initial_opening_mm = {0} must lie in 0..90")]
+    InitialOpening(f64),
+    /// `grasp_offset_mm` outside `-20..20`.
+    #[error("grasp_offset_mm = {0} must lie in -20..20")]
+    GraspOffset(f64),
+    /// `receiver_drop_mm` not positive.
+    #[error("receiver_drop_mm = {0} must be positive")]
+    ReceiverDrop(f64),
 }
 
 /// Inner frustum of a container.
@@ -217,7 +259,7 @@ impl World {
     }
 
     /// [`World::new`] returning the configuration's problem instead of panicking.
-    pub fn try_new(cfg: WorldConfig) -> Result<World, String> {
+    pub fn try_new(cfg: WorldConfig) -> Result<World, WorldConfigError> {
         cfg.validate()?;
         let spec = *cfg.container.spec();
         let frustum = inner_frustum(&spec);
@@ -695,7 +737,10 @@ mod tests {
             fill_g: 1000.0,
             ..WorldConfig::default()
         };
-        assert!(World::try_new(over).unwrap_err().contains("fill_g"));
+        assert!(matches!(
+            World::try_new(over).unwrap_err(),
+            WorldConfigError::Overfilled { .. }
+        ));
         let nan = WorldConfig {
             fill_g: f64::NAN,
             ..WorldConfig::default()
