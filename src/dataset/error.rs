@@ -77,6 +77,134 @@ impl fmt::Display for TrialError {
 
 impl std::error::Error for TrialError {}
 
+/// Data the writer refuses because the reader would reject it or read it back differently, or
+/// a name the reader does not know; every message names the column, key or index at fault
+/// (the file is named by the [`DatasetError`] or [`TrialError`] carrying it).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InvalidData {
+    /// A column or key holds a name the format does not define.
+    #[error("{field} must be {expected}, found {found:?}")]
+    UnknownName {
+        /// The column or key, e.g. `phase` or `kind`.
+        field: &'static str,
+        /// The names it may hold, as the message lists them.
+        expected: &'static str,
+        /// What it holds.
+        found: String,
+    },
+    /// A value of a series is NaN or infinite.
+    #[error("{column}[{row}] = {value} is not finite")]
+    NotFinite {
+        /// The column, e.g. `t_s` or `grams`.
+        column: &'static str,
+        /// The sample's index.
+        row: usize,
+        /// The value.
+        value: f64,
+    },
+    /// Two samples whose times do not increase.
+    #[error(
+        "t_s must strictly increase, but t_s[{row}] = {t_s} follows t_s[{}] = {previous_s}",
+        .row - 1
+    )]
+    TimeNotIncreasing {
+        /// The later sample's index.
+        row: usize,
+        /// Its time, s.
+        t_s: f64,
+        /// The time of the sample before it, s.
+        previous_s: f64,
+    },
+    /// A column with another number of values than the time column.
+    #[error("{column} has {len} values but t_s has {rows}")]
+    Length {
+        /// The column.
+        column: &'static str,
+        /// Its values.
+        len: usize,
+        /// Samples of `t_s`.
+        rows: usize,
+    },
+    /// A capacitance series without samples.
+    #[error("capacitance has no samples")]
+    NoSamples,
+    /// A count that is NaN or infinite.
+    #[error("counts[{row}][{electrode}] = {value} is not finite")]
+    CountNotFinite {
+        /// The sample's index.
+        row: usize,
+        /// The electrode.
+        electrode: usize,
+        /// The value.
+        value: f32,
+    },
+    /// A count the boards cannot report.
+    #[error(
+        "counts[{row}][{electrode}] = {value} is not a touchRead count (a whole number 0..=65535)"
+    )]
+    NotACount {
+        /// The sample's index.
+        row: usize,
+        /// The electrode.
+        electrode: usize,
+        /// The value.
+        value: f32,
+    },
+    /// Extra column names and value columns of different numbers.
+    #[error("extra columns: {names} names but {columns} value columns")]
+    ExtraColumnCount {
+        /// Names given.
+        names: usize,
+        /// Value columns given.
+        columns: usize,
+    },
+    /// An extra column with an empty name.
+    #[error("extra column with an empty name")]
+    ExtraColumnUnnamed,
+    /// An extra column named like one of the file's own columns.
+    #[error("extra column `{0}` would be read back as a column of the format itself")]
+    ExtraColumnReserved(String),
+    /// Two extra columns of one name.
+    #[error("extra column `{0}` appears twice")]
+    ExtraColumnTwice(String),
+    /// An extra column with another number of values than the samples.
+    #[error("extra column `{name}` has {len} values for {rows} samples")]
+    ExtraColumnLength {
+        /// The column.
+        name: String,
+        /// Its values.
+        len: usize,
+        /// Samples of the series.
+        rows: usize,
+    },
+    /// An extra key named like a key of the format itself.
+    #[error("extra key `{0}` is a key of the format itself; set the field instead")]
+    ReservedKey(String),
+    /// A required text field of `meta.json` that is empty.
+    #[error("`{0}` must not be empty")]
+    EmptyField(&'static str),
+    /// A number of `meta.json` that is NaN or infinite.
+    #[error("`{key}` = {value} is not finite")]
+    MetaNotFinite {
+        /// The key.
+        key: &'static str,
+        /// The value.
+        value: f64,
+    },
+    /// An empty trial id.
+    #[error("empty trial id")]
+    EmptyId,
+    /// A trial id that would be a hidden directory, which the reader skips.
+    #[error("trial id {0:?} starts with `.` (hidden entries are not trials)")]
+    HiddenId(String),
+    /// A trial id that would escape `trials/`.
+    #[error("trial id {0:?} contains a path separator")]
+    IdWithSeparator(String),
+    /// Two trials of a dataset with one id.
+    #[error("two trials have this id")]
+    DuplicateId,
+}
+
 /// Everything that can go wrong loading or writing a dataset.
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
@@ -97,8 +225,13 @@ pub enum DatasetError {
     BadTrials(Vec<TrialError>),
     /// The writer refused data that the reader would reject (or read back differently), for
     /// example a time column that does not increase. Nothing of the offending trial is written.
-    #[error("{}: refusing to write: {message}", path.display())]
-    Invalid { path: PathBuf, message: String },
+    #[error("{}: refusing to write: {problem}", path.display())]
+    Invalid {
+        /// The file (or trial directory) that would have been written.
+        path: PathBuf,
+        /// What is wrong with the data.
+        problem: InvalidData,
+    },
     /// The writer does not overwrite an existing dataset or trial (recordings are precious).
     #[error("{}: already exists", .0.display())]
     AlreadyExists(PathBuf),
@@ -112,10 +245,10 @@ impl DatasetError {
         }
     }
 
-    pub(crate) fn invalid(path: impl Into<PathBuf>, message: impl Into<String>) -> DatasetError {
+    pub(crate) fn invalid(path: impl Into<PathBuf>, problem: InvalidData) -> DatasetError {
         DatasetError::Invalid {
             path: path.into(),
-            message: message.into(),
+            problem,
         }
     }
 

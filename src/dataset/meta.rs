@@ -16,7 +16,7 @@ use std::str::FromStr;
 use serde::ser::{SerializeMap, Serializer};
 use serde_json::{Map, Number, Value};
 
-use super::error::TrialError;
+use super::error::{InvalidData, TrialError};
 use super::json::{self, Entry};
 use super::FORMAT;
 
@@ -46,13 +46,17 @@ impl fmt::Display for TrialKind {
 }
 
 impl FromStr for TrialKind {
-    type Err = String;
+    type Err = InvalidData;
 
-    fn from_str(s: &str) -> Result<TrialKind, String> {
+    fn from_str(s: &str) -> Result<TrialKind, InvalidData> {
         match s {
             "pour" => Ok(TrialKind::Pour),
             "grasp" => Ok(TrialKind::Grasp),
-            _ => Err(format!("kind must be \"pour\" or \"grasp\", found {s:?}")),
+            _ => Err(InvalidData::UnknownName {
+                field: "kind",
+                expected: "\"pour\" or \"grasp\"",
+                found: s.to_owned(),
+            }),
         }
     }
 }
@@ -293,7 +297,9 @@ pub(crate) fn read_info(path: &Path, text: &str) -> Result<DatasetInfo, TrialErr
     }
     let kind = m.get("kind").ok_or_else(|| m.missing("kind"))?;
     let kind = match &kind.value {
-        Value::String(s) => s.parse::<TrialKind>().map_err(|msg| m.error(kind, msg)),
+        Value::String(s) => s
+            .parse::<TrialKind>()
+            .map_err(|e| m.error(kind, e.to_string())),
         other => Err(m.error(
             kind,
             format!(
@@ -335,23 +341,21 @@ fn float(x: f64) -> Value {
     Number::from_f64(x).map_or(Value::Null, Value::Number)
 }
 
-fn check_extra_keys(extra: &Map<String, Value>, known: &[&str]) -> Result<(), String> {
+fn check_extra_keys(extra: &Map<String, Value>, known: &[&str]) -> Result<(), InvalidData> {
     match extra.keys().find(|k| known.contains(&k.as_str())) {
-        Some(k) => Err(format!(
-            "extra key `{k}` is a key of the format itself; set the field instead"
-        )),
+        Some(k) => Err(InvalidData::ReservedKey(k.clone())),
         None => Ok(()),
     }
 }
 
 /// What [`meta_json`] needs so that reading its output gives `meta` back.
-pub(crate) fn validate_meta(meta: &TrialMeta) -> Result<(), String> {
+pub(crate) fn validate_meta(meta: &TrialMeta) -> Result<(), InvalidData> {
     for (key, value) in [
         ("substance", &meta.substance),
         ("container", &meta.container),
     ] {
         if value.is_empty() {
-            return Err(format!("`{key}` must not be empty"));
+            return Err(InvalidData::EmptyField(key));
         }
     }
     let floats = [
@@ -361,8 +365,8 @@ pub(crate) fn validate_meta(meta: &TrialMeta) -> Result<(), String> {
         ("final_g", meta.final_g),
     ];
     for (key, x) in floats {
-        if let Some(x) = x.filter(|x| !x.is_finite()) {
-            return Err(format!("`{key}` = {x} is not finite"));
+        if let Some(value) = x.filter(|x| !x.is_finite()) {
+            return Err(InvalidData::MetaNotFinite { key, value });
         }
     }
     check_extra_keys(&meta.extra, &META_KEYS)
@@ -389,7 +393,7 @@ pub(crate) fn meta_json(meta: &TrialMeta) -> String {
     pretty(&Ordered(members))
 }
 
-pub(crate) fn validate_info(info: &DatasetInfo) -> Result<(), String> {
+pub(crate) fn validate_info(info: &DatasetInfo) -> Result<(), InvalidData> {
     check_extra_keys(&info.extra, &["format", "kind"])
 }
 

@@ -48,7 +48,7 @@ use std::fs;
 use std::io::{self, Write as _};
 use std::path::{Path, PathBuf};
 
-pub use error::{DatasetError, TrialError};
+pub use error::{DatasetError, InvalidData, TrialError};
 pub use meta::{DatasetInfo, TrialKind, TrialMeta, META_KEYS};
 pub use series::{ArmPhase, ArmSeries, Capacitance, ExtraColumns, WeightSeries};
 
@@ -103,17 +103,15 @@ fn read_file(path: &Path, required: bool) -> Result<Option<String>, TrialError> 
 
 /// Trial ids become directory names; refuse those that would escape `trials/`, be hidden
 /// (skipped by the reader) or be unreadable on other systems.
-fn check_id(id: &str) -> Result<(), String> {
+fn check_id(id: &str) -> Result<(), InvalidData> {
     if id.is_empty() {
-        return Err("empty trial id".to_owned());
+        return Err(InvalidData::EmptyId);
     }
     if id.starts_with('.') {
-        return Err(format!(
-            "trial id {id:?} starts with `.` (hidden entries are not trials)"
-        ));
+        return Err(InvalidData::HiddenId(id.to_owned()));
     }
     if id.contains(['/', '\\', '\0']) {
-        return Err(format!("trial id {id:?} contains a path separator"));
+        return Err(InvalidData::IdWithSeparator(id.to_owned()));
     }
     Ok(())
 }
@@ -187,7 +185,7 @@ impl Trial {
         check_id(&self.id).map_err(|m| DatasetError::invalid(dir, m))?;
         let invalid = |name: &str| {
             let path = dir.join(name);
-            move |m: String| DatasetError::invalid(path, m)
+            move |problem| DatasetError::invalid(path, problem)
         };
         meta::validate_meta(&self.meta).map_err(invalid(META_FILE))?;
         series::validate_capacitance(&self.capacitance).map_err(invalid(CAPACITANCE_FILE))?;
@@ -331,7 +329,7 @@ impl Dataset {
         for trial in &self.trials {
             let dir = trials_dir.join(&trial.id);
             if !ids.insert(trial.id.as_str()) {
-                return Err(DatasetError::invalid(dir, "two trials have this id"));
+                return Err(DatasetError::invalid(dir, InvalidData::DuplicateId));
             }
             trial.validate(&dir)?;
         }

@@ -12,7 +12,7 @@ use std::path::Path;
 use std::str::FromStr;
 
 use super::csv_table::{CsvReader, CsvWriter, Row};
-use super::error::TrialError;
+use super::error::{InvalidData, TrialError};
 use super::ELECTRODES;
 
 /// Columns a file has beyond the ones the format defines, in file order, as verbatim text.
@@ -64,31 +64,29 @@ impl ExtraColumns {
         rows: usize,
         reserved: &[&str],
         also_reserved: impl Fn(&str) -> bool,
-    ) -> Result<(), String> {
+    ) -> Result<(), InvalidData> {
         if self.names.len() != self.values.len() {
-            return Err(format!(
-                "extra columns: {} names but {} value columns",
-                self.names.len(),
-                self.values.len()
-            ));
+            return Err(InvalidData::ExtraColumnCount {
+                names: self.names.len(),
+                columns: self.values.len(),
+            });
         }
         for (i, (name, values)) in self.names.iter().zip(&self.values).enumerate() {
             if name.is_empty() {
-                return Err("extra column with an empty name".to_owned());
+                return Err(InvalidData::ExtraColumnUnnamed);
             }
             if reserved.contains(&name.as_str()) || also_reserved(name) {
-                return Err(format!(
-                    "extra column `{name}` would be read back as a column of the format itself"
-                ));
+                return Err(InvalidData::ExtraColumnReserved(name.clone()));
             }
             if self.names[..i].contains(name) {
-                return Err(format!("extra column `{name}` appears twice"));
+                return Err(InvalidData::ExtraColumnTwice(name.clone()));
             }
             if values.len() != rows {
-                return Err(format!(
-                    "extra column `{name}` has {} values for {rows} samples",
-                    values.len()
-                ));
+                return Err(InvalidData::ExtraColumnLength {
+                    name: name.clone(),
+                    len: values.len(),
+                    rows,
+                });
             }
         }
         Ok(())
@@ -193,16 +191,18 @@ impl fmt::Display for ArmPhase {
 }
 
 impl FromStr for ArmPhase {
-    type Err = String;
+    type Err = InvalidData;
 
     /// Exactly `forward` or `back` (case matters: the files are machine-written).
-    fn from_str(s: &str) -> Result<ArmPhase, String> {
+    fn from_str(s: &str) -> Result<ArmPhase, InvalidData> {
         match s {
             "forward" => Ok(ArmPhase::Forward),
             "back" => Ok(ArmPhase::Back),
-            _ => Err(format!(
-                "phase must be `forward`, `back` or empty, found {s:?}"
-            )),
+            _ => Err(InvalidData::UnknownName {
+                field: "phase",
+                expected: "`forward`, `back` or empty",
+                found: s.to_owned(),
+            }),
         }
     }
 }
@@ -463,7 +463,7 @@ pub(crate) fn read_arm(path: &Path, text: &str) -> Result<ArmSeries, TrialError>
             None | Some((_, "")) => None,
             Some((c, text)) => Some(
                 text.parse::<ArmPhase>()
-                    .map_err(|m| r.error(row.line, Some(c), m))?,
+                    .map_err(|e| r.error(row.line, Some(c), e.to_string()))?,
             ),
         };
         series.phase.push(phase);
@@ -477,64 +477,76 @@ pub(crate) fn read_arm(path: &Path, text: &str) -> Result<ArmSeries, TrialError>
 // Validation before writing: the writer refuses what the reader would reject or read back
 // differently, so that `read(write(x)) == x` holds for everything it accepts.
 
-fn validate_time(t_s: &[f64]) -> Result<(), String> {
-    for (i, &t) in t_s.iter().enumerate() {
+fn validate_time(t_s: &[f64]) -> Result<(), InvalidData> {
+    for (row, &t) in t_s.iter().enumerate() {
         if !t.is_finite() {
-            return Err(format!("t_s[{i}] = {t} is not finite"));
+            return Err(InvalidData::NotFinite {
+                column: "t_s",
+                row,
+                value: t,
+            });
         }
-        if i > 0 && t <= t_s[i - 1] {
-            return Err(format!(
-                "t_s must strictly increase, but t_s[{i}] = {t} follows t_s[{}] = {}",
-                i - 1,
-                t_s[i - 1]
-            ));
-        }
-    }
-    Ok(())
-}
-
-fn validate_finite(name: &str, values: impl Iterator<Item = f64>) -> Result<(), String> {
-    for (i, v) in values.enumerate() {
-        if !v.is_finite() {
-            return Err(format!("{name}[{i}] = {v} is not finite"));
+        if row > 0 && t <= t_s[row - 1] {
+            return Err(InvalidData::TimeNotIncreasing {
+                row,
+                t_s: t,
+                previous_s: t_s[row - 1],
+            });
         }
     }
     Ok(())
 }
 
-fn validate_len(name: &str, len: usize, rows: usize) -> Result<(), String> {
+fn validate_finite(
+    column: &'static str,
+    values: impl Iterator<Item = f64>,
+) -> Result<(), InvalidData> {
+    for (row, value) in values.enumerate() {
+        if !value.is_finite() {
+            return Err(InvalidData::NotFinite { column, row, value });
+        }
+    }
+    Ok(())
+}
+
+fn validate_len(column: &'static str, len: usize, rows: usize) -> Result<(), InvalidData> {
     if len != rows {
-        return Err(format!("{name} has {len} values but t_s has {rows}"));
+        return Err(InvalidData::Length { column, len, rows });
     }
     Ok(())
 }
 
-pub(crate) fn validate_capacitance(c: &Capacitance) -> Result<(), String> {
+pub(crate) fn validate_capacitance(c: &Capacitance) -> Result<(), InvalidData> {
     let rows = c.t_s.len();
     if rows == 0 {
-        return Err("capacitance has no samples".to_owned());
+        return Err(InvalidData::NoSamples);
     }
     validate_len("counts", c.counts.len(), rows)?;
     validate_time(&c.t_s)?;
-    for (i, sample) in c.counts.iter().enumerate() {
-        if let Some(e) = sample.iter().position(|x| !x.is_finite()) {
-            return Err(format!("counts[{i}][{e}] = {} is not finite", sample[e]));
+    for (row, sample) in c.counts.iter().enumerate() {
+        if let Some(electrode) = sample.iter().position(|x| !x.is_finite()) {
+            return Err(InvalidData::CountNotFinite {
+                row,
+                electrode,
+                value: sample[electrode],
+            });
         }
         // What the reader accepts (`count`): whole touchRead counts.
-        if let Some(e) = sample
+        if let Some(electrode) = sample
             .iter()
             .position(|x| x.fract() != 0.0 || !(0.0..=MAX_COUNT).contains(x))
         {
-            return Err(format!(
-                "counts[{i}][{e}] = {} is not a touchRead count (a whole number 0..=65535)",
-                sample[e]
-            ));
+            return Err(InvalidData::NotACount {
+                row,
+                electrode,
+                value: sample[electrode],
+            });
         }
     }
     c.extra.validate(rows, &["t_s"], is_electrode_name)
 }
 
-pub(crate) fn validate_weight(w: &WeightSeries) -> Result<(), String> {
+pub(crate) fn validate_weight(w: &WeightSeries) -> Result<(), InvalidData> {
     let rows = w.t_s.len();
     validate_len("grams", w.grams.len(), rows)?;
     validate_time(&w.t_s)?;
@@ -542,7 +554,7 @@ pub(crate) fn validate_weight(w: &WeightSeries) -> Result<(), String> {
     w.extra.validate(rows, &["t_s", "grams"], |_| false)
 }
 
-pub(crate) fn validate_arm(a: &ArmSeries) -> Result<(), String> {
+pub(crate) fn validate_arm(a: &ArmSeries) -> Result<(), InvalidData> {
     let rows = a.t_s.len();
     validate_len("angle_deg", a.angle_deg.len(), rows)?;
     validate_len("phase", a.phase.len(), rows)?;

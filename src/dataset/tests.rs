@@ -1023,7 +1023,8 @@ fn duration_is_last_minus_first_sample() {
 #[track_caller]
 fn assert_invalid(result: Result<(), DatasetError>, file: &str, needle: &str) {
     match result {
-        Err(DatasetError::Invalid { path, message }) => {
+        Err(DatasetError::Invalid { path, problem }) => {
+            let message = problem.to_string();
             assert!(path.ends_with(file), "{path:?} should end with {file}");
             assert!(
                 message.contains(needle),
