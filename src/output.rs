@@ -78,24 +78,27 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     f.commit()
 }
 
-/// Refuses to go on when any of `outputs` exists and `force` is not given; the message names
+/// An output that exists and may not be replaced ([`refuse_overwrite`]).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{} exists; pass --force to replace it (nothing was written)", path.display())]
+pub struct OverwriteRefused {
+    /// The first output found to exist.
+    pub path: PathBuf,
+}
+
+/// Refuses to go on when any of `outputs` exists and `force` is not given; the error names
 /// the first one and the flag.
 pub fn refuse_overwrite<'a>(
     outputs: impl IntoIterator<Item = &'a Path>,
     force: bool,
-) -> Result<(), String> {
+) -> Result<(), OverwriteRefused> {
     if force {
         return Ok(());
     }
-    for p in outputs {
-        if p.exists() {
-            return Err(format!(
-                "{} exists; pass --force to replace it (nothing was written)",
-                p.display()
-            ));
-        }
+    match outputs.into_iter().find(|p| p.exists()) {
+        Some(p) => Err(OverwriteRefused { path: p.to_owned() }),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 #[cfg(test)]
@@ -129,6 +132,8 @@ mod tests {
         assert!(refuse_overwrite([p.as_path()], false).is_ok());
         std::fs::write(&p, "").unwrap();
         let e = refuse_overwrite([p.as_path()], false).unwrap_err();
+        assert_eq!(e.path, p);
+        let e = e.to_string();
         assert!(e.contains("m.safetensors") && e.contains("--force"), "{e}");
         assert!(refuse_overwrite([p.as_path()], true).is_ok());
     }

@@ -71,7 +71,7 @@ fn fit_recovers_a_known_quadratic_and_reports_skips() {
     assert_eq!((lo, hi), (30.0, 110.0 + 0.3 * 8.0));
     let skipped: Vec<&str> = fit.skipped.iter().map(|s| s.id.as_str()).collect();
     assert_eq!(skipped, ["bad-aborted", "bad-final", "bad-x", "bad-early"]);
-    let reasons: Vec<&str> = fit.skipped.iter().map(|s| s.reason.as_str()).collect();
+    let reasons: Vec<String> = fit.skipped.iter().map(|s| s.reason.to_string()).collect();
     assert!(reasons[0].contains("aborted"), "{reasons:?}");
     assert!(reasons[1].contains("final_g"), "{reasons:?}");
     assert!(reasons[2].contains("estimate_at_stop_g"), "{reasons:?}");

@@ -28,8 +28,42 @@ const STOP_TOLERANCE_G: f64 = 0.05;
 /// A pour left out of the fit, and why.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Skipped {
+    /// The trial's id.
     pub id: String,
-    pub reason: String,
+    /// Why it was left out.
+    pub reason: SkipReason,
+}
+
+/// Why a pour cannot be a point of the fit; the message names the key of `meta.json`.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SkipReason {
+    /// `extra.outcome` is not `"done"` (the pour was aborted or failed).
+    #[error("outcome is {0}, not \"done\"")]
+    NotDone(serde_json::Value),
+    /// `meta.json` lacks a key the fit needs.
+    #[error("meta.json has no {0}")]
+    Missing(&'static str),
+    /// A key the fit reads as a number holds something else.
+    #[error("{0} is {1}, not a number")]
+    NotANumber(&'static str, serde_json::Value),
+    /// Rotate-back began short of `extra.stop_weight_g`.
+    #[error(
+        "rotate-back began at estimate {estimate_g:.1} g, short of the stop weight {stop_g:.1} g (largest tilt or time limit)"
+    )]
+    ShortOfStop {
+        /// The estimate when rotate-back began, g.
+        estimate_g: f64,
+        /// The pour's stop weight, g.
+        stop_g: f64,
+    },
+    /// The estimate or the final weight is NaN or infinite.
+    #[error("estimate {estimate_g} or final_g {final_g} is not finite")]
+    NotFinite {
+        /// The estimate when rotate-back began, g.
+        estimate_g: f64,
+        /// The scale's final weight, g.
+        final_g: f64,
+    },
 }
 
 /// One pour in the fit.
@@ -114,35 +148,35 @@ fn skipped_note(skipped: &[Skipped], total: usize) -> String {
 }
 
 /// `x` and `y` of one trial, or why it cannot be used.
-fn point_of(t: &Trial) -> Result<(f64, f64), String> {
+fn point_of(t: &Trial) -> Result<(f64, f64), SkipReason> {
     let extra = &t.meta.extra;
     match extra.get("outcome") {
         Some(serde_json::Value::String(o)) if o == "done" => {}
-        Some(serde_json::Value::String(o)) => {
-            return Err(format!("outcome is \"{o}\", not \"done\""))
-        }
-        Some(v) => return Err(format!("outcome is {v}, not \"done\"")),
-        None => return Err("meta.json has no outcome".into()),
+        Some(v) => return Err(SkipReason::NotDone(v.clone())),
+        None => return Err(SkipReason::Missing("outcome")),
     }
     let x = match extra.get("estimate_at_stop_g") {
         Some(v) => v
             .as_f64()
-            .ok_or_else(|| format!("estimate_at_stop_g is {v}, not a number"))?,
-        None => return Err("meta.json has no estimate_at_stop_g".into()),
+            .ok_or_else(|| SkipReason::NotANumber("estimate_at_stop_g", v.clone()))?,
+        None => return Err(SkipReason::Missing("estimate_at_stop_g")),
     };
-    if let Some(stop) = extra.get("stop_weight_g").and_then(|v| v.as_f64()) {
+    if let Some(stop_g) = extra.get("stop_weight_g").and_then(|v| v.as_f64()) {
         // Rotate-back that began short of the stop weight came from the largest tilt or the
         // time limit: the container was emptying differently, not a stop the controller makes.
-        if x < stop - STOP_TOLERANCE_G {
-            return Err(format!(
-                "rotate-back began at estimate {x:.1} g, short of the stop weight {stop:.1} g \
-                 (largest tilt or time limit)"
-            ));
+        if x < stop_g - STOP_TOLERANCE_G {
+            return Err(SkipReason::ShortOfStop {
+                estimate_g: x,
+                stop_g,
+            });
         }
     }
-    let final_g = t.meta.final_g.ok_or("meta.json has no final_g")?;
+    let final_g = t.meta.final_g.ok_or(SkipReason::Missing("final_g"))?;
     if !(x.is_finite() && final_g.is_finite()) {
-        return Err(format!("estimate {x} or final_g {final_g} is not finite"));
+        return Err(SkipReason::NotFinite {
+            estimate_g: x,
+            final_g,
+        });
     }
     Ok((x, final_g - x))
 }

@@ -7,6 +7,7 @@
 use crate::classify::LabeledClosing;
 use crate::dataset::ELECTRODES;
 use std::collections::BTreeMap;
+use std::path::PathBuf;
 
 /// Samples at the start of a closing read as the open-gripper level (50 ms: the jaws have
 /// moved about 1 mm).
@@ -23,21 +24,40 @@ pub struct DayOffsetSpread {
     pub days: usize,
 }
 
+/// Why the day-to-day offsets cannot be estimated from a set of closings.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum DayOffsetError {
+    /// A closing whose `meta.json` gives no recording day.
+    #[error(
+        "{}: meta.json has no `day`, so the day-to-day offsets cannot be estimated",
+        dir.display()
+    )]
+    Undated {
+        /// The closing's trial directory.
+        dir: PathBuf,
+    },
+    /// The closings come from fewer than two days.
+    #[error(
+        "the training closings come from {days} day(s); estimating how offsets move between days needs at least 2"
+    )]
+    TooFewDays {
+        /// Distinct days among the closings.
+        days: usize,
+    },
+}
+
 /// Estimates the spread from the closings `idx` of `closings`, or says why it cannot (fewer
 /// than two days, a closing without a day).
 pub fn estimate_day_offsets(
     closings: &[LabeledClosing],
     idx: &[usize],
-) -> Result<DayOffsetSpread, String> {
+) -> Result<DayOffsetSpread, DayOffsetError> {
     let mut per_day: BTreeMap<u32, ([f64; ELECTRODES], usize)> = BTreeMap::new();
     for &i in idx {
         let c = &closings[i];
-        let day = c.day.ok_or_else(|| {
-            format!(
-                "{}: meta.json has no `day`, so the day-to-day offsets cannot be estimated",
-                c.dir.display()
-            )
-        })?;
+        let day = c
+            .day
+            .ok_or_else(|| DayOffsetError::Undated { dir: c.dir.clone() })?;
         let (sum, n) = per_day.entry(day).or_insert(([0.0; ELECTRODES], 0));
         for row in c.rows.iter().take(OPEN_SAMPLES) {
             for (s, v) in sum.iter_mut().zip(row) {
@@ -48,9 +68,7 @@ pub fn estimate_day_offsets(
     }
     let days = per_day.len();
     if days < 2 {
-        return Err(format!(
-            "the training closings come from {days} day(s); estimating how offsets move between days needs at least 2"
-        ));
+        return Err(DayOffsetError::TooFewDays { days });
     }
     let means: Vec<[f64; ELECTRODES]> = per_day
         .values()
@@ -125,14 +143,17 @@ mod tests {
     fn needs_two_days_and_a_day_on_every_closing() {
         let mut rng = Rng::seed_from_u64(1);
         let one_day = vec![closing(Some(0), [600.0; ELECTRODES], &mut rng)];
-        assert!(estimate_day_offsets(&one_day, &[0])
-            .unwrap_err()
-            .contains("at least 2"));
+        assert_eq!(
+            estimate_day_offsets(&one_day, &[0]),
+            Err(DayOffsetError::TooFewDays { days: 1 })
+        );
         let undated = vec![
             closing(Some(0), [600.0; ELECTRODES], &mut rng),
             closing(None, [600.0; ELECTRODES], &mut rng),
         ];
-        let e = estimate_day_offsets(&undated, &[0, 1]).unwrap_err();
+        let e = estimate_day_offsets(&undated, &[0, 1])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("trials/c-None") && e.contains("`day`"), "{e}");
     }
 }

@@ -237,7 +237,6 @@ pub fn train_classifier(job: ClassifyTrainJob<'_>) -> Result<ClassifyTrainOutcom
         // From the whole training split (validation included), never the test closings; the
         // sizes found go into the card's hyperparameters.
         let spread = estimate_day_offsets(closings, &split.train)
-            .map_err(anyhow::Error::msg)
             .with_context(|| format!("sizing the offset augmentation on {}", job.dataset_label))?;
         cfg.offset_augmentation_counts = spread.own_counts as f32;
         cfg.common_offset_augmentation_counts = spread.common_counts as f32;
