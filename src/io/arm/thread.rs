@@ -329,7 +329,7 @@ struct CommandThread {
 /// What came of one request.
 // The reply is kept inline: boxing it would allocate on every command.
 #[allow(clippy::large_enum_variant)]
-enum Outcome {
+enum RequestResult {
     Done(OwnedReply),
     /// Not answered (timeout) or not sent (refused, malformed); counted already.
     Failed,
@@ -361,7 +361,7 @@ impl CommandThread {
         }
         let mut stop_velocity_sent = false;
         if self.client.is_some() {
-            if let Outcome::Done(reply) =
+            if let RequestResult::Done(reply) =
                 self.request(|c| c.send_joint7_velocity(0.0, STOP_VELOCITY_DURATION_S))
             {
                 self.stats.commands_sent.add(1);
@@ -426,7 +426,7 @@ impl CommandThread {
         }
         if let Some((mm, issued_ns)) = self.pending.gripper {
             match self.request(|c| c.send_gripper_opening_mm(mm)) {
-                Outcome::Done(reply) => {
+                RequestResult::Done(reply) => {
                     self.pending.gripper = None;
                     self.stats.commands_sent.add(1);
                     if let Some(c) = &self.client {
@@ -438,12 +438,12 @@ impl CommandThread {
                     self.sent_event(reply, issued_ns);
                 }
                 // A refused or unanswered target is not retried; a lost connection keeps it.
-                Outcome::Failed => self.pending.gripper = None,
-                Outcome::Lost => {}
+                RequestResult::Failed => self.pending.gripper = None,
+                RequestResult::Lost => {}
             }
         }
         if let Some((v, d, issued_ns)) = self.pending.wrist.take() {
-            if let Outcome::Done(reply) = self.request(|c| c.send_joint7_velocity(v, d)) {
+            if let RequestResult::Done(reply) = self.request(|c| c.send_joint7_velocity(v, d)) {
                 self.stats.commands_sent.add(1);
                 if !Expect::Motion.accepts(reply.status()) {
                     self.stats.rejected.add(1);
@@ -457,7 +457,8 @@ impl CommandThread {
         let Some(issued_ns) = self.pending.stop else {
             return;
         };
-        if let Outcome::Done(reply) = self.request(|c| c.call(Request::SetState(state::STOP))) {
+        if let RequestResult::Done(reply) = self.request(|c| c.call(Request::SetState(state::STOP)))
+        {
             self.pending.stop = None;
             self.stats.commands_sent.add(1);
             if reply.status().invalid() {
@@ -469,7 +470,7 @@ impl CommandThread {
 
     fn poll_err_warn(&mut self) {
         self.next_err_poll = Instant::now() + self.cfg.poll_err_every;
-        if let Outcome::Done(reply) = self.request(|c| c.call(Request::GetErrWarn)) {
+        if let RequestResult::Done(reply) = self.request(|c| c.call(Request::GetErrWarn)) {
             if let ReplyBody::ErrWarn { error, warn } = reply.reply().body {
                 self.stats.err_polls.add(1);
                 push(
@@ -508,33 +509,33 @@ impl CommandThread {
     fn request(
         &mut self,
         f: impl FnOnce(&mut XarmClient) -> Result<OwnedReply, ArmError>,
-    ) -> Outcome {
+    ) -> RequestResult {
         let Some(client) = self.client.as_mut() else {
-            return Outcome::Lost;
+            return RequestResult::Lost;
         };
         let result = f(client);
         self.stats.stale_replies.add(client.take_stale_replies());
         match result {
-            Ok(reply) => Outcome::Done(reply),
+            Ok(reply) => RequestResult::Done(reply),
             Err(e) if e.is_timeout() => {
                 self.stats.timeouts.add(1);
                 tracing::debug!(error = %e, "xArm reply timed out");
-                Outcome::Failed
+                RequestResult::Failed
             }
             Err(e) if e.is_connection_lost() => {
                 tracing::warn!(error = %e, "xArm command connection lost");
                 self.lost();
-                Outcome::Lost
+                RequestResult::Lost
             }
             Err(e @ ArmError::Refused { .. }) => {
                 self.stats.rejected.add(1);
                 tracing::warn!(error = %e, "command not sent");
-                Outcome::Failed
+                RequestResult::Failed
             }
             Err(e) => {
                 self.stats.errors.add(1);
                 tracing::warn!(error = %e, "xArm request failed");
-                Outcome::Failed
+                RequestResult::Failed
             }
         }
     }
