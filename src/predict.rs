@@ -17,6 +17,7 @@
 use crate::dataset::{Trial, ELECTRODES};
 use crate::pwp::{rest_level, PwpCard, PwpOutput, PwpPredictor};
 use anyhow::{bail, ensure, Context, Result};
+use robocap_controller::accumulate;
 use serde::Serialize;
 use std::path::Path;
 
@@ -40,18 +41,6 @@ pub struct PredictionRow {
     pub o_end_s: f32,
     /// Estimated grams poured so far, this window included.
     pub w_hat_g: f64,
-}
-
-/// Adds one window's prediction to the running estimate of poured grams.
-///
-/// Windows start every `stride_samples` and each spans `window_samples`, so every sample is
-/// covered by `window_samples / stride_samples` windows; scaling each window's grams by
-/// `stride_samples / window_samples` counts each sample's flow once. With non-overlapping
-/// windows (`stride == window`) the grams are added whole. The control tick uses this very
-/// function.
-#[inline]
-pub fn accumulate(w_hat: f64, dw_g: f32, stride_samples: usize, window_samples: usize) -> f64 {
-    w_hat + f64::from(dw_g) * stride_samples as f64 / window_samples as f64
 }
 
 /// Recomputes `w_hat_g` of every row from its `dw_g`, starting from 0 g, with [`accumulate`].

@@ -54,8 +54,9 @@ pub use series::{ArmPhase, ArmSeries, Capacitance, ExtraColumns, WeightSeries};
 
 /// The value of `format` in `dataset.json` that this module reads and writes.
 pub const FORMAT: &str = "robocap-dataset/1";
-/// Electrode columns `e0..e9` of `capacitance.csv`.
-pub const ELECTRODES: usize = 10;
+/// Electrode columns `e0..e9` of `capacitance.csv`: the controller's frame
+/// ([`robocap_controller::ELECTRODES`], the one definition).
+pub use robocap_controller::ELECTRODES;
 
 /// File names of the layout.
 pub const INFO_FILE: &str = "dataset.json";

@@ -22,8 +22,6 @@ pub mod teensy_reader;
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
-pub use robocap_controller::JAW_ELECTRODES;
-
 /// One scale reading.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ScaleSample {

@@ -18,8 +18,9 @@ pub use predictor::{PwpOutput, PwpPredictor};
 use crate::dataset::ELECTRODES;
 use crate::nn::{EmbeddingSpec, MlpSpec};
 
-/// Samples per PWP window (0.1 s at 100 Hz).
-pub const WINDOW_SAMPLES: usize = 10;
+/// Samples per PWP window (0.1 s at 100 Hz): the controller's window
+/// ([`robocap_controller::WINDOW_SAMPLES`], the one definition).
+pub use robocap_controller::WINDOW_SAMPLES;
 
 /// The resting level of a pour: each electrode's mean over one window of raw counts taken
 /// while the cup stands still before the tilt (`window` sample-major, `WINDOW_SAMPLES x

@@ -5,7 +5,7 @@ use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use crate::proto::teensy::ELECTRODES;
+use robocap_controller::JAW_ELECTRODES;
 
 use super::clock::{Pacer, RigClock};
 use super::link::{add, Link};
@@ -22,7 +22,7 @@ const LATE_MS: u64 = 5;
 /// Where the world thread's samples go.
 pub(super) struct Outputs {
     /// `(t_s, counts)` per jaw.
-    pub teensy: [SyncSender<(f64, [u16; ELECTRODES])>; 2],
+    pub teensy: [SyncSender<(f64, [u16; JAW_ELECTRODES])>; 2],
     /// `(t_s, grams)`.
     pub scale: SyncSender<(f64, f64)>,
 }
@@ -68,7 +68,8 @@ fn step(plant: &mut Plant, out: &Outputs, stats: &WorldStats) {
     let t = step.t_s;
     if let Some(counts) = step.counts {
         for (jaw, tx) in out.teensy.iter().enumerate() {
-            let half: [u16; ELECTRODES] = core::array::from_fn(|i| counts[jaw * ELECTRODES + i]);
+            let half: [u16; JAW_ELECTRODES] =
+                core::array::from_fn(|i| counts[jaw * JAW_ELECTRODES + i]);
             if let Err(TrySendError::Full(_)) = tx.try_send((t, half)) {
                 add(&stats.sample_overflows, 1);
             }
@@ -106,7 +107,7 @@ const IDLE: Duration = Duration::from_millis(5);
 
 /// Frames and sends one Teensy's samples until the world thread ends.
 pub(super) fn run_teensy(
-    rx: Receiver<(f64, [u16; ELECTRODES])>,
+    rx: Receiver<(f64, [u16; JAW_ELECTRODES])>,
     mut dev: TeensyDevice,
     mut link: impl Link,
     clock: RigClock,

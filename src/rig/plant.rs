@@ -4,8 +4,8 @@
 //! becomes motion, and when the electrodes and the scale are sampled.
 
 use super::arm::ArmModel;
-use crate::proto::teensy::ELECTRODES as JAW_ELECTRODES;
 use crate::sim::World;
+use robocap_controller::JAW_ELECTRODES;
 
 /// One plant step, seconds.
 pub const DT_S: f64 = 1e-3;

@@ -10,8 +10,9 @@
 //! Electrode faults act on the counts before they are framed: a stuck electrode repeats the
 //! count it read when the fault began; a saturated one reads 65535, `touchRead`'s overflow value.
 
-use crate::proto::teensy::{TeensyFrame, ELECTRODES, FRAME_LEN};
+use crate::proto::teensy::{TeensyFrame, FRAME_LEN};
 use crate::rng::Rng;
+use robocap_controller::JAW_ELECTRODES;
 
 /// Value a saturated electrode reads (`touchRead` timing out).
 pub const SATURATED: u16 = u16::MAX;
@@ -48,9 +49,9 @@ impl TeensyClock {
 #[derive(Debug, Clone)]
 pub struct TeensyDevice {
     clock: TeensyClock,
-    stuck: [bool; ELECTRODES],
-    saturated: [bool; ELECTRODES],
-    frozen: [Option<u16>; ELECTRODES],
+    stuck: [bool; JAW_ELECTRODES],
+    saturated: [bool; JAW_ELECTRODES],
+    frozen: [Option<u16>; JAW_ELECTRODES],
     faults_from_s: f64,
 }
 
@@ -64,20 +65,20 @@ impl TeensyDevice {
         saturated: &[usize],
         from_s: f64,
     ) -> Self {
-        let local = |list: &[usize]| -> [bool; ELECTRODES] {
-            core::array::from_fn(|i| list.contains(&(jaw * ELECTRODES + i)))
+        let local = |list: &[usize]| -> [bool; JAW_ELECTRODES] {
+            core::array::from_fn(|i| list.contains(&(jaw * JAW_ELECTRODES + i)))
         };
         TeensyDevice {
             clock,
             stuck: local(stuck),
             saturated: local(saturated),
-            frozen: [None; ELECTRODES],
+            frozen: [None; JAW_ELECTRODES],
             faults_from_s: from_s,
         }
     }
 
     /// The frame of the sample taken at rig time `t_s` with the true `counts`.
-    pub fn frame(&mut self, t_s: f64, counts: [u16; ELECTRODES]) -> [u8; FRAME_LEN] {
+    pub fn frame(&mut self, t_s: f64, counts: [u16; JAW_ELECTRODES]) -> [u8; FRAME_LEN] {
         let mut c = counts;
         if t_s >= self.faults_from_s {
             for (i, count) in c.iter_mut().enumerate() {

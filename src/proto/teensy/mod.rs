@@ -101,10 +101,11 @@ pub mod text;
 pub const FRAME_LEN: usize = 17;
 /// The header that starts every frame.
 pub const HEADER: [u8; 3] = [0xFF; 3];
-/// Electrodes (counts) per frame, that is per jaw.
-pub const ELECTRODES: usize = 5;
+/// Electrodes (counts) per frame: one board reads one jaw's five
+/// ([`robocap_controller::JAW_ELECTRODES`], the one definition).
+pub use robocap_controller::JAW_ELECTRODES;
 /// Teensy LC pins of the five counts, in frame order.
-pub const PINS: [u8; ELECTRODES] = [1, 15, 16, 18, 23];
+pub const PINS: [u8; JAW_ELECTRODES] = [1, 15, 16, 18, 23];
 /// Nominal sample period of the firmware, microseconds (100 Hz).
 pub const PERIOD_US: u32 = 10_000;
 
@@ -191,13 +192,16 @@ impl<T: AsRef<[u8]>> Frame<T> {
     /// # Panics
     /// If `i >= 5`.
     pub fn count(&self, i: usize) -> u16 {
-        assert!(i < ELECTRODES, "count index {i} out of 0..{ELECTRODES}");
+        assert!(
+            i < JAW_ELECTRODES,
+            "count index {i} out of 0..{JAW_ELECTRODES}"
+        );
         let b = &self.buffer.as_ref()[field::count(i)];
         u16::from_le_bytes([b[0], b[1]])
     }
 
     /// All five counts in pin order.
-    pub fn counts(&self) -> [u16; ELECTRODES] {
+    pub fn counts(&self) -> [u16; JAW_ELECTRODES] {
         core::array::from_fn(|i| self.count(i))
     }
 
@@ -219,7 +223,10 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> Frame<T> {
     /// # Panics
     /// If `i >= 5`.
     pub fn set_count(&mut self, i: usize, value: u16) {
-        assert!(i < ELECTRODES, "count index {i} out of 0..{ELECTRODES}");
+        assert!(
+            i < JAW_ELECTRODES,
+            "count index {i} out of 0..{JAW_ELECTRODES}"
+        );
         self.buffer.as_mut()[field::count(i)].copy_from_slice(&value.to_le_bytes());
     }
 
@@ -233,7 +240,7 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> Frame<T> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
 pub struct TeensyFrame {
     /// `touchRead` counts of pins 1, 15, 16, 18, 23.
-    pub counts: [u16; ELECTRODES],
+    pub counts: [u16; JAW_ELECTRODES],
     /// Firmware `micros()` (wraps every 2^32 us).
     pub micros: u32,
 }

@@ -14,7 +14,7 @@
 //! line is rejected with a reason, never guessed at. Header lines such as `c1,c2,...` are
 //! rejected as [`TextError::NotANumber`].
 
-use super::{DecoderConfig, ELECTRODES};
+use super::{DecoderConfig, JAW_ELECTRODES};
 use crate::proto::line::{LineBuffer, LineEvent};
 
 /// Longest accepted line, terminator excluded.
@@ -28,7 +28,7 @@ pub struct TextSample {
     /// `micros()` timestamp (seven-field form only).
     pub micros: Option<u32>,
     /// Counts of pins 1, 15, 16, 18, 23.
-    pub counts: [u16; ELECTRODES],
+    pub counts: [u16; JAW_ELECTRODES],
 }
 
 /// What is wrong with a text line. `field` is 0-based in the line.
@@ -93,7 +93,7 @@ impl TextSample {
         let n = line.split(|&b| b == b',').count();
         let mut fields = line.split(|&b| b == b',');
         let (seq, micros) = match n {
-            ELECTRODES => (None, None),
+            JAW_ELECTRODES => (None, None),
             7 => {
                 let seq = parse_field(fields.next(), 0, u32::MAX.into())? as u32;
                 let t = parse_field(fields.next(), 1, u32::MAX.into())? as u32;
@@ -105,8 +105,8 @@ impl TextSample {
                 })
             }
         };
-        let first = n - ELECTRODES;
-        let mut counts = [0u16; ELECTRODES];
+        let first = n - JAW_ELECTRODES;
+        let mut counts = [0u16; JAW_ELECTRODES];
         for (i, c) in counts.iter_mut().enumerate() {
             *c = parse_field(fields.next(), first + i, u16::MAX.into())? as u16;
         }
@@ -124,7 +124,7 @@ impl TextSample {
         if let (Some(s), Some(t)) = (self.seq, self.micros) {
             len += digits(s.into()) + digits(t.into()) + 2;
         }
-        len + self.counts.iter().map(|&c| digits(c.into())).sum::<usize>() + ELECTRODES - 1
+        len + self.counts.iter().map(|&c| digits(c.into())).sum::<usize>() + JAW_ELECTRODES - 1
     }
 
     /// Write the line with CR LF, as a sketch's `Serial.println` would. The seven-field form is
@@ -148,7 +148,14 @@ impl TextSample {
             put(t.into(), b",");
         }
         for (i, &c) in self.counts.iter().enumerate() {
-            put(c.into(), if i + 1 < ELECTRODES { b"," } else { b"\r\n" });
+            put(
+                c.into(),
+                if i + 1 < JAW_ELECTRODES {
+                    b","
+                } else {
+                    b"\r\n"
+                },
+            );
         }
         debug_assert_eq!(at, need);
         Ok(at)
