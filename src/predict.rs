@@ -331,7 +331,7 @@ mod tests {
         }
         let flat = trial.capacitance.counts.as_flattened().to_vec();
         let mut c = card(&["water"], &[], &[]);
-        c.input_reference = InputReference::Rest {
+        c.kind.input_reference = InputReference::Rest {
             levels: Normalization {
                 mean: vec![640.0; ELECTRODES],
                 std: vec![30.0; ELECTRODES],

@@ -267,6 +267,25 @@ fn attempt_config(
     c
 }
 
+/// Why a demonstration could not be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DemoError {
+    /// No seed's oracle pour ended within the tolerance.
+    #[error("no demonstration of {target_g} g of {substance} within {tolerance_g} g after {seeds} seeds (nearest {nearest_g:.2} g)")]
+    NotFound {
+        /// The target, g.
+        target_g: f64,
+        /// The substance's name.
+        substance: &'static str,
+        /// Largest accepted |final - target|, g.
+        tolerance_g: f64,
+        /// Seeds tried.
+        seeds: u32,
+        /// Smallest |final - target| reached, g.
+        nearest_g: f64,
+    },
+}
+
 /// Finds demonstration `k` of `substance` at `target_g`: the first attempt (seed) whose oracle
 /// pour ends within the tolerance.
 pub fn find_demo(
@@ -274,7 +293,7 @@ pub fn find_demo(
     substance: Substance,
     target_g: f64,
     k: u32,
-) -> Result<Demo, String> {
+) -> Result<Demo, DemoError> {
     let mut simulations = 0;
     let mut nearest = f64::INFINITY;
     for attempt in 0..cfg.max_attempts.max(1) {
@@ -348,12 +367,13 @@ pub fn find_demo(
             simulations,
         });
     }
-    Err(format!(
-        "no demonstration of {target_g} g of {} within {} g after {} seeds (nearest {nearest:.2} g)",
-        substance.name(),
-        cfg.tolerance_g,
-        cfg.max_attempts
-    ))
+    Err(DemoError::NotFound {
+        target_g,
+        substance: substance.name(),
+        tolerance_g: cfg.tolerance_g,
+        seeds: cfg.max_attempts,
+        nearest_g: nearest,
+    })
 }
 
 /// Every demonstration of `cfg`, substance by substance, target by target; `progress` is
@@ -361,7 +381,7 @@ pub fn find_demo(
 pub fn generate_demos(
     cfg: &DemoConfig,
     mut progress: impl FnMut(&Demo),
-) -> Result<Vec<Demo>, String> {
+) -> Result<Vec<Demo>, DemoError> {
     let mut out = Vec::new();
     for &s in &cfg.substances {
         for &t in &cfg.targets_g {

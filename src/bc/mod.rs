@@ -56,7 +56,7 @@ pub mod demos;
 pub mod model;
 pub mod policy;
 
-pub use model::{paper_architecture, BcCard, BcModel, BC_MODEL};
+pub use model::{paper_architecture, BcCard, BcKind, BcModel, BC_MODEL};
 pub use policy::{sigmoid, BcPolicy, WINDOW_LEN};
 
 use crate::control::owe::StopPlan;

@@ -49,15 +49,15 @@ impl BcPolicy {
         let mut inv_std = [0.0; ELECTRODES];
         let mut mean = [0.0; ELECTRODES];
         for e in 0..ELECTRODES {
-            inv_std[e] = 1.0 / card.normalization.std[e];
-            mean[e] = card.normalization.mean[e];
+            inv_std[e] = 1.0 / card.kind.normalization.std[e];
+            mean[e] = card.kind.normalization.mean[e];
         }
         Ok(BcPolicy {
             workspace: MlpWorkspace::new(&card.architecture, 1),
             input: [0.0; WINDOW_LEN + 1],
             inv_std,
             mean,
-            inv_target_scale: (1.0 / card.target_scale_g) as f32,
+            inv_target_scale: (1.0 / card.kind.target_scale_g) as f32,
             model,
         })
     }
@@ -69,7 +69,7 @@ impl BcPolicy {
 
     /// Probability above which the policy rotates back (the card's, 0.5).
     pub fn threshold(&self) -> f32 {
-        self.model.card.threshold
+        self.model.card.kind.threshold
     }
 
     /// Embedding row of a substance, if the model knows it.

@@ -1,6 +1,6 @@
 //! The JSON model card written beside every PWP weight file.
 
-use crate::nn::bounds::{bounded, MAX_ROWS, MAX_WIDTH};
+use crate::nn::bounds::{bounded, product, MAX_ROWS, MAX_WIDTH};
 use crate::nn::MlpSpec;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -18,20 +18,29 @@ pub struct Normalization {
 }
 
 impl Normalization {
-    /// Checks `electrodes` finite means and positive stds; the message names `field`.
-    pub fn validate(&self, field: &str, electrodes: usize) -> Result<(), String> {
+    /// Checks `electrodes` finite means and positive stds; the error names `field`.
+    pub fn validate(&self, field: &str, electrodes: usize) -> Result<(), CardError> {
         if self.mean.len() != electrodes || self.std.len() != electrodes {
-            return Err(format!(
-                "{field} has {} means and {} stds, expected {electrodes} each",
-                self.mean.len(),
-                self.std.len(),
+            return Err(CardError::field(
+                field,
+                format!(
+                    "has {} means and {} stds, expected {electrodes} each",
+                    self.mean.len(),
+                    self.std.len(),
+                ),
             ));
         }
         if let Some(i) = self.mean.iter().position(|v| !v.is_finite()) {
-            return Err(format!("{field}.mean[{i}] is not finite"));
+            return Err(CardError::field(
+                format!("{field}.mean[{i}]"),
+                "is not finite",
+            ));
         }
         if let Some(i) = self.std.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
-            return Err(format!("{field}.std[{i}] must be finite and positive"));
+            return Err(CardError::field(
+                format!("{field}.std[{i}]"),
+                "must be finite and positive",
+            ));
         }
         Ok(())
     }
@@ -85,14 +94,99 @@ pub struct TrainingInfo {
     pub fine_tuned_from: Option<String>,
 }
 
-/// The model card of a Poured Weight Predictor.
+/// Why a model card contradicts itself; every message names the field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CardError {
+    /// Not a card of this format.
+    #[error("format is `{found}`, expected `{CARD_FORMAT}`")]
+    Format {
+        /// The card's `format`.
+        found: String,
+    },
+    /// A card of another kind of model.
+    #[error("model is `{found}`, expected `{expected}`")]
+    Model {
+        /// The card's `model`.
+        found: String,
+        /// The kind asked for.
+        expected: &'static str,
+    },
+    /// A size outside the limits of [`crate::nn::bounds`] (its message names the field).
+    #[error("{0}")]
+    Bounds(String),
+    /// A size that disagrees with the rest of the card.
+    #[error("{field} is {found}, but {expected}")]
+    Mismatch {
+        /// The field, e.g. `architecture.inputs`.
+        field: String,
+        /// Its value.
+        found: usize,
+        /// What the rest of the card (or the rig) requires.
+        expected: String,
+    },
+    /// A field that must be present is not.
+    #[error("{field} is missing")]
+    Missing {
+        /// The field.
+        field: String,
+    },
+    /// A value outside its range.
+    #[error("{field} {problem}")]
+    Value {
+        /// The field.
+        field: String,
+        /// What is wrong with it.
+        problem: String,
+    },
+}
+
+impl CardError {
+    /// A [`CardError::Value`] of `field`.
+    pub fn field(field: impl Into<String>, problem: impl Into<String>) -> Self {
+        CardError::Value {
+            field: field.into(),
+            problem: problem.into(),
+        }
+    }
+}
+
+impl From<String> for CardError {
+    /// The limits of [`crate::nn::bounds`] report a message naming the field.
+    fn from(message: String) -> Self {
+        CardError::Bounds(message)
+    }
+}
+
+/// What one kind of model adds to the shared card ([`ModelCard`]): its own fields, flattened
+/// into the card's JSON between `substances` and `outputs`, and what it requires of the
+/// shared ones.
+pub trait CardKind {
+    /// The card's `model` field.
+    const MODEL: &'static str;
+    /// Electrodes the model must read, when the kind fixes them.
+    const ELECTRODES: Option<usize>;
+    /// Outputs of the network, and what they are (for the error message).
+    const OUTPUTS: (usize, &'static str);
+    /// What the inputs after the window's counts are (for the error message).
+    const EXTRA_INPUTS_ARE: &'static str;
+
+    /// Inputs the network reads besides the window's counts.
+    fn extra_inputs(&self, electrodes: usize) -> usize;
+
+    /// Checks the kind's own fields, after the shared ones passed; the error names the field.
+    fn validate(&self, architecture: &MlpSpec, electrodes: usize) -> Result<(), CardError>;
+}
+
+/// The model card written beside every weight file (PWP, BC): what the network reads and
+/// says, and where it comes from. The fields of the kind `K` sit between `substances` and
+/// `outputs` in the JSON, so a card file reads as one flat object.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PwpCard {
+pub struct ModelCard<K> {
     /// Always [`CARD_FORMAT`].
     pub format: String,
-    /// Always `"pwp"`.
+    /// Always `K::MODEL` ([`CardKind::MODEL`]).
     pub model: String,
-    /// The network.
+    /// The network: `window_samples x electrodes` counts, then the kind's extra inputs.
     pub architecture: MlpSpec,
     /// Samples per window (10 = 0.1 s at 100 Hz).
     pub window_samples: usize,
@@ -102,13 +196,10 @@ pub struct PwpCard {
     pub sample_rate_hz: f64,
     /// Substance names in embedding-row order.
     pub substances: Vec<String>,
-    /// What counts are taken relative to (absent in cards written before it existed:
-    /// [`InputReference::Absolute`]).
-    #[serde(default)]
-    pub input_reference: InputReference,
-    /// Input normalization, of counts taken relative to `input_reference`.
-    pub normalization: Normalization,
-    /// Meaning of the three outputs.
+    /// The fields only this kind of model has.
+    #[serde(flatten)]
+    pub kind: K,
+    /// Meaning of the outputs.
     pub outputs: Vec<String>,
     /// Provenance.
     pub training: TrainingInfo,
@@ -117,6 +208,149 @@ pub struct PwpCard {
     /// Version of the trainer that wrote it.
     pub trainer_version: String,
 }
+
+impl<K: CardKind> ModelCard<K> {
+    /// A card at 100 Hz with windows of [`WINDOW_SAMPLES`](super::WINDOW_SAMPLES), no metrics
+    /// yet, written by this version.
+    pub fn with_kind(
+        architecture: MlpSpec,
+        electrodes: usize,
+        substances: Vec<String>,
+        kind: K,
+        outputs: Vec<String>,
+        training: TrainingInfo,
+    ) -> Self {
+        ModelCard {
+            format: CARD_FORMAT.into(),
+            model: K::MODEL.into(),
+            architecture,
+            window_samples: super::WINDOW_SAMPLES,
+            electrodes,
+            sample_rate_hz: 100.0,
+            substances,
+            kind,
+            outputs,
+            training,
+            metrics: serde_json::Map::new(),
+            trainer_version: env!("CARGO_PKG_VERSION").into(),
+        }
+    }
+
+    /// Embedding row of a substance, if the model knows it.
+    pub fn substance_row(&self, name: &str) -> Option<usize> {
+        self.substances.iter().position(|s| s == name)
+    }
+
+    /// Values per window (without the kind's extra inputs).
+    pub fn window_len(&self) -> usize {
+        self.window_samples * self.electrodes
+    }
+
+    /// Checks the card's internal consistency, the shared fields first (every size against
+    /// [`crate::nn::bounds`] before any product of them is formed), then the kind's; the
+    /// error names the field.
+    pub fn validate(&self) -> Result<(), CardError> {
+        if self.format != CARD_FORMAT {
+            return Err(CardError::Format {
+                found: self.format.clone(),
+            });
+        }
+        if self.model != K::MODEL {
+            return Err(CardError::Model {
+                found: self.model.clone(),
+                expected: K::MODEL,
+            });
+        }
+        let a = &self.architecture;
+        a.check_bounds("architecture")?;
+        bounded("window_samples", self.window_samples, MAX_WIDTH)?;
+        bounded("electrodes", self.electrodes, MAX_WIDTH)?;
+        bounded("substances", self.substances.len(), MAX_ROWS)?;
+        product(
+            "window_samples x electrodes",
+            self.window_samples,
+            self.electrodes,
+        )?;
+        if let Some(n) = K::ELECTRODES.filter(|n| *n != self.electrodes) {
+            return Err(CardError::Mismatch {
+                field: "electrodes".into(),
+                found: self.electrodes,
+                expected: format!("the jaws have {n}"),
+            });
+        }
+        let extra = self.kind.extra_inputs(self.electrodes);
+        if a.inputs != self.window_len() + extra {
+            return Err(CardError::Mismatch {
+                field: "architecture.inputs".into(),
+                found: a.inputs,
+                expected: format!(
+                    "window_samples x electrodes + {extra} ({}) is {}",
+                    K::EXTRA_INPUTS_ARE,
+                    self.window_len() + extra
+                ),
+            });
+        }
+        let (outputs, meaning) = K::OUTPUTS;
+        if a.outputs != outputs {
+            return Err(CardError::Mismatch {
+                field: "architecture.outputs".into(),
+                found: a.outputs,
+                expected: format!("a {} has {outputs} ({meaning})", K::MODEL),
+            });
+        }
+        match a.embedding {
+            Some(e) if e.rows == self.substances.len() => {}
+            Some(e) => {
+                return Err(CardError::Mismatch {
+                    field: "architecture.embedding.rows".into(),
+                    found: e.rows,
+                    expected: format!("{} substances are listed", self.substances.len()),
+                })
+            }
+            None => {
+                return Err(CardError::Missing {
+                    field: "architecture.embedding".into(),
+                })
+            }
+        }
+        if !(self.sample_rate_hz.is_finite() && self.sample_rate_hz > 0.0) {
+            return Err(CardError::field("sample_rate_hz", "must be positive"));
+        }
+        self.kind.validate(a, self.electrodes)
+    }
+}
+
+/// What only a PWP card has: how its window is read.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PwpKind {
+    /// What counts are taken relative to (absent in cards written before it existed:
+    /// [`InputReference::Absolute`]).
+    #[serde(default)]
+    pub input_reference: InputReference,
+    /// Input normalization, of counts taken relative to `input_reference`.
+    pub normalization: Normalization,
+}
+
+impl CardKind for PwpKind {
+    const MODEL: &'static str = "pwp";
+    const ELECTRODES: Option<usize> = Some(crate::dataset::ELECTRODES);
+    const OUTPUTS: (usize, &'static str) = (3, "dw_g, o_start, o_end");
+    const EXTRA_INPUTS_ARE: &'static str = "input_reference";
+
+    fn extra_inputs(&self, electrodes: usize) -> usize {
+        self.input_reference.extra_inputs(electrodes)
+    }
+
+    fn validate(&self, _: &MlpSpec, electrodes: usize) -> Result<(), CardError> {
+        if let InputReference::Rest { levels } = &self.input_reference {
+            levels.validate("input_reference.levels", electrodes)?;
+        }
+        self.normalization.validate("normalization", electrodes)
+    }
+}
+
+/// The model card of a Poured Weight Predictor.
+pub type PwpCard = ModelCard<PwpKind>;
 
 /// Path of the card that belongs to a weight file: same stem, `.json`.
 pub fn card_path(weights: &Path) -> PathBuf {
@@ -142,30 +376,26 @@ impl TrainingInfo {
 
 impl PwpCard {
     /// A card for a PWP at 100 Hz with windows of [`WINDOW_SAMPLES`](super::WINDOW_SAMPLES) of
-    /// the ten electrodes, absolute counts (set `input_reference` for others) and no metrics
-    /// yet.
+    /// the ten electrodes, absolute counts (set `kind.input_reference` for others) and no
+    /// metrics yet.
     pub fn new(
         architecture: MlpSpec,
         substances: Vec<String>,
         normalization: Normalization,
         training: TrainingInfo,
     ) -> Self {
-        let window_samples = super::WINDOW_SAMPLES;
-        PwpCard {
-            format: CARD_FORMAT.into(),
-            model: "pwp".into(),
-            architecture,
-            window_samples,
-            electrodes: crate::dataset::ELECTRODES,
-            sample_rate_hz: 100.0,
-            substances,
+        let kind = PwpKind {
             input_reference: InputReference::Absolute,
             normalization,
-            outputs: Self::output_names(),
+        };
+        ModelCard::with_kind(
+            architecture,
+            crate::dataset::ELECTRODES,
+            substances,
+            kind,
+            Self::output_names(),
             training,
-            metrics: serde_json::Map::new(),
-            trainer_version: env!("CARGO_PKG_VERSION").into(),
-        }
+        )
     }
 
     /// Output names, in order.
@@ -176,65 +406,11 @@ impl PwpCard {
             "o_end: delay of the window's end to the scale, in samples".into(),
         ]
     }
+}
 
-    /// Embedding row of a substance, if the model knows it.
-    pub fn substance_row(&self, name: &str) -> Option<usize> {
-        self.substances.iter().position(|s| s == name)
-    }
-
-    /// Checks the card's internal consistency; the message names the field.
-    pub fn validate(&self) -> Result<(), String> {
-        if self.format != CARD_FORMAT {
-            return Err(format!(
-                "format is `{}`, expected `{CARD_FORMAT}`",
-                self.format
-            ));
-        }
-        if self.model != "pwp" {
-            return Err(format!("model is `{}`, expected `pwp`", self.model));
-        }
-        let a = &self.architecture;
-        // Sizes first, before any product of them is formed (crate::nn::bounds).
-        a.check_bounds("architecture")?;
-        bounded("window_samples", self.window_samples, MAX_WIDTH)?;
-        bounded("substances", self.substances.len(), MAX_ROWS)?;
-        if self.electrodes != crate::dataset::ELECTRODES {
-            return Err(format!(
-                "electrodes is {}, but the jaws have {}",
-                self.electrodes,
-                crate::dataset::ELECTRODES
-            ));
-        }
-        let extra = self.input_reference.extra_inputs(self.electrodes);
-        if a.inputs != self.window_samples * self.electrodes + extra {
-            return Err(format!(
-                "architecture.inputs is {}, but window_samples x electrodes + {extra} (input_reference) is {}",
-                a.inputs,
-                self.window_samples * self.electrodes + extra
-            ));
-        }
-        if let InputReference::Rest { levels } = &self.input_reference {
-            levels.validate("input_reference.levels", self.electrodes)?;
-        }
-        if a.outputs != 3 {
-            return Err(format!("architecture.outputs is {}, expected 3", a.outputs));
-        }
-        match a.embedding {
-            Some(e) if e.rows == self.substances.len() => {}
-            Some(e) => {
-                return Err(format!(
-                    "architecture.embedding.rows is {}, but {} substances are listed",
-                    e.rows,
-                    self.substances.len()
-                ))
-            }
-            None => return Err("architecture.embedding is missing".into()),
-        }
-        self.normalization
-            .validate("normalization", self.electrodes)?;
-        if !(self.sample_rate_hz.is_finite() && self.sample_rate_hz > 0.0) {
-            return Err("sample_rate_hz must be positive".into());
-        }
-        Ok(())
+impl From<CardError> for String {
+    /// For the callers whose own errors are still messages (e.g. `BcPolicy::new`).
+    fn from(e: CardError) -> String {
+        e.to_string()
     }
 }

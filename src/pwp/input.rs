@@ -40,8 +40,8 @@ impl InputEncoder {
     /// validation guarantees the lengths).
     pub fn new(card: &PwpCard) -> Self {
         Self::from_parts(
-            &card.normalization,
-            &card.input_reference,
+            &card.kind.normalization,
+            &card.kind.input_reference,
             card.window_samples * card.electrodes,
         )
     }

@@ -10,7 +10,10 @@ pub mod input;
 pub mod model;
 pub mod predictor;
 
-pub use card::{card_path, InputReference, Normalization, PwpCard, TrainingInfo, CARD_FORMAT};
+pub use card::{
+    card_path, CardError, CardKind, InputReference, ModelCard, Normalization, PwpCard, PwpKind,
+    TrainingInfo, CARD_FORMAT,
+};
 pub use input::InputEncoder;
 pub use model::{ModelError, PwpModel};
 pub use predictor::{PwpOutput, PwpPredictor};

@@ -1,6 +1,6 @@
 //! A PWP on disk and in memory: safetensors weights plus the JSON card beside them.
 
-use super::card::{card_path, PwpCard};
+use super::card::{card_path, CardKind, PwpCard, PwpKind};
 use crate::nn::weights::{load_mlp, save_mlp, WeightsError};
 use crate::nn::ResidualMlp;
 use std::collections::HashMap;
@@ -54,7 +54,7 @@ pub struct PwpModel {
 impl PwpModel {
     /// Loads `<path>` (safetensors) and the card beside it (`<stem>.json`), checking both.
     pub fn load(path: &Path) -> Result<Self, ModelError> {
-        let card: PwpCard = read_card(path, "pwp", PwpCard::validate)?;
+        let card: PwpCard = read_card(path, PwpKind::MODEL, PwpCard::validate)?;
         let mlp = load_mlp(path, card.architecture)?;
         Ok(PwpModel { mlp, card })
     }
@@ -68,10 +68,10 @@ impl PwpModel {
 /// Reads the model card beside `weights` (`<stem>.json`) and checks it with `validate`. A card
 /// of another kind of model (its `model` key is not `kind`) is named as such, not reported as
 /// a missing field. One definition for every model robocap loads (PWP, BC).
-pub(crate) fn read_card<C: serde::de::DeserializeOwned>(
+pub(crate) fn read_card<C: serde::de::DeserializeOwned, E: std::fmt::Display>(
     weights: &Path,
     kind: &str,
-    validate: impl FnOnce(&C) -> Result<(), String>,
+    validate: impl FnOnce(&C) -> Result<(), E>,
 ) -> Result<C, ModelError> {
     let cpath = card_path(weights);
     let text = std::fs::read_to_string(&cpath).map_err(|error| ModelError::Io {
@@ -94,9 +94,9 @@ pub(crate) fn read_card<C: serde::de::DeserializeOwned>(
         }
     }
     let card: C = serde_json::from_str(&text).map_err(syntax)?;
-    validate(&card).map_err(|message| ModelError::CardInvalid {
+    validate(&card).map_err(|e| ModelError::CardInvalid {
         path: cpath.clone(),
-        message,
+        message: e.to_string(),
     })?;
     Ok(card)
 }

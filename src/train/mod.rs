@@ -2,7 +2,9 @@
 
 pub mod bc;
 pub mod classify;
+pub mod epochs;
 pub mod owe;
+pub(crate) mod parallel;
 pub mod pwp;
 
 /// Reads a trainer's hyperparameters from a TOML file; errors (unknown keys included, where

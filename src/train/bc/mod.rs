@@ -26,28 +26,27 @@
 
 pub mod config;
 pub mod loss;
+mod objective;
+mod samples;
 
 pub use config::BcTrainConfig;
 
-use crate::bc::demos::{label_at, late_of, stop_tick_of};
-use crate::bc::{paper_architecture, sigmoid, BcCard, BcModel};
+use crate::bc::demos::{late_of, stop_tick_of};
+use crate::bc::{paper_architecture, BcCard, BcModel};
 use crate::dataset::{Dataset, TrialKind, ELECTRODES};
-use crate::nn::adam::{Adam, AdamConfig};
-use crate::nn::{MlpWorkspace, ResidualMlp, TrainCache};
-use crate::pwp::{Normalization, TrainingInfo, WINDOW_SAMPLES};
+use crate::nn::ResidualMlp;
+use crate::pwp::{TrainingInfo, WINDOW_SAMPLES};
 use crate::rng::Rng;
-use crate::train::pwp::series::{fit_normalization, normalize_window, PourSeries};
+use crate::train::epochs::{run_epochs, EpochPlan};
+use crate::train::pwp::series::{fit_normalization, PourSeries};
+use crate::train::pwp::series_hash;
 use crate::train::pwp::split::holdout_split;
-use crate::train::pwp::{progress_bar, run_parallel, series_hash, Worker};
 use anyhow::{bail, Context, Result};
+use objective::BcObjective;
+use samples::{samples_of, Demo};
 use serde::Serialize;
 use sha2::{Digest, Sha256};
-use std::io::Write;
 use std::path::PathBuf;
-use std::time::Instant;
-
-/// Inputs per sample: the window plus the target.
-const INPUTS: usize = WINDOW_SAMPLES * ELECTRODES + 1;
 
 /// What to train on and where to report.
 pub struct BcTrainJob<'a> {
@@ -116,236 +115,6 @@ pub struct BcTrainOutcome {
     pub model: BcModel,
     /// Every epoch's record.
     pub epochs: Vec<BcEpochLog>,
-}
-
-/// One demonstration as the trainer sees it.
-#[derive(Debug, Clone)]
-struct Demo {
-    series: PourSeries,
-    /// Its late twin, if the dataset has one.
-    late: Option<PourSeries>,
-    target_g: f32,
-    stop_tick: usize,
-}
-
-/// One sample: the window of `trial` (its late twin when `late`) ending at sample `end`.
-#[derive(Debug, Clone, Copy)]
-struct Sample {
-    trial: usize,
-    end: usize,
-    late: bool,
-    label: f32,
-}
-
-/// The samples of demonstration `t`, as the module documentation says.
-fn samples_of(t: usize, d: &Demo, cfg: &BcTrainConfig, out: &mut Vec<Sample>) {
-    let k = d.stop_tick;
-    let stride = cfg.far_stride.max(1);
-    let near_from = k.saturating_sub(cfg.near_ticks);
-    for end in WINDOW_SAMPLES - 1..k {
-        if end < near_from && (near_from - end) % stride != 0 {
-            continue;
-        }
-        out.push(Sample {
-            trial: t,
-            end,
-            late: false,
-            label: label_at(end, k),
-        });
-    }
-    if let Some(late) = &d.late {
-        for end in k..(k + cfg.after_ticks).min(late.len()) {
-            out.push(Sample {
-                trial: t,
-                end,
-                late: true,
-                label: label_at(end, k),
-            });
-        }
-    }
-    for end in k..(k + cfg.back_ticks).min(d.series.len()) {
-        out.push(Sample {
-            trial: t,
-            end,
-            late: false,
-            label: label_at(end, k),
-        });
-    }
-}
-
-/// A batch being assembled.
-#[derive(Default)]
-struct Batch {
-    x: Vec<f32>,
-    rows: Vec<usize>,
-    labels: Vec<f32>,
-    weights: Vec<f32>,
-}
-
-impl Batch {
-    fn clear(&mut self) {
-        self.x.clear();
-        self.rows.clear();
-        self.labels.clear();
-        self.weights.clear();
-    }
-
-    fn push(&mut self, d: &Demo, s: &Sample, norm: &Normalization, target_scale: f32, w: f32) {
-        let n = self.x.len();
-        self.x.resize(n + INPUTS, 0.0);
-        let start = s.end + 1 - WINDOW_SAMPLES;
-        let series = match (&d.late, s.late) {
-            (Some(late), true) => late,
-            _ => &d.series,
-        };
-        normalize_window(&mut self.x[n..n + INPUTS - 1], series.window(start), norm);
-        self.x[n + INPUTS - 1] = d.target_g / target_scale;
-        self.rows.push(d.series.substance);
-        self.labels.push(s.label);
-        self.weights.push(w);
-    }
-
-    fn len(&self) -> usize {
-        self.rows.len()
-    }
-}
-
-/// Forward (with dropout), loss, backward over the workers; returns the batch's loss.
-fn train_step(
-    mlp: &ResidualMlp,
-    workers: &mut [Worker],
-    batch: &Batch,
-    out: &mut Vec<f32>,
-    dout: &mut Vec<f32>,
-) -> f64 {
-    let rows = batch.len();
-    let chunk = rows.div_ceil(workers.len());
-    let ranges: Vec<(usize, usize)> = (0..workers.len())
-        .map(|i| ((i * chunk).min(rows), ((i + 1) * chunk).min(rows)))
-        .collect();
-    run_parallel(workers, &ranges, |w, (lo, hi)| {
-        if hi > lo {
-            mlp.forward_train(
-                &mut w.cache,
-                &batch.x[lo * INPUTS..hi * INPUTS],
-                &batch.rows[lo..hi],
-                hi - lo,
-                true,
-                &mut w.rng,
-            );
-        }
-    });
-    out.clear();
-    for (w, (lo, hi)) in workers.iter().zip(&ranges) {
-        if hi > lo {
-            out.extend_from_slice(w.cache.outputs(mlp.spec()));
-        }
-    }
-    dout.resize(rows, 0.0);
-    let loss = loss::weighted_bce(out, &batch.labels, &batch.weights, Some(dout));
-    let dout = &*dout;
-    run_parallel(workers, &ranges, |w, (lo, hi)| {
-        w.grads.fill(0.0);
-        if hi > lo {
-            mlp.backward(
-                &mut w.grads,
-                &mut w.cache,
-                &dout[lo..hi],
-                &batch.rows[lo..hi],
-            );
-        }
-    });
-    loss
-}
-
-/// Loss, accuracies and stop timing of `mlp` on every kept sample of `demos[idx]`.
-fn evaluate(
-    mlp: &ResidualMlp,
-    demos: &[Demo],
-    idx: &[usize],
-    cfg: &BcTrainConfig,
-    norm: &Normalization,
-    target_scale: f32,
-    pos_weight: f32,
-) -> (BcTerms, StopTiming) {
-    const CHUNK: usize = 1024;
-    let mut ws = MlpWorkspace::new(mlp.spec(), CHUNK);
-    // Every tick of the forward tilt, unthinned and without the wrist turning back: the
-    // timing replays the forward pour tick by tick.
-    let every = BcTrainConfig {
-        far_stride: 1,
-        back_ticks: 0,
-        ..cfg.clone()
-    };
-    let (mut loss_sum, mut weight_sum) = (0.0, 0.0);
-    let (mut fwd_ok, mut fwd_n, mut back_ok, mut back_n) = (0usize, 0usize, 0usize, 0usize);
-    let mut timing = StopTiming::default();
-    let (mut abs_sum, mut sum, mut fired) = (0.0, 0.0, 0usize);
-    let mut batch = Batch::default();
-    let mut samples = Vec::new();
-    let mut logits = Vec::new();
-    for &t in idx {
-        let d = &demos[t];
-        samples.clear();
-        samples_of(t, d, &every, &mut samples);
-        logits.clear();
-        for chunk in samples.chunks(CHUNK) {
-            batch.clear();
-            for s in chunk {
-                let w = if s.label > 0.5 { pos_weight } else { 1.0 };
-                batch.push(d, s, norm, target_scale, w);
-            }
-            let z = mlp.forward(&mut ws, &batch.x, &batch.rows, batch.len());
-            for ((z, y), w) in z.iter().zip(&batch.labels).zip(&batch.weights) {
-                loss_sum += f64::from(*w) * loss::bce_with_logits(*z, *y);
-                weight_sum += f64::from(*w);
-            }
-            logits.extend_from_slice(z);
-        }
-        let mut first = None;
-        for (s, z) in samples.iter().zip(&logits) {
-            let back = sigmoid(*z) > 0.5;
-            if s.label > 0.5 {
-                back_n += 1;
-                back_ok += usize::from(back);
-            } else {
-                fwd_n += 1;
-                fwd_ok += usize::from(!back);
-            }
-            if back && first.is_none() {
-                first = Some(s.end);
-            }
-        }
-        timing.trials += 1;
-        match first {
-            Some(k) => {
-                let dt = (k as f64 - d.stop_tick as f64) / 100.0;
-                abs_sum += dt.abs();
-                sum += dt;
-                fired += 1;
-            }
-            None => timing.never += 1,
-        }
-    }
-    let share = |ok: usize, n: usize| if n == 0 { 0.0 } else { ok as f64 / n as f64 };
-    timing.mean_abs_s = if fired > 0 {
-        abs_sum / fired as f64
-    } else {
-        0.0
-    };
-    timing.mean_s = if fired > 0 { sum / fired as f64 } else { 0.0 };
-    (
-        BcTerms {
-            bce: if weight_sum > 0.0 {
-                loss_sum / weight_sum
-            } else {
-                0.0
-            },
-            forward_accuracy: share(fwd_ok, fwd_n),
-            back_accuracy: share(back_ok, back_n),
-        },
-        timing,
-    )
 }
 
 /// SHA-256 over the training demonstrations' series (ids, substances, counts, weights) and
@@ -460,14 +229,14 @@ pub fn train_bc(job: BcTrainJob<'_>) -> Result<BcTrainOutcome> {
     );
     let mut spec = paper_architecture(substances.len(), ELECTRODES);
     spec.dropout = cfg.dropout;
-    let mut mlp = ResidualMlp::init(spec, &mut init_rng);
+    let mlp = ResidualMlp::init(spec, &mut init_rng);
     let card_probe = BcCard::new(
         spec,
         substances.clone(),
         norm.clone(),
         TrainingInfo::untrained("", 0),
     );
-    let target_scale = card_probe.target_scale_g as f32;
+    let target_scale = card_probe.kind.target_scale_g as f32;
 
     let mut samples = Vec::new();
     for &t in &train_idx {
@@ -479,32 +248,6 @@ pub fn train_bc(job: BcTrainJob<'_>) -> Result<BcTrainOutcome> {
         bail!("the training samples hold only one class ({n_pos} rotate-back, {n_neg} forward)");
     }
     let pos_weight = cfg.pos_weight.unwrap_or(n_neg as f32 / n_pos as f32);
-    let steps_per_epoch = samples.len().div_ceil(cfg.batch_size);
-    let total_steps = steps_per_epoch * cfg.epochs;
-    let adam_cfg = AdamConfig {
-        lr: cfg.lr,
-        weight_decay: cfg.weight_decay,
-        ..AdamConfig::default()
-    };
-    let mut adam = Adam::new(spec.param_count());
-    let mut workers: Vec<Worker> = (0..cfg.threads)
-        .map(|i| Worker {
-            cache: TrainCache::default(),
-            grads: vec![0.0; spec.param_count()],
-            rng: rng.fork(100 + i as u64),
-        })
-        .collect();
-    let (mut out, mut dout) = (Vec::new(), Vec::new());
-    let mut batch = Batch::default();
-    // Written under a temporary name and renamed over the old log only when the run
-    // succeeds (crate::output): a failed run never truncates the previous log.
-    let mut log = match &job.log_path {
-        Some(p) => Some(
-            crate::output::PendingFile::create(p)
-                .with_context(|| format!("creating {}", p.display()))?,
-        ),
-        None => None,
-    };
     if job.progress {
         eprintln!(
             "{} demonstrations ({} train, {} validation), {n_neg} keep-tilting and {n_pos} rotate-back samples, rotate-back weight {pos_weight:.1}",
@@ -513,101 +256,27 @@ pub fn train_bc(job: BcTrainJob<'_>) -> Result<BcTrainOutcome> {
             val_idx.len()
         );
     }
-    let mut history = Vec::new();
-    let mut best: Option<(f64, usize, Vec<f32>)> = None;
-    let mut step = 0usize;
-    for epoch in 1..=cfg.epochs {
-        order_rng.shuffle(&mut samples);
-        let bar = progress_bar(job.progress, steps_per_epoch as u64, epoch, cfg.epochs);
-        let started = Instant::now();
-        let mut train_bce = 0.0;
-        for (k, chunk) in samples.chunks(cfg.batch_size).enumerate() {
-            batch.clear();
-            for s in chunk {
-                let w = if s.label > 0.5 { pos_weight } else { 1.0 };
-                batch.push(&demos[s.trial], s, &norm, target_scale, w);
-            }
-            let l = train_step(&mlp, &mut workers, &batch, &mut out, &mut dout);
-            let lr = cfg.lr_at(step, total_steps);
-            let parts: Vec<&[f32]> = workers.iter().map(|w| w.grads.as_slice()).collect();
-            adam.step_parts(&adam_cfg, lr, mlp.params_mut(), &parts, cfg.threads);
-            step += 1;
-            train_bce += (l - train_bce) / (k + 1) as f64;
-            if k % 20 == 0 {
-                bar.set_message(format!("BCE {train_bce:.4}"));
-            }
-            bar.inc(1);
-        }
-        let train_seconds = started.elapsed().as_secs_f64();
-        bar.finish_and_clear();
-        if !mlp.params().iter().all(|v| v.is_finite()) {
-            bail!("training diverged in epoch {epoch}: a parameter is not finite (lower lr?)");
-        }
-        let (val, val_timing) = if val_idx.is_empty() {
-            (None, None)
-        } else {
-            let (v, t) = evaluate(
-                &mlp,
-                &demos,
-                &val_idx,
-                &cfg,
-                &norm,
-                target_scale,
-                pos_weight,
-            );
-            (Some(v), Some(t))
-        };
-        let score = val.map_or(train_bce, |v| v.bce);
-        let is_best = best.as_ref().is_none_or(|(b, _, _)| score < *b);
-        if is_best {
-            best = Some((score, epoch, mlp.params().to_vec()));
-        }
-        let rec = BcEpochLog {
-            epoch,
-            train_bce,
-            val,
-            val_timing,
-            lr: cfg.lr_at(step.saturating_sub(1), total_steps),
-            train_seconds,
-            best: is_best,
-        };
-        if job.progress {
-            eprintln!(
-                "epoch {epoch:>3}/{}: train BCE {:.4}{}{} {:.1}s{}",
-                cfg.epochs,
-                rec.train_bce,
-                val.map(|v| format!(
-                    " | val BCE {:.4}, forward acc {:.3}, back acc {:.3}",
-                    v.bce, v.forward_accuracy, v.back_accuracy
-                ))
-                .unwrap_or_default(),
-                val_timing
-                    .map(|t| format!(
-                        " | stop {:+.2} s (|{:.2}| s), never {}/{}",
-                        t.mean_s, t.mean_abs_s, t.never, t.trials
-                    ))
-                    .unwrap_or_default(),
-                train_seconds,
-                if is_best { " *" } else { "" }
-            );
-        }
-        if let Some(f) = log.as_mut() {
-            serde_json::to_writer(&mut *f, &rec)?;
-            writeln!(f)?;
-            f.flush()?;
-        }
-        history.push(rec);
-    }
-    let (best_score, best_epoch, best_params) = best.expect("at least one epoch");
-    if let Some(f) = log {
-        let dest = f.dest().to_owned();
-        f.commit()
-            .with_context(|| format!("writing {}", dest.display()))?;
-    }
-    let mlp = ResidualMlp::from_params(spec, best_params);
-    let chosen = &history[best_epoch - 1];
+    let plan = EpochPlan {
+        epochs: cfg.epochs,
+        batch_size: cfg.batch_size,
+        schedule: cfg.schedule(),
+        weight_decay: cfg.weight_decay,
+        threads: cfg.threads,
+        log_path: job.log_path.clone(),
+        progress: job.progress,
+    };
+    let mut objective = BcObjective::new(&demos, &val_idx, &cfg, &norm, target_scale, pos_weight);
+    let trained = run_epochs(
+        &mut objective,
+        mlp,
+        &mut samples,
+        &plan,
+        &mut order_rng,
+        &mut rng,
+    )?;
+    let chosen = &trained.history[trained.best_epoch - 1];
     let mut metrics = serde_json::Map::new();
-    metrics.insert("selection_loss".into(), best_score.into());
+    metrics.insert("selection_loss".into(), trained.best_loss.into());
     metrics.insert("train_bce".into(), chosen.train_bce.into());
     if let Some(v) = chosen.val {
         metrics.insert("validation".into(), serde_json::to_value(v)?);
@@ -631,14 +300,17 @@ pub fn train_bc(job: BcTrainJob<'_>) -> Result<BcTrainOutcome> {
         validation_trials: ids(&val_idx),
         seed: cfg.seed,
         epochs: cfg.epochs,
-        best_epoch,
+        best_epoch: trained.best_epoch,
         hyperparameters: serde_json::to_value(&cfg)?,
         fine_tuned_from: None,
     };
     let mut card = BcCard::new(spec, substances, norm, training);
     card.metrics = metrics;
     Ok(BcTrainOutcome {
-        model: BcModel { mlp, card },
-        epochs: history,
+        model: BcModel {
+            mlp: trained.mlp,
+            card,
+        },
+        epochs: trained.history,
     })
 }

@@ -1,6 +1,7 @@
 //! Hyperparameters of `robocap-train pwp`, readable from TOML, every default with its reason.
 
 use super::loss::LossConfig;
+use crate::train::epochs::Schedule;
 use serde::{Deserialize, Serialize};
 
 /// Which input a fresh model reads ([`crate::pwp::InputReference`], whose rest levels the
@@ -86,9 +87,7 @@ impl Default for PwpTrainConfig {
 impl PwpTrainConfig {
     /// Reads a TOML file; unknown keys are an error that names them.
     pub fn from_toml_file(path: &std::path::Path) -> anyhow::Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+        crate::train::read_toml_config(path)
     }
 
     /// Checks every number's range, naming the key (as in the TOML file and the flags):
@@ -164,12 +163,15 @@ impl PwpTrainConfig {
 
     /// Learning rate at optimizer step `step` of `total`: linear warm-up, then linear decay.
     pub fn lr_at(&self, step: usize, total: usize) -> f32 {
-        if step < self.warmup_steps {
-            return self.lr * (step + 1) as f32 / self.warmup_steps as f32;
+        self.schedule().lr_at(step, total)
+    }
+
+    /// The learning rate over a run: warm-up to `lr`, then decay.
+    pub fn schedule(&self) -> Schedule {
+        Schedule {
+            peak: self.lr,
+            warmup_steps: self.warmup_steps,
         }
-        let rest = total.saturating_sub(self.warmup_steps).max(1);
-        let done = step - self.warmup_steps;
-        self.lr * (1.0 - done as f32 / rest as f32).max(0.02)
     }
 }
 

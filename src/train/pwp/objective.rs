@@ -1,0 +1,277 @@
+//! The PWP's [`Objective`]: a batch of shuffled windows plus a few random trial prefixes cut
+//! into consecutive windows, the paper's loss ([`super::loss`]), and the validation loss on
+//! every window and a fixed set of prefixes of the held-out trials.
+
+use super::loss::{batch_loss, LossConfig, LossSums, LossTerms, PrefixRef, WindowRef};
+use super::{EpochLog, PourSeries, PwpTrainConfig};
+use crate::nn::{MlpWorkspace, ResidualMlp};
+use crate::pwp::{InputEncoder, WINDOW_SAMPLES};
+use crate::rng::Rng;
+use crate::train::epochs::{EpochSummary, Objective};
+use crate::train::parallel::BatchInputs;
+
+/// A batch being assembled: normalized inputs, embedding rows, and what each row is.
+#[derive(Default)]
+struct Batch {
+    x: Vec<f32>,
+    rows: Vec<usize>,
+    main: Vec<WindowRef>,
+    prefixes: Vec<PrefixRef>,
+}
+
+impl Batch {
+    fn clear(&mut self) {
+        self.x.clear();
+        self.rows.clear();
+        self.main.clear();
+        self.prefixes.clear();
+    }
+
+    fn push_window(&mut self, s: &PourSeries, start: usize, enc: &InputEncoder) {
+        let n = self.x.len();
+        self.x.resize(n + enc.width(), 0.0);
+        enc.encode(s.window(start), &mut self.x[n..]);
+        self.rows.push(s.substance);
+    }
+
+    fn push_prefix(
+        &mut self,
+        trial: usize,
+        s: &PourSeries,
+        first_start: usize,
+        windows: usize,
+        enc: &InputEncoder,
+    ) {
+        self.prefixes.push(PrefixRef {
+            trial,
+            first_start,
+            windows,
+            first_row: self.rows.len(),
+        });
+        for k in 0..windows {
+            self.push_window(s, first_start + k * WINDOW_SAMPLES, enc);
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.rows.len()
+    }
+}
+
+/// What a PWP run trains on: every trial's series and encoder, which are trained on and which
+/// held out, and the random prefixes' stream.
+pub(super) struct PwpObjective<'a> {
+    /// Every trial, training and validation.
+    pub series: &'a [PourSeries],
+    /// Each trial's input encoder (its own resting level).
+    pub encoders: &'a [InputEncoder],
+    /// Indices of the training trials.
+    pub train_idx: &'a [usize],
+    /// Indices of the validation trials.
+    pub val_idx: &'a [usize],
+    /// Hyperparameters.
+    pub cfg: &'a PwpTrainConfig,
+    /// Shortest distance of a prefix end from either end of its recording, samples.
+    pub margin: usize,
+    /// Draws the random prefixes.
+    pub prefix_rng: Rng,
+    batch: Batch,
+}
+
+impl<'a> PwpObjective<'a> {
+    /// The objective over `series`; `margin` in samples.
+    pub fn new(
+        series: &'a [PourSeries],
+        encoders: &'a [InputEncoder],
+        train_idx: &'a [usize],
+        val_idx: &'a [usize],
+        cfg: &'a PwpTrainConfig,
+        margin: usize,
+        prefix_rng: Rng,
+    ) -> Self {
+        PwpObjective {
+            series,
+            encoders,
+            train_idx,
+            val_idx,
+            cfg,
+            margin,
+            prefix_rng,
+            batch: Batch::default(),
+        }
+    }
+}
+
+impl Objective for PwpObjective<'_> {
+    type Item = WindowRef;
+    type Terms = LossTerms;
+    type Validation = LossTerms;
+    type Record = EpochLog;
+
+    fn assemble(&mut self, items: &[WindowRef]) {
+        let (series, encoders) = (self.series, self.encoders);
+        self.batch.clear();
+        for w in items {
+            self.batch.main.push(*w);
+            self.batch
+                .push_window(&series[w.trial], w.start, &encoders[w.trial]);
+        }
+        for _ in 0..self.cfg.aux_prefixes {
+            let t = self.train_idx[self.prefix_rng.below(self.train_idx.len())];
+            let (first_start, n) = draw_prefix(&series[t], self.margin, &mut self.prefix_rng);
+            self.batch
+                .push_prefix(t, &series[t], first_start, n, &encoders[t]);
+        }
+    }
+
+    fn batch(&self) -> BatchInputs<'_> {
+        BatchInputs {
+            x: &self.batch.x,
+            rows: &self.batch.rows,
+        }
+    }
+
+    fn loss(&self, outputs: &[f32], doutputs: &mut [f32]) -> LossTerms {
+        let b = &self.batch;
+        let sums = batch_loss(
+            outputs,
+            &b.main,
+            &b.prefixes,
+            self.series,
+            &self.cfg.loss,
+            Some(doutputs),
+        );
+        sums.terms(&self.cfg.loss)
+    }
+
+    /// Running mean of per-step loss terms.
+    fn add_to_mean(acc: &mut LossTerms, t: &LossTerms, k: usize) {
+        let w = 1.0 / (k + 1) as f64;
+        acc.weight += (t.weight - acc.weight) * w;
+        acc.aux += (t.aux - acc.aux) * w;
+        acc.p1 += (t.p1 - acc.p1) * w;
+        acc.p2 += (t.p2 - acc.p2) * w;
+        acc.total += (t.total - acc.total) * w;
+    }
+
+    fn step_message(t: &LossTerms) -> String {
+        format!(
+            "L {:.3} | weight {:.3} aux {:.1} p1 {:.3} p2 {:.3}",
+            t.total, t.weight, t.aux, t.p1, t.p2
+        )
+    }
+
+    fn validate(&self, mlp: &ResidualMlp) -> Option<LossTerms> {
+        (!self.val_idx.is_empty()).then(|| {
+            evaluate(
+                mlp,
+                self.series,
+                self.val_idx,
+                self.encoders,
+                &self.cfg.loss,
+                self.margin,
+            )
+        })
+    }
+
+    fn selection_loss(train: &LossTerms, val: Option<&LossTerms>) -> f64 {
+        val.map_or(train.total, |v| v.total)
+    }
+
+    fn epoch_message(t: &LossTerms, val: Option<&LossTerms>) -> String {
+        format!(
+            "train {:.4} (weight {:.4}, aux {:.2}, p1 {:.4}, p2 {:.4}){}",
+            t.total,
+            t.weight,
+            t.aux,
+            t.p1,
+            t.p2,
+            val.map(|v| format!(
+                " | val {:.4} (weight {:.4}, aux {:.2})",
+                v.total, v.weight, v.aux
+            ))
+            .unwrap_or_default(),
+        )
+    }
+
+    fn record(e: EpochSummary<LossTerms, LossTerms>) -> EpochLog {
+        EpochLog {
+            epoch: e.epoch,
+            train: e.train,
+            val: e.val,
+            lr: e.lr,
+            train_seconds: e.train_seconds,
+            best: e.best,
+        }
+    }
+}
+
+/// Draws a random prefix of `s`: start offset 0..=20 samples, end between the margins (shrunk
+/// to a quarter of the recording for short ones). Returns (first start, windows); the windows
+/// always lie inside the recording.
+fn draw_prefix(s: &PourSeries, margin: usize, rng: &mut Rng) -> (usize, usize) {
+    let len = s.len();
+    let margin = margin.min(len / 4);
+    let first_start = rng.range_inclusive(0, (2 * WINDOW_SAMPLES).min(len - WINDOW_SAMPLES));
+    let lo = margin.max(first_start + WINDOW_SAMPLES).min(len);
+    let hi = len.saturating_sub(margin).max(lo);
+    let end = rng.range_inclusive(lo, hi);
+    (first_start, ((end - first_start) / WINDOW_SAMPLES).max(1))
+}
+
+/// Loss of `mlp` on every window and a fixed set of prefixes of `series[idx]`, without dropout.
+fn evaluate(
+    mlp: &ResidualMlp,
+    series: &[PourSeries],
+    idx: &[usize],
+    encoders: &[InputEncoder],
+    cfg: &LossConfig,
+    margin: usize,
+) -> LossTerms {
+    const CHUNK: usize = 1024;
+    let mut ws = MlpWorkspace::new(mlp.spec(), CHUNK);
+    let mut sums = LossSums::default();
+    let mut batch = Batch::default();
+    let mut flush = |batch: &mut Batch, sums: &mut LossSums| {
+        if batch.len() > 0 {
+            let out = mlp.forward(&mut ws, &batch.x, &batch.rows, batch.len());
+            sums.add(&batch_loss(
+                out,
+                &batch.main,
+                &batch.prefixes,
+                series,
+                cfg,
+                None,
+            ));
+        }
+        batch.clear();
+    };
+    for &t in idx {
+        let s = &series[t];
+        for start in 0..s.window_count() {
+            if batch.len() == CHUNK {
+                flush(&mut batch, &mut sums);
+            }
+            batch.main.push(WindowRef { trial: t, start });
+            batch.push_window(s, start, &encoders[t]);
+        }
+    }
+    flush(&mut batch, &mut sums);
+    // Prefixes ending at a quarter, half and three quarters of the usable range, and at the end.
+    for &t in idx {
+        let s = &series[t];
+        let margin = margin.min(s.len() / 4);
+        let usable = s.len() - 2 * margin;
+        for q in 1..=4 {
+            let end = if q == 4 {
+                s.len()
+            } else {
+                margin + usable * q / 4
+            };
+            let windows = (end / WINDOW_SAMPLES).clamp(1, CHUNK);
+            batch.push_prefix(t, s, 0, windows, &encoders[t]);
+            flush(&mut batch, &mut sums);
+        }
+    }
+    sums.terms(cfg)
+}
