@@ -548,13 +548,13 @@ fn a_rest_referenced_pwp_reads_every_window_against_the_window_before_the_tilt()
     // The shipped model's card and shape, reading the resting level too (random weights: the
     // test is about what the network is fed, not what it says).
     let mut card = model().card;
-    card.input_reference = robocap::pwp::InputReference::Rest {
+    card.kind.input_reference = robocap::pwp::InputReference::Rest {
         levels: robocap::pwp::Normalization {
-            mean: card.normalization.mean.clone(),
+            mean: card.kind.normalization.mean.clone(),
             std: vec![20.0; 10],
         },
     };
-    card.normalization.mean = vec![0.0; 10];
+    card.kind.normalization.mean = vec![0.0; 10];
     card.architecture.inputs += 10;
     card.validate().unwrap();
     let mlp =

@@ -57,7 +57,7 @@ fn predictor(rest: bool) -> PwpPredictor {
         },
         TrainingInfo::untrained("synthetic (tests/pwp_forward_alloc.rs)", 11),
     );
-    card.input_reference = reference;
+    card.kind.input_reference = reference;
     card.validate().unwrap();
     PwpPredictor::new(PwpModel { mlp, card }, 1)
 }

@@ -65,8 +65,8 @@ fn test_model() -> PwpModel {
 /// normalization mean (zero input), uniform noise, and smooth per-electrode ramps.
 fn test_windows(card: &PwpCard) -> Vec<(Vec<f32>, usize)> {
     let n = WINDOW_SAMPLES * ELECTRODES;
-    let mean = &card.normalization.mean;
-    let std = &card.normalization.std;
+    let mean = &card.kind.normalization.mean;
+    let std = &card.kind.normalization.std;
     let mut rng = Rng::seed_from_u64(7);
     let mut cases = vec![
         (vec![550.0; n], 0),

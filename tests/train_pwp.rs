@@ -174,7 +174,7 @@ fn substance_filter_and_fine_tuning_add_a_substance() {
     j.init = Some(water.clone());
     let both = train_pwp(j).unwrap().model;
     assert_eq!(both.card.substances, vec!["water", "rice"]);
-    assert_eq!(both.card.normalization, water.card.normalization);
+    assert_eq!(both.card.kind.normalization, water.card.kind.normalization);
     assert_eq!(both.mlp.spec().embedding.unwrap().rows, 2);
     assert!(both.card.training.fine_tuned_from.is_some());
 

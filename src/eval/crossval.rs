@@ -510,10 +510,12 @@ pub(crate) mod tests {
             electrodes: 10,
             sample_rate_hz: 100.0,
             substances: substances.iter().map(|s| s.to_string()).collect(),
-            input_reference: Default::default(),
-            normalization: Normalization {
-                mean: vec![0.0; 10],
-                std: vec![1.0; 10],
+            kind: crate::pwp::PwpKind {
+                input_reference: Default::default(),
+                normalization: Normalization {
+                    mean: vec![0.0; 10],
+                    std: vec![1.0; 10],
+                },
             },
             outputs: PwpCard::output_names(),
             training: TrainingInfo {
