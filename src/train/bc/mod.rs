@@ -265,7 +265,15 @@ pub fn train_bc(job: BcTrainJob<'_>) -> Result<BcTrainOutcome> {
         log_path: job.log_path.clone(),
         progress: job.progress,
     };
-    let mut objective = BcObjective::new(&demos, &val_idx, &cfg, &norm, target_scale, pos_weight);
+    let mut objective = BcObjective {
+        demos: &demos,
+        val_idx: &val_idx,
+        cfg: &cfg,
+        norm: &norm,
+        target_scale,
+        pos_weight,
+        batch: Default::default(),
+    };
     let trained = run_epochs(
         &mut objective,
         mlp,

@@ -13,7 +13,7 @@ use crate::train::pwp::series::normalize_window;
 
 /// A batch being assembled.
 #[derive(Default)]
-struct Batch {
+pub(super) struct Batch {
     x: Vec<f32>,
     rows: Vec<usize>,
     labels: Vec<f32>,
@@ -51,38 +51,23 @@ impl Batch {
 /// What a BC run trains on: the demonstrations, which are held out, and how a sample becomes
 /// an input row and a weight.
 pub(super) struct BcObjective<'a> {
-    demos: &'a [Demo],
-    val_idx: &'a [usize],
-    cfg: &'a BcTrainConfig,
-    norm: &'a Normalization,
-    target_scale: f32,
-    pos_weight: f32,
-    batch: Batch,
+    /// Every demonstration, training and validation.
+    pub demos: &'a [Demo],
+    /// Indices of the validation demonstrations.
+    pub val_idx: &'a [usize],
+    /// Hyperparameters.
+    pub cfg: &'a BcTrainConfig,
+    /// Standardizes the window.
+    pub norm: &'a Normalization,
+    /// The target input is `target_g / target_scale`.
+    pub target_scale: f32,
+    /// Weight of a "rotate back" sample in the loss.
+    pub pos_weight: f32,
+    /// The batch being assembled.
+    pub batch: Batch,
 }
 
-impl<'a> BcObjective<'a> {
-    /// The objective over `demos`, validating on `demos[val_idx]`; inputs standardized with
-    /// `norm`, the target divided by `target_scale`, "rotate back" samples weighted
-    /// `pos_weight`.
-    pub fn new(
-        demos: &'a [Demo],
-        val_idx: &'a [usize],
-        cfg: &'a BcTrainConfig,
-        norm: &'a Normalization,
-        target_scale: f32,
-        pos_weight: f32,
-    ) -> Self {
-        BcObjective {
-            demos,
-            val_idx,
-            cfg,
-            norm,
-            target_scale,
-            pos_weight,
-            batch: Batch::default(),
-        }
-    }
-
+impl BcObjective<'_> {
     /// A sample's weight in the loss.
     fn weight_of(&self, s: &Sample) -> f32 {
         if s.label > 0.5 {
