@@ -57,5 +57,5 @@ pub mod demos;
 pub mod model;
 pub mod policy;
 
-pub use model::{paper_architecture, BcCard, BcModel, BC_MODEL};
+pub use model::{paper_architecture, BcCard, BcKind, BcModel, BC_MODEL};
 pub use policy::{sigmoid, BcPolicy};

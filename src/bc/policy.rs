@@ -2,6 +2,7 @@
 
 use super::model::BcModel;
 use crate::nn::MlpWorkspace;
+use crate::pwp::card::CardError;
 use robocap_controller::{ELECTRODES, WINDOW_LEN, WINDOW_SAMPLES};
 
 /// `1 / (1 + e^-z)` without overflow for either sign; NaN stays NaN (so a broken weight is a
@@ -27,33 +28,55 @@ pub struct BcPolicy {
     inv_target_scale: f32,
 }
 
+/// Why a [`BcModel`] cannot run as the controller's policy.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PolicyError {
+    /// The card itself is invalid.
+    #[error(transparent)]
+    Card(#[from] CardError),
+    /// The model reads windows of another shape than the controller makes.
+    #[error(
+        "the BC model reads windows of {samples} samples x {electrodes} electrodes; the \
+         controller makes {WINDOW_SAMPLES} x {ELECTRODES}"
+    )]
+    WindowShape {
+        /// Samples per window the model reads.
+        samples: usize,
+        /// Electrodes per sample the model reads.
+        electrodes: usize,
+    },
+    /// The network loaded is not the one its card describes.
+    #[error("the BC network's architecture differs from its card's")]
+    Architecture,
+}
+
 impl BcPolicy {
     /// Wraps a loaded model. Fails when the model reads windows of another shape than the
     /// controller makes (10 samples x 10 electrodes, plus the target).
-    pub fn new(model: BcModel) -> Result<Self, String> {
+    pub fn new(model: BcModel) -> Result<Self, PolicyError> {
         let card = &model.card;
         card.validate()?;
         if card.electrodes != ELECTRODES || card.window_samples != WINDOW_SAMPLES {
-            return Err(format!(
-                "the BC model reads windows of {} samples x {} electrodes; the controller makes {WINDOW_SAMPLES} x {ELECTRODES}",
-                card.window_samples, card.electrodes
-            ));
+            return Err(PolicyError::WindowShape {
+                samples: card.window_samples,
+                electrodes: card.electrodes,
+            });
         }
         if model.mlp.spec() != &card.architecture {
-            return Err("the BC network's architecture differs from its card's".into());
+            return Err(PolicyError::Architecture);
         }
         let mut inv_std = [0.0; ELECTRODES];
         let mut mean = [0.0; ELECTRODES];
         for e in 0..ELECTRODES {
-            inv_std[e] = 1.0 / card.normalization.std[e];
-            mean[e] = card.normalization.mean[e];
+            inv_std[e] = 1.0 / card.kind.normalization.std[e];
+            mean[e] = card.kind.normalization.mean[e];
         }
         Ok(BcPolicy {
             workspace: MlpWorkspace::new(&card.architecture, 1),
             input: [0.0; WINDOW_LEN + 1],
             inv_std,
             mean,
-            inv_target_scale: (1.0 / card.target_scale_g) as f32,
+            inv_target_scale: (1.0 / card.kind.target_scale_g) as f32,
             model,
         })
     }
@@ -65,7 +88,7 @@ impl BcPolicy {
 
     /// Probability above which the policy rotates back (the card's, 0.5).
     pub fn threshold(&self) -> f32 {
-        self.model.card.threshold
+        self.model.card.kind.threshold
     }
 
     /// Embedding row of a substance, if the model knows it.

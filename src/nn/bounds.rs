@@ -68,13 +68,6 @@ pub enum BoundsError {
     },
 }
 
-/// The message, for card validators that still report a `String` (the PWP and BC cards).
-impl From<BoundsError> for String {
-    fn from(e: BoundsError) -> String {
-        e.to_string()
-    }
-}
-
 /// `value` of `field` in `1..=max`, or the error naming the field.
 pub fn bounded(field: &str, value: usize, max: usize) -> Result<usize, BoundsError> {
     if value == 0 || value > max {

@@ -34,10 +34,7 @@ impl BcRule {
                     substance: substance.to_owned(),
                     known: model.card.substances.join(", "),
                 })?;
-        let policy = BcPolicy::new(model.clone()).map_err(|e| RuleError::Model {
-            model: "BC model",
-            message: e.to_string(),
-        })?;
+        let policy = BcPolicy::new(model.clone())?;
         Ok(BcRule {
             policy,
             substance_row,

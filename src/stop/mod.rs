@@ -51,14 +51,9 @@ pub enum RuleError {
     /// A target that is not a positive number of grams.
     #[error("the target must be a positive number of grams, got {0}")]
     Target(f64),
-    /// The model itself is unusable.
-    #[error("{model}: {message}")]
-    Model {
-        /// Which model.
-        model: &'static str,
-        /// What is wrong with it.
-        message: String,
-    },
+    /// The BC model cannot run as the policy.
+    #[error("BC model: {0}")]
+    BcPolicy(#[from] crate::bc::policy::PolicyError),
     /// The controller's settings.
     #[error(transparent)]
     Config(#[from] ConfigError),
