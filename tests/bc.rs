@@ -13,8 +13,8 @@ use robocap::sim::{Substance, World, WorldConfig};
 use robocap::stop::bc_controller;
 use robocap::train::bc::loss::weighted_bce;
 use robocap_controller::{
-    AckStatus, ArmCommand, ArmEvent, ArmState, CommandKind, ControlConfig, Controller, JawSample,
-    Phase, Reason, TickInputs, TickOutputs, TICK_NS, WINDOW_LEN,
+    ArmCommand, ArmEvent, ArmState, ControlConfig, Controller, JawSample, Phase, Reason,
+    TickInputs, TickOutputs, TICK_NS, WINDOW_LEN,
 };
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -371,28 +371,14 @@ impl robocap_controller::Feed for Feed {
     fn next(&mut self, _c: &Controller) -> Option<TickInputs<'_>> {
         self.k += 1;
         let (k, now) = (self.k, 3_600_000_000_000 + self.k * TICK_NS);
-        for (j, slot) in self.jaws.iter_mut().enumerate() {
-            slot[0] = JawSample {
-                jaw: j as u8,
-                counts: core::array::from_fn(|i| 600 + ((k * 7 + (j * 5 + i) as u64) % 9) as u16),
-                micros: (now / 1000) as u32,
-                received_ns: now,
-                missed_before: 0,
-            };
-        }
+        let counts = core::array::from_fn(|e| 600 + ((k * 7 + e as u64) % 9) as u16);
+        self.jaws = JawSample::pair_at(&counts, now).map(|s| [s]);
         self.joint7 += self.velocity * 0.01;
-        let report = ArmEvent::Report {
-            received_ns: now,
-            state: ArmState::Moving,
-            velocity_mode: true,
-            joint7_rad: self.joint7,
-        };
-        let ack = self.unacked.take().map(|issued_ns| ArmEvent::Ack {
-            command: CommandKind::Wrist,
-            issued_ns,
-            written_ns: now,
-            status: AckStatus::Accepted,
-        });
+        let report = ArmEvent::velocity_report(now, ArmState::Moving, self.joint7);
+        let ack = self
+            .unacked
+            .take()
+            .map(|issued_ns| ArmEvent::wrist_accepted(issued_ns, now));
         self.events = [report, ack.unwrap_or(report)];
         Some(TickInputs {
             now_ns: now,

@@ -7,8 +7,8 @@ use robocap::pwp::{PwpModel, PwpPredictor};
 use robocap::sim::{Substance, World, WorldConfig};
 use robocap::stop::{owe_controller, OweCalibration};
 use robocap_controller::{
-    AckStatus, ArmCommand, ArmEvent, ArmState, CommandKind, ControlConfig, Controller, Fault,
-    JawSample, Phase, Reason, Refusal, TickInputs, TickOutputs, TICK_NS,
+    ArmCommand, ArmEvent, ArmState, CommandKind, ControlConfig, Controller, Fault, JawSample,
+    Phase, Reason, Refusal, TickInputs, TickOutputs, TICK_NS,
 };
 use std::ops::ControlFlow;
 use std::path::Path;
@@ -250,23 +250,15 @@ impl Feed {
         let now = EPOCH_NS + self.k * TICK_NS;
         self.joint7 += self.velocity * 0.01;
         self.jaws = [vec![self.jaw(0, now)], vec![self.jaw(1, now)]];
-        self.arm = vec![ArmEvent::Report {
-            received_ns: now,
-            state: if self.velocity != 0.0 {
-                ArmState::Moving
-            } else {
-                ArmState::Ready
-            },
-            velocity_mode: true,
-            joint7_rad: self.joint7,
-        }];
+        let state = if self.velocity != 0.0 {
+            ArmState::Moving
+        } else {
+            ArmState::Ready
+        };
+        self.arm = vec![ArmEvent::velocity_report(now, state, self.joint7)];
         if let Some(issued_ns) = self.unacked.take() {
-            self.arm.push(ArmEvent::Ack {
-                command: CommandKind::Wrist,
-                issued_ns,
-                written_ns: issued_ns + 50_000,
-                status: AckStatus::Accepted,
-            });
+            self.arm
+                .push(ArmEvent::wrist_accepted(issued_ns, issued_ns + 50_000));
         }
         self.interrupt = false;
         self.now = now;

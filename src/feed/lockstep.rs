@@ -17,7 +17,7 @@ use crate::rig::ArmFaults;
 use crate::sim::World;
 use robocap_controller::{
     ArmCommand, ArmEvent, CommandKind, Controller, Feed, JawSample, Outcome, TickInputs,
-    TickOutputs, JAW_ELECTRODES, TICK_NS,
+    TickOutputs, TICK_NS,
 };
 use std::collections::VecDeque;
 use std::ops::ControlFlow;
@@ -166,15 +166,7 @@ impl Feed for LockstepFeed {
             let step = self.plant.step();
             let now = (step.t_s * 1e9).round() as u64;
             if let Some(counts) = step.counts {
-                for (jaw, slot) in self.jaws.iter_mut().enumerate() {
-                    slot[0] = JawSample {
-                        jaw: jaw as u8,
-                        counts: core::array::from_fn(|i| counts[jaw * JAW_ELECTRODES + i]),
-                        micros: (now / 1000) as u32,
-                        received_ns: now,
-                        missed_before: 0,
-                    };
-                }
+                self.jaws = JawSample::pair_at(&counts, now).map(|s| [s]);
                 self.fresh = true;
             }
             if let Some(g) = step.scale_g {

@@ -11,8 +11,8 @@
 
 use crate::dataset::{ArmSeries, Trial};
 use robocap_controller::{
-    AckStatus, ArmCommand, ArmEvent, ArmState, CommandKind, Controller, Feed, JawSample, Phase,
-    Reason, TickInputs, TickOutputs, ELECTRODES, JAW_ELECTRODES,
+    ArmCommand, ArmEvent, ArmState, Controller, Feed, JawSample, Phase, Reason, TickInputs,
+    TickOutputs, ELECTRODES,
 };
 use serde::Serialize;
 use std::ops::ControlFlow;
@@ -214,30 +214,16 @@ impl Feed for ReplayFeed<'_> {
         let now = ((t - self.t0).max(0.0) * 1e9).round() as u64;
         let counts: [u16; ELECTRODES] =
             core::array::from_fn(|e| row[e].round().clamp(0.0, 65_535.0) as u16);
-        for (j, slot) in self.jaws.iter_mut().enumerate() {
-            slot[0] = JawSample {
-                jaw: j as u8,
-                counts: core::array::from_fn(|k| counts[j * JAW_ELECTRODES + k]),
-                micros: (now / 1000) as u32,
-                received_ns: now,
-                missed_before: 0,
-            };
-        }
+        self.jaws = JawSample::pair_at(&counts, now).map(|s| [s]);
         self.events.clear();
-        let report = ArmEvent::Report {
-            received_ns: now,
-            state: ArmState::Moving,
-            velocity_mode: true,
-            joint7_rad: self.angle.deg(t).to_radians() as f32,
-        };
-        let _ = self.events.push(report);
+        let joint7_rad = self.angle.deg(t).to_radians() as f32;
+        let _ = self
+            .events
+            .push(ArmEvent::velocity_report(now, ArmState::Moving, joint7_rad));
         if let Some(issued_ns) = self.unacked.take() {
-            let _ = self.events.push(ArmEvent::Ack {
-                command: CommandKind::Wrist,
-                issued_ns,
-                written_ns: issued_ns,
-                status: AckStatus::Accepted,
-            });
+            let _ = self
+                .events
+                .push(ArmEvent::wrist_accepted(issued_ns, issued_ns));
         }
         Some(TickInputs {
             now_ns: now,

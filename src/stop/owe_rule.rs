@@ -4,8 +4,8 @@
 use super::RuleError;
 use crate::pwp::{rest_level, PwpPredictor};
 use robocap_controller::{
-    ControlConfig, Controller, Decision, Phase, Reading, Reason, StopPlan, StopQuery, StopRule,
-    Window, ELECTRODES, WINDOW_LEN,
+    ControlConfig, Controller, Decision, Phase, Reading, StopPlan, StopQuery, StopRule, Window,
+    ELECTRODES, WINDOW_LEN,
 };
 
 /// Rotate back once the PWP's estimate, plus what a stalled delivery most likely holds,
@@ -57,19 +57,7 @@ impl StopRule for OweRule {
     }
 
     fn decide(&mut self, q: &StopQuery) -> Decision {
-        let estimate_g = q.estimate_g + q.extrapolated_g;
-        if estimate_g >= q.plan.stop_weight_g {
-            Decision::RotateBack {
-                reason: Reason::StopWeight {
-                    estimate_g,
-                    stop_weight_g: q.plan.stop_weight_g,
-                    extrapolated_g: q.extrapolated_g,
-                },
-                estimate_g,
-            }
-        } else {
-            Decision::Continue
-        }
+        q.stop_weight_decision()
     }
 }
 

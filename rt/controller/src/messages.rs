@@ -7,7 +7,7 @@
 //! [`AckStatus`], so that the controller knows what "ready", "moving" and "refused" mean
 //! without knowing a register number.
 
-use crate::JAW_ELECTRODES;
+use crate::{ELECTRODES, JAW_ELECTRODES};
 use core::fmt;
 
 /// One Teensy sample, as a reader thread hands it to the control thread.
@@ -23,6 +23,21 @@ pub struct JawSample {
     pub received_ns: u64,
     /// Frames the decoder estimates were lost just before this one (0 normally).
     pub missed_before: u32,
+}
+
+impl JawSample {
+    /// Both jaws' samples of one frame taken at `at_ns`, as boards whose clocks run in step
+    /// with the loop's would send them (the simulator, a replayed recording, the tests): jaw 0
+    /// gets e0-e4, jaw 1 e5-e9, each stamped `micros = at_ns / 1000` and received at `at_ns`.
+    pub fn pair_at(counts: &[u16; ELECTRODES], at_ns: u64) -> [JawSample; 2] {
+        core::array::from_fn(|jaw| JawSample {
+            jaw: jaw as u8,
+            counts: core::array::from_fn(|i| counts[jaw * JAW_ELECTRODES + i]),
+            micros: (at_ns / 1000) as u32,
+            received_ns: at_ns,
+            missed_before: 0,
+        })
+    }
 }
 
 /// What the controller asks of the arm. The arm thread turns each into protocol frames.
@@ -203,4 +218,26 @@ pub enum ArmEvent {
         /// Which connection: the command port (`true`) or the report stream (`false`).
         command_port: bool,
     },
+}
+
+impl ArmEvent {
+    /// A report of an arm in joint-velocity mode, in `state`, its wrist at `joint7_rad`.
+    pub fn velocity_report(received_ns: u64, state: ArmState, joint7_rad: f32) -> ArmEvent {
+        ArmEvent::Report {
+            received_ns,
+            state,
+            velocity_mode: true,
+            joint7_rad,
+        }
+    }
+
+    /// The acknowledgement of a wrist command the arm took.
+    pub fn wrist_accepted(issued_ns: u64, written_ns: u64) -> ArmEvent {
+        ArmEvent::Ack {
+            command: CommandKind::Wrist,
+            issued_ns,
+            written_ns,
+            status: AckStatus::Accepted,
+        }
+    }
 }

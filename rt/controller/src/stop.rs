@@ -68,6 +68,27 @@ pub struct StopQuery {
     pub extrapolated_g: f64,
 }
 
+impl StopQuery {
+    /// The plan's own decision: rotate back once the estimate, plus what a stalled delivery
+    /// most likely holds, reaches the stop weight ([`Reason::StopWeight`]). The paper's
+    /// overpour rule is exactly this; other rules may use it as their fallback.
+    pub fn stop_weight_decision(&self) -> Decision {
+        let estimate_g = self.estimate_g + self.extrapolated_g;
+        if estimate_g >= self.plan.stop_weight_g {
+            Decision::RotateBack {
+                reason: Reason::StopWeight {
+                    estimate_g,
+                    stop_weight_g: self.plan.stop_weight_g,
+                    extrapolated_g: self.extrapolated_g,
+                },
+                estimate_g,
+            }
+        } else {
+            Decision::Continue
+        }
+    }
+}
+
 /// A rule's answer.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Decision {

@@ -4,9 +4,9 @@
 //! rule is a new type, a new driver a new feed.
 
 use robocap_controller::{
-    run, step, AckStatus, ArmCommand, ArmEvent, ArmState, CommandKind, ControlConfig, Controller,
-    Decision, Fault, Feed, JawSample, Phase, PwpOutput, Reading, Reason, StopPlan, StopQuery,
-    StopRule, TickInputs, TickOutputs, Window, JAW_ELECTRODES, TICK_NS,
+    run, step, ArmCommand, ArmEvent, ArmState, ControlConfig, Controller, Decision, Fault, Feed,
+    JawSample, Phase, PwpOutput, Reading, Reason, StopPlan, StopQuery, StopRule, TickInputs,
+    TickOutputs, Window, TICK_NS,
 };
 use std::ops::ControlFlow;
 
@@ -62,19 +62,7 @@ impl StopRule for ConstantFlow {
     }
 
     fn decide(&mut self, q: &StopQuery) -> Decision {
-        let estimate_g = q.estimate_g + q.extrapolated_g;
-        if estimate_g >= q.plan.stop_weight_g {
-            Decision::RotateBack {
-                reason: Reason::StopWeight {
-                    estimate_g,
-                    stop_weight_g: q.plan.stop_weight_g,
-                    extrapolated_g: q.extrapolated_g,
-                },
-                estimate_g,
-            }
-        } else {
-            Decision::Continue
-        }
+        q.stop_weight_decision()
     }
 }
 
@@ -121,14 +109,8 @@ impl Feed for Bench {
         self.k += 1;
         let now = 3_600_000_000_000 + self.k * TICK_NS;
         self.joint7 += self.velocity * 0.01;
-        for j in 0..2 {
-            let sample = JawSample {
-                jaw: j as u8,
-                counts: core::array::from_fn(|i| 600 + (j * JAW_ELECTRODES + i) as u16),
-                micros: (self.k * 10_000) as u32,
-                received_ns: now,
-                missed_before: 0,
-            };
+        let counts = core::array::from_fn(|e| 600 + e as u16);
+        for (j, sample) in JawSample::pair_at(&counts, now).into_iter().enumerate() {
             self.held[j].push(sample);
             self.jaws[j].clear();
             if !self.stall.contains(&self.k) {
@@ -136,23 +118,16 @@ impl Feed for Bench {
             }
         }
         self.events.clear();
-        self.events.push(ArmEvent::Report {
-            received_ns: now,
-            state: if self.velocity != 0.0 {
-                ArmState::Moving
-            } else {
-                ArmState::Ready
-            },
-            velocity_mode: true,
-            joint7_rad: self.joint7,
-        });
+        let state = if self.velocity != 0.0 {
+            ArmState::Moving
+        } else {
+            ArmState::Ready
+        };
+        self.events
+            .push(ArmEvent::velocity_report(now, state, self.joint7));
         if let Some(issued_ns) = self.unacked.take() {
-            self.events.push(ArmEvent::Ack {
-                command: CommandKind::Wrist,
-                issued_ns,
-                written_ns: issued_ns,
-                status: AckStatus::Accepted,
-            });
+            self.events
+                .push(ArmEvent::wrist_accepted(issued_ns, issued_ns));
         }
         Some(TickInputs {
             now_ns: now,
