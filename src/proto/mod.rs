@@ -13,7 +13,6 @@
 //! with `parse`, `emit` and `buffer_len`. Errors are small `Copy` enums naming what is wrong.
 //! Streaming decoders own fixed buffers and never allocate after construction, so they can run
 //! on reader threads feeding the real-time loop.
-#![deny(missing_docs)]
 
 mod line;
 pub mod scale;

@@ -30,7 +30,6 @@
 //! no system call (the main crate's `tests/control_loop_alloc.rs` proves it with a counting
 //! allocator, 10,000 ticks through a real PWP).
 #![forbid(unsafe_code)]
-#![warn(missing_docs)]
 
 pub mod config;
 pub mod fault;

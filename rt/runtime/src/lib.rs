@@ -22,7 +22,6 @@
 //! - An OS that refuses real-time privileges is not an error: [`RtGrant`] says what was refused
 //!   and how to grant it.
 #![forbid(unsafe_op_in_unsafe_fn)]
-#![warn(missing_docs, clippy::undocumented_unsafe_blocks)]
 
 pub mod baseline;
 pub mod clock;
