@@ -77,14 +77,18 @@ pub struct GraspJob {
     /// The container and substance really gripped, when known (a lab recording a labelled
     /// set); the trial's labels are then these, otherwise the prediction's, marked as such.
     pub container: Option<String>,
+    /// The substance really in it, when known (see `container`).
     pub substance: Option<String>,
 }
 
 /// One candidate of the classification.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct GraspCandidate {
+    /// The container class, as named on the classifier's card.
     pub container: String,
+    /// The substance class, as named on the classifier's card.
     pub substance: String,
+    /// The classifier's probability of this (container, substance) pair, in [0, 1].
     pub probability: f64,
 }
 
@@ -99,6 +103,7 @@ pub struct GraspReport {
     pub substance: String,
     /// The most probable container (summed over substances).
     pub container: String,
+    /// Probability of the most probable container, summed over substances.
     pub container_probability: f64,
     /// Where the trial went.
     pub trial_dir: PathBuf,
@@ -312,8 +317,11 @@ pub enum Refusal {
         100.0 * min_probability
     )]
     Unsure {
+        /// The most probable substance.
         substance: String,
+        /// Its probability, summed over containers, in [0, 1].
         probability: f64,
+        /// The least probability a pour acts on (`[classify] min_probability`).
         min_probability: f64,
     },
     /// The classifier names a substance the PWP was not trained on.
@@ -323,8 +331,11 @@ pub enum Refusal {
         known.join(", ")
     )]
     Unknown {
+        /// The most probable substance.
         substance: String,
+        /// Its probability, summed over containers, in [0, 1].
         probability: f64,
+        /// The substances the PWP's card lists.
         known: Vec<String>,
     },
 }

@@ -59,7 +59,12 @@ pub enum HomeError {
         "the wrist is still {tilt_deg:.1} deg from upright after {seconds:.0} s; check that it \
          can move (no error, not blocked) and try again"
     )]
-    TimedOut { tilt_deg: f64, seconds: f64 },
+    TimedOut {
+        /// The wrist's last tilt from upright, deg.
+        tilt_deg: f64,
+        /// How long it was commanded before giving up, s.
+        seconds: f64,
+    },
 }
 
 /// Command period and each command's duration: a stalled loop stops the arm within 0.2 s.

@@ -28,9 +28,13 @@ pub struct PourLog {
 /// What the trial's `meta.json` says about the pour beyond its records.
 #[derive(Debug, Clone)]
 pub struct PourFacts {
+    /// The substance poured.
     pub substance: String,
+    /// The container poured from.
     pub container: String,
+    /// Grams in the container before the pour, if known.
     pub fill_g: Option<f64>,
+    /// The controller's outcome: phase, fault, stop plan, estimate at stop, jaw counts.
     pub outcome: Outcome,
     /// The final weight on the scale, g (see [`PourLog::settled_scale_g`]).
     pub measured_g: Option<f64>,

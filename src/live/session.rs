@@ -42,6 +42,7 @@ use std::time::Duration;
 pub struct Devices {
     /// Jaw 0's and jaw 1's Teensy.
     pub teensy: [PathBuf; 2],
+    /// What both Teensys send: the authors' binary frames or text lines.
     pub teensy_format: TeensyFormat,
     /// The scale under the receiver (ground truth for the record, never for the stop).
     pub scale: Option<PathBuf>,
@@ -54,6 +55,7 @@ pub struct Devices {
 /// Everything a pour needs besides its target.
 #[derive(Debug, Clone)]
 pub struct PourSetup {
+    /// Serial paths and arm addresses.
     pub devices: Devices,
     /// Period, spin, core, priority, mlockall.
     pub realtime: LoopConfig,
@@ -63,6 +65,7 @@ pub struct PourSetup {
     pub calibration_dir: PathBuf,
     /// The container being poured from (kept in the trial).
     pub container: String,
+    /// Speeds, limits and fault thresholds of the controller (`[control]`).
     pub control: ControlConfig,
     /// Where trials, plots and latency reports go (a robocap-dataset/1 pour dataset).
     pub out_dir: PathBuf,
@@ -96,7 +99,9 @@ pub const CLASSIFIER_MODEL: &str = "models/classifier.safetensors";
 /// One pour to make.
 #[derive(Debug, Clone)]
 pub struct PourJob {
+    /// Grams to land in the receiver.
     pub target_g: f64,
+    /// What is poured: picks the PWP's substance row and the overpour calibration.
     pub substance: String,
     /// Grams in the container, if known (kept in the trial).
     pub fill_g: Option<f64>,
@@ -134,41 +139,66 @@ impl PourPolicy {
 /// What a pour did.
 #[derive(Debug, Clone, Serialize)]
 pub struct PourReport {
+    /// The trial id (also the report's and plot's file stem).
     pub id: String,
     /// The stop rule: `owe` or `bc`.
     pub policy: String,
+    /// The substance poured.
     pub substance: String,
+    /// Requested grams.
     pub target_g: f64,
+    /// The estimate at which rotate-back was to begin, g (the target itself under `bc`).
     pub stop_weight_g: f64,
+    /// Whether the stop weight lay outside the calibration's fitted range (but near enough to
+    /// be used).
     pub stop_extrapolated: bool,
+    /// The phase the pour ended in (`done`, `aborted`, ...), as [`robocap_controller::Phase::name`].
     pub outcome: String,
+    /// The fault that aborted or refused the pour, as displayed; `None` when it finished.
     pub fault: Option<String>,
+    /// Every phase transition of the controller, in order, as displayed.
     pub transitions: Vec<String>,
+    /// The PWP's estimate when rotate-back began, g; `None` if it never began.
     pub estimate_at_stop_g: Option<f64>,
     /// The scale's settled reading, g.
     pub measured_g: Option<f64>,
     /// On the simulator: the true grams poured.
     pub true_g: Option<f64>,
+    /// The control loop's ticks, overruns and latency percentiles (wake-up lateness, compute,
+    /// tick start to command queued).
     pub latency: StatsSummary,
+    /// Age of each capacitance sample when the tick that used it woke (received to tick start).
     pub sample_age: Percentiles,
+    /// Command issued by a tick to command written to the arm's socket.
     pub command_to_wire: Percentiles,
+    /// What the control thread asked of the OS (core, `SCHED_FIFO`, mlockall) and was granted.
     pub realtime: RtGrant,
+    /// Each Teensy reader's device, format and counters at the end, jaw 0 then jaw 1.
     pub teensy: Vec<TeensyReaderReport>,
+    /// The scale reader's device, baud rate and counters; `None` without a scale.
     pub scale: Option<ScaleReaderReport>,
+    /// The arm link's ports, counters, and whether the final zero velocity was acknowledged.
     pub arm: ArmLinkReport,
+    /// What the loop could not pass on: `{"samples", "events", "commands", "telemetry"}`
+    /// counts of [`LoopCounters`].
     pub loop_drops: serde_json::Value,
     /// The trial and its plot; `None` when not one frame was recorded (nothing to keep).
     pub trial_dir: Option<PathBuf>,
+    /// The pour's plot (`reports/<id>.png`); `None` when not drawn.
     pub plot: Option<PathBuf>,
+    /// Where this report is written as JSON (`reports/<id>.json`).
     pub report: PathBuf,
     /// What of the pour's record could not be kept, and why (a series the dataset writer
     /// refused, a plot that could not be drawn, a file that could not be written); empty when
     /// everything was kept. The pour's outcome does not depend on it.
     pub save_problems: Vec<String>,
+    /// The latency histograms themselves, for plots (not in the JSON).
     #[serde(skip)]
     pub histograms: Option<LoopHistograms>,
+    /// The stop plan the controller ran with (not in the JSON).
     #[serde(skip)]
     pub plan: Option<StopPlan>,
+    /// The controller's outcome, typed (not in the JSON); [`PourReport::status`] reads it.
     #[serde(skip)]
     pub outcome_detail: Option<Outcome>,
 }
@@ -207,10 +237,15 @@ impl PourReport {
 /// The loop's latency histograms themselves (for plots).
 #[derive(Debug, Clone)]
 pub struct LoopHistograms {
+    /// Wake-up lateness, woke - deadline.
     pub lateness: LatencyHistogram,
+    /// Tick compute time.
     pub compute: LatencyHistogram,
+    /// Tick start to its command pushed into the arm's ring.
     pub sample_to_command: LatencyHistogram,
+    /// Sample received to the tick that used it woke.
     pub sample_age: LatencyHistogram,
+    /// Command issued to command written to the arm's socket.
     pub command_to_wire: LatencyHistogram,
 }
 

@@ -44,17 +44,31 @@ pub const FORMAT: &str = "robocap-owe/1";
 /// Why a calibration could not be read or used.
 #[derive(Debug, thiserror::Error)]
 pub enum OweError {
+    /// The calibration file could not be read or written.
     #[error("{path}: {source}")]
     Io {
+        /// The calibration file.
         path: PathBuf,
+        /// What the file system said.
         source: std::io::Error,
     },
+    /// The file is not TOML of the calibration's shape (or the calibration would not serialise).
     #[error("{path}: {message}")]
-    Parse { path: PathBuf, message: String },
+    Parse {
+        /// The calibration file.
+        path: PathBuf,
+        /// The TOML parser's (or serialiser's) message, with line and column.
+        message: String,
+    },
+    /// The file parsed but one field holds a value robocap refuses (wrong format tag, a
+    /// coefficient out of bounds, a substance other than the file name's).
     #[error("{path}: field `{field}`: {message}")]
     Field {
+        /// The calibration file.
         path: PathBuf,
+        /// The offending key, as spelled in the file.
         field: &'static str,
+        /// What is wrong with its value.
         message: String,
     },
     #[error(
@@ -62,26 +76,48 @@ pub enum OweError {
          its overpour polynomial was fitted on ({lo:.1}-{hi:.1} g, usable to {min:.1}-{max:.1} g); \
          collect pours that stop there and refit (robocap collect-owe, robocap-train owe)"
     )]
+    /// The target needs a stop weight too far outside the estimates the polynomial was fitted
+    /// on to trust its extrapolation.
     OutsideFitRange {
+        /// The substance whose calibration was asked.
         substance: String,
+        /// The requested pour, grams.
         target_g: f64,
+        /// The stop weight the polynomial gives, grams.
         stop_g: f64,
+        /// Lower end of `fit_range_g`, grams.
         lo: f64,
+        /// Upper end of `fit_range_g`, grams.
         hi: f64,
+        /// Least stop weight still used (`lo` less the allowed extrapolation, at least 0), grams.
         min: f64,
+        /// Greatest stop weight still used (`hi` plus the allowed extrapolation), grams.
         max: f64,
     },
+    /// No `owe-<substance>.toml` in the calibration directory.
     #[error("no overpour calibration for `{substance}` (looked for {looked})")]
-    Missing { substance: String, looked: String },
+    Missing {
+        /// The substance asked for.
+        substance: String,
+        /// The path that was looked for, for the message.
+        looked: String,
+    },
     #[error(
         "the overpour polynomial of `{substance}` has no stop weight for a {target_g} g target \
          between 0 and twice the target (c0 = {c0}, c1 = {c1}, c2 = {c2})"
     )]
+    /// `x + overpour_g(x) = target` has no root in `[0, 2 target]` (or the target is not a
+    /// positive number of grams).
     NoStopWeight {
+        /// The substance whose calibration was asked.
         substance: String,
+        /// The requested pour, grams.
         target_g: f64,
+        /// The polynomial's constant term, grams.
         c0: f64,
+        /// Its linear coefficient, grams of overpour per gram of estimate.
         c1: f64,
+        /// Its quadratic coefficient, per gram.
         c2: f64,
     },
 }
@@ -94,11 +130,19 @@ pub const MAX_COEFFICIENT: f64 = 1_000.0;
 /// One substance's overpour polynomial, as stored in `calibration/owe-<substance>.toml`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OweCalibration {
+    /// Format tag, [`FORMAT`] (checked at load).
     pub format: String,
+    /// The substance this polynomial is for; must match the file name's.
     pub substance: String,
+    /// Constant term of `overpour_g(x)`, grams (bounded by [`MAX_GRAMS`]).
     pub c0: f64,
+    /// Linear coefficient, grams of overpour per gram of estimate (bounded by
+    /// [`MAX_COEFFICIENT`]).
     pub c1: f64,
+    /// Quadratic coefficient, per gram (bounded by [`MAX_COEFFICIENT`]).
     pub c2: f64,
+    /// Grams subtracted from the solved stop weight (the authors' per-substance safety margin),
+    /// 0 when absent.
     #[serde(default)]
     pub extra_margin_g: f64,
     /// Range of estimates `x` the fit saw, grams.
