@@ -49,9 +49,13 @@ pub mod state {
 /// Reply status bits (byte 7 of a private-protocol reply).
 pub mod status {
     use crate::proto::xarm::cmd::Status;
+    /// Bit 3: the command was invalid or failed (an unknown register, a bad argument).
     pub const INVALID: u8 = Status::INVALID;
+    /// Bit 4: the arm cannot move (not enabled, or stopped by an error until cleaned).
     pub const NOT_READY: u8 = Status::NOT_READY;
+    /// Bit 5: a warning is pending.
     pub const WARN: u8 = Status::WARNING;
+    /// Bit 6: an error is pending (its code in `get_err_warn_code`).
     pub const ERROR: u8 = Status::ERROR;
 }
 

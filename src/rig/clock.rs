@@ -45,6 +45,7 @@ pub struct Pacer {
 }
 
 impl Pacer {
+    /// Periods of `period` counted from `clock`'s start (rig time 0), not from now.
     pub fn new(clock: RigClock, period: Duration) -> Self {
         Pacer {
             clock,

@@ -109,10 +109,15 @@ impl Default for RigConfig {
 #[derive(Debug, Clone, Default, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WorldSettings {
+    /// The container gripped, by its simulator name (unset: the PP cup).
     pub container: Option<String>,
+    /// The substance in it, by its simulator name (unset: water).
     pub substance: Option<String>,
+    /// Grams in the container at the start (unset: 150).
     pub fill_g: Option<f64>,
+    /// Recording day, which sets the boards' offsets and gain (unset: 0).
     pub day: Option<u32>,
+    /// Seed of the world's randomness (unset: 0; the rig's own faults draw from its `seed`).
     pub seed: Option<u64>,
     /// The gripper's opening at the start, mm: unset holds the container in a closed grasp
     /// (a pour), a value starts open with the container standing between the jaws (a grasp
@@ -129,10 +134,15 @@ pub struct WorldSettings {
 #[derive(Debug, Clone, Default, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Faults {
+    /// Serial faults of jaw 0's Teensy.
     pub teensy0: SerialFaults,
+    /// Serial faults of jaw 1's Teensy.
     pub teensy1: SerialFaults,
+    /// Stuck and saturated electrodes (both jaws).
     pub electrodes: ElectrodeFaults,
+    /// Faults of the scale's line and load cell.
     pub scale: ScaleFaults,
+    /// Faults of the arm controller: late replies, stalls, errors, dropped connections.
     pub arm: ArmFaults,
 }
 
@@ -214,8 +224,11 @@ pub struct ElectrodeFaults {
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ScaleFaults {
+    /// Probability that a byte is lost.
     pub drop_p: f64,
+    /// Probability that a byte arrives altered.
     pub corrupt_p: f64,
+    /// Windows during which the scale is unplugged (pty closed, symlink gone).
     pub vanish: Vec<Window>,
     /// Probability that a line is replaced by a line of printable garbage.
     pub garbage_p: f64,
@@ -260,6 +273,7 @@ pub struct ArmFaults {
     /// Controller error raised once joint motion has lasted `error_after_motion_s`
     /// (31: collision caused abnormal current). The arm stops, state 4, until cleaned.
     pub error_code: Option<u8>,
+    /// Seconds of joint motion after which `error_code` is raised.
     pub error_after_motion_s: f64,
     /// Connections to the command and report ports are closed this long after they open.
     pub drop_after_s: Option<f64>,

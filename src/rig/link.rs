@@ -125,27 +125,51 @@ pub struct LinkStats {
 /// A plain copy of [`LinkStats`].
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct LinkCounts {
+    /// Units the device handed to the chain (counted by [`Tracer`]).
     pub units: u64,
+    /// Bytes the device handed to the chain (counted by [`Tracer`]).
     pub bytes: u64,
+    /// Bytes removed by [`ByteFaults`].
     pub dropped_bytes: u64,
+    /// Bytes altered by [`ByteFaults`].
     pub corrupted_bytes: u64,
+    /// Bytes discarded while the device had vanished ([`Vanishing`]).
     pub vanished_bytes: u64,
+    /// Times the device vanished.
     pub vanishes: u64,
+    /// Times it came back.
     pub returns: u64,
+    /// Units held back by [`Delay`], and of those, stalls.
     pub delayed_units: u64,
+    /// Long stalls injected by [`Delay`] (arm replies) or delivery stalls by [`Stall`].
     pub stalls: u64,
+    /// Units [`Stall`] held back and then delivered late.
     pub stalled_units: u64,
+    /// Longest delivery stall of [`Stall`], microseconds of rig time from its start to the
+    /// write that ended it.
     pub longest_stall_us: u64,
+    /// Bursts injected by [`GarbageBursts`].
     pub garbage_bursts: u64,
+    /// Bytes [`GarbageBursts`] inserted (the stream grew by exactly this).
     pub inserted_bytes: u64,
+    /// Bytes [`GarbageBursts`] wrote over (replaced in place; a random byte may equal the one
+    /// it replaced).
     pub overwritten_bytes: u64,
+    /// Groups of more than one unit written together by [`Batch`].
     pub batches: u64,
+    /// Units written in those groups.
     pub batched_units: u64,
+    /// Total time held back by [`Delay`], microseconds.
     pub delay_us: u64,
+    /// Connections closed by [`Cutoff`].
     pub cuts: u64,
+    /// Bytes the endpoint wrote.
     pub written_bytes: u64,
+    /// Bytes the endpoint discarded because no reader had it open (as a USB host does).
     pub unread_bytes: u64,
+    /// Bytes the endpoint discarded because its buffer was full (a reader that stopped reading).
     pub overflow_bytes: u64,
+    /// Times a reader opened the endpoint.
     pub opens: u64,
 }
 
@@ -198,6 +222,7 @@ pub struct Tracer<L> {
 }
 
 impl<L: Link> Tracer<L> {
+    /// Traces `inner` under `name` (the device, in the log lines), counting into `stats`.
     pub fn new(inner: L, name: &'static str, stats: Arc<LinkStats>) -> Self {
         Tracer { inner, name, stats }
     }
@@ -441,6 +466,7 @@ pub struct StallSchedule {
     pub per_s: f64,
     /// A random stall lasts a uniform draw in `[min_s, max_s]`, seconds.
     pub min_s: f64,
+    /// Upper end of a random stall's length, seconds (see `min_s`).
     pub max_s: f64,
     /// Fixed stalls: every unit sent inside a window is held until its end.
     pub windows: Vec<Window>,
@@ -699,6 +725,7 @@ pub struct Vanishing<L> {
 }
 
 impl<L: Link> Vanishing<L> {
+    /// Vanishes `inner` during each of `windows` (given in any order), counting into `stats`.
     pub fn new(inner: L, mut windows: Vec<Window>, stats: Arc<LinkStats>) -> Self {
         windows.sort_by(|a, b| b.at_s.total_cmp(&a.at_s));
         Vanishing {
@@ -762,9 +789,13 @@ impl<L: Link> Link for Vanishing<L> {
 /// probability `stall_p`.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct DelaySchedule {
+    /// Held back from every unit.
     pub fixed: Duration,
+    /// Upper end of the uniform random extra added to every unit.
     pub jitter: Duration,
+    /// Probability that a unit also stalls, in [0, 1].
     pub stall_p: f64,
+    /// How long a stall adds.
     pub stall: Duration,
     /// Stalls happen only from this rig time on, s (so a test can let set-up pass first).
     pub stall_from_s: f64,
@@ -801,6 +832,7 @@ pub struct Delay<L> {
 }
 
 impl<L: Link> Delay<L> {
+    /// Delays `inner`'s units by draws from `schedule` with `rng`, counting into `stats`.
     pub fn new(inner: L, rng: Rng, schedule: DelaySchedule, stats: Arc<LinkStats>) -> Self {
         Delay {
             inner,
@@ -903,6 +935,7 @@ pub struct TcpLink {
 }
 
 impl TcpLink {
+    /// Sends over `stream`, counting into `stats`.
     pub fn new(stream: TcpStream, stats: Arc<LinkStats>) -> Self {
         TcpLink { stream, stats }
     }

@@ -77,7 +77,9 @@ pub enum RigError {
     /// A device could not be created (pty, symlink, port).
     #[error("{what}: {source}")]
     Io {
+        /// What was being done, naming the device or path.
         what: String,
+        /// What the OS said.
         #[source]
         source: io::Error,
     },

@@ -40,6 +40,8 @@ pub struct ScaleDevice {
 }
 
 impl ScaleDevice {
+    /// A printer that replaces a line by garbage with probability `garbage_p` (drawing from
+    /// `rng`) and prints the saturated reading inside each of `overload`.
     pub fn new(rng: Rng, garbage_p: f64, overload: Vec<Window>) -> Self {
         ScaleDevice {
             rng,
