@@ -31,15 +31,22 @@ pub const ONSET_G: f64 = 2.0;
 /// Statistics of one pour.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PourStats {
+    /// First time the weight reaches [`ONSET_G`], s; `None` if it never does.
     pub onset_s: Option<f64>,
+    /// Largest rise of the weight over 0.1 s (10 samples), g.
     pub peak_g_per_100ms: f64,
+    /// Mean weight over the last 0.5 s, g.
     pub total_g: f64,
     /// Mean counts over the first 0.5 s (the content at rest).
     pub start_counts: [f64; ELECTRODES],
+    /// Least count over the pour, per electrode.
     pub min_counts: [f64; ELECTRODES],
+    /// Greatest count over the pour, per electrode.
     pub max_counts: [f64; ELECTRODES],
     /// Counts before the onset minus counts at the end (NaN without an onset).
     pub change_counts: [f64; ELECTRODES],
+    /// When the counts first moved half of their largest excursion from `start_counts`, s;
+    /// `None` for an electrode that never moved 8 counts.
     pub half_change_s: [Option<f64>; ELECTRODES],
 }
 
@@ -107,14 +114,18 @@ pub fn pour_stats(trial: &Trial) -> Option<PourStats> {
 /// Mean, standard deviation and median over trials.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct MeanSd {
+    /// Mean of the finite values (NaN when there is none).
     pub mean: f64,
+    /// Population standard deviation (divided by `n`).
     pub sd: f64,
     /// Robust to an odd trial (one real vinegar pour had a wet cup outside).
     pub median: f64,
+    /// Finite values counted (non-finite ones, such as a missing onset, are left out).
     pub n: usize,
 }
 
 impl MeanSd {
+    /// The statistics of the finite values of `xs`.
     pub fn of(xs: impl IntoIterator<Item = f64>) -> MeanSd {
         let mut v: Vec<f64> = xs.into_iter().filter(|x| x.is_finite()).collect();
         let n = v.len();
@@ -154,14 +165,23 @@ impl MeanSd {
 /// Statistics of a group of pours.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct GroupStats {
+    /// Pours in the group.
     pub trials: usize,
+    /// Of [`PourStats::onset_s`], s.
     pub onset_s: MeanSd,
+    /// Of [`PourStats::peak_g_per_100ms`], g.
     pub peak_g_per_100ms: MeanSd,
+    /// Of [`PourStats::total_g`], g.
     pub total_g: MeanSd,
+    /// Of [`PourStats::start_counts`], one per electrode.
     pub start_counts: Vec<MeanSd>,
+    /// Of [`PourStats::min_counts`], one per electrode.
     pub min_counts: Vec<MeanSd>,
+    /// Of [`PourStats::max_counts`], one per electrode.
     pub max_counts: Vec<MeanSd>,
+    /// Of [`PourStats::change_counts`], one per electrode.
     pub change_counts: Vec<MeanSd>,
+    /// Of [`PourStats::half_change_s`], one per electrode, s.
     pub half_change_s: Vec<MeanSd>,
 }
 
@@ -189,9 +209,13 @@ pub fn group_stats(stats: &[PourStats]) -> GroupStats {
 /// PWP metrics of a group, grams.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Tracking {
+    /// Trials in the group.
     pub trials: usize,
+    /// Mean `|estimate - measured|` over the rows in the tracking band, grams.
     pub tracking_g: Option<f64>,
+    /// Mean `|final estimate - final measured|`, grams.
     pub final_abs_error_g: Option<f64>,
+    /// Mean over trials of each trial's mean error at the raw level crossings, grams.
     pub level_mean_abs_g: Option<f64>,
 }
 
@@ -216,8 +240,11 @@ pub fn tracking_by_substance(eval: &PwpEvaluation) -> BTreeMap<String, Tracking>
 /// One substance, real and simulated.
 #[derive(Debug, Clone, Serialize)]
 pub struct SubstanceComparison {
+    /// The substance, as named in the real dataset.
     pub substance: String,
+    /// Statistics of its real pours.
     pub real: GroupStats,
+    /// Statistics of its simulated pours (the scale preprocessed as the real one was).
     pub sim: GroupStats,
     /// The PWP on the real pours, each judged by a cross-validation fold that did not see it.
     pub real_tracking: Option<Tracking>,
@@ -228,9 +255,11 @@ pub struct SubstanceComparison {
 /// The whole comparison.
 #[derive(Debug, Clone, Serialize)]
 pub struct Comparison {
+    /// One per substance of the real dataset, in its order.
     pub substances: Vec<SubstanceComparison>,
-    /// How the simulated pours were made.
+    /// How the simulated pours were made: this many per substance,
     pub sim_trials_per_substance: u32,
+    /// from this seed ([`CompareConfig::seed`]).
     pub seed: u64,
 }
 
@@ -243,6 +272,7 @@ pub struct CompareConfig {
     pub seed: u64,
     /// The simulated pour (container, fill, timing); substance and seed are set per trial.
     pub base: PourSimConfig,
+    /// How much each simulated pour differs from `base` (fill, speed, timing).
     pub variation: PourVariation,
     /// Prediction threads.
     pub threads: usize,

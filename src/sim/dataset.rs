@@ -48,6 +48,7 @@ pub enum Refill {
 pub struct GraspVariation {
     /// Fill as a share of the container's volume: mean and spread (uniform ±).
     pub fill_share: f64,
+    /// Spread of the fill share around `fill_share` (uniform ±, of the volume).
     pub fill_share_spread: f64,
     /// Grasp height spread around the container's nominal height, mm (uniform ±).
     pub height_spread_mm: f64,

@@ -215,6 +215,7 @@ pub const DAY_GAIN_SPREAD: f64 = 0.015;
 pub const DRIFT_PER_ITERATION_COUNTS: f64 = 0.15;
 /// Stationary spread and time constant of the within-trial drift.
 pub const DRIFT_COUNTS: f64 = 0.3;
+/// Time constant of the within-trial drift (an Ornstein-Uhlenbeck process), s.
 pub const DRIFT_TAU_S: f64 = 40.0;
 
 /// A fixed seed for the rig's day-to-day variation: days are a property of the rig, shared by

@@ -44,6 +44,7 @@ pub const BEVERLOO_K: f64 = 1.0;
 pub const AVALANCHE_TAU_S: f64 = 0.08;
 /// Surface lag of a liquid: `tau = SLOSH_TAU_S + SLOSH_VISCOUS * sqrt(nu [m²/s])`, s.
 pub const SLOSH_TAU_S: f64 = 0.08;
+/// The viscous part of the surface lag, s per `sqrt(m²/s)` (see [`SLOSH_TAU_S`]).
 pub const SLOSH_VISCOUS: f64 = 10.0;
 /// Wall inclination over which a sliding bed goes from holding to sliding freely, deg.
 pub const SLIDE_RAMP_DEG: f64 = 20.0;
@@ -126,6 +127,7 @@ impl Content {
         }
     }
 
+    /// What the content is.
     pub fn substance(&self) -> Substance {
         self.substance
     }
@@ -342,6 +344,7 @@ pub struct Flight {
 const MERGE_S: f64 = 0.002;
 
 impl Flight {
+    /// Nothing in flight.
     pub fn new() -> Flight {
         Flight {
             packets: VecDeque::with_capacity(512),

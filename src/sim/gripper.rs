@@ -23,6 +23,8 @@ pub const PAD_STIFFNESS_N_MM: f64 = 8.0;
 pub const PUSH_FORCE_N: f64 = 0.4;
 /// Contact layer with no force and its floor under full force, mm.
 pub const CONTACT_FREE_MM: f64 = 0.5;
+/// The contact layer's floor under full force, mm: it thins from [`CONTACT_FREE_MM`] towards
+/// this as the grip force grows.
 pub const CONTACT_MIN_MM: f64 = 0.03;
 /// Force scale of the contact layer's squeezing, N.
 pub const CONTACT_FORCE_N: f64 = 1.5;

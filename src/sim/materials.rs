@@ -17,28 +17,46 @@ use std::str::FromStr;
 /// The nine containers of the classification task.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Container {
+    /// A 12 oz paper cup: 0.4 mm board with a PE coating, soft.
     Paper,
+    /// An expanded polystyrene cup: nearly air for the field, but 2.6 mm thick.
     Styrofoam,
+    /// A straight mug: a thick wall of high permittivity.
     Ceramic,
+    /// A slightly tapered glass tumbler.
     Glass,
+    /// A turned wooden cup: thick, of low permittivity when dry.
     Wood,
+    /// A collapsible-style silicone cup, very soft.
     Silicone,
+    /// A clear PET cup with a very thin wall.
     Pet,
+    /// The authors' polypropylene cup, the one of the real pours.
     Pp,
+    /// A stiff polycarbonate tumbler.
     Pc,
 }
 
 /// The nine substances of the classification task.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Substance {
+    /// Rolled oats: granular, light (bulk 0.35-0.45 g/ml), steep angle of repose.
     Oats,
+    /// White vinegar (5 % acetic acid): a conducting liquid, like water.
     Vinegar,
+    /// Vegetable oil: an insulating liquid (permittivity 3) that leaves a draining film.
     Oil,
+    /// Honey: a very viscous liquid, weakly conducting.
     Honey,
+    /// Corn starch: a cohesive powder.
     Starch,
+    /// White rice: granular; one of the real pours' substances.
     Rice,
+    /// Lentils: granular; one of the real pours' substances.
     Lentils,
+    /// Granulated sugar: granular.
     Sugar,
+    /// Tap water: a conducting liquid; one of the real pours' substances.
     Water,
 }
 

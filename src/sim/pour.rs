@@ -34,6 +34,7 @@ pub enum WeightOutput {
 }
 
 impl WeightOutput {
+    /// `authors`, `held` or `raw`, as the CLI spells it.
     pub fn name(self) -> &'static str {
         match self {
             WeightOutput::Authors => "authors",
@@ -88,23 +89,30 @@ impl Default for PourSimConfig {
 /// Ground truth at each capacitance sample.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct PourTruth {
+    /// The capacitance samples' times, s (the trial's `t_s`).
     pub t_s: Vec<f64>,
     /// Grams in the receiving cup.
     pub poured_g: Vec<f64>,
+    /// Grams that have left the lip but not yet landed.
     pub in_flight_g: Vec<f64>,
+    /// Grams still in the container.
     pub remaining_g: Vec<f64>,
     /// Grams per second over the lip.
     pub outflow_g_s: Vec<f64>,
+    /// The wrist's tilt from upright, deg.
     pub angle_deg: Vec<f64>,
 }
 
 /// A simulated pour with what the recording does not show.
 #[derive(Debug, Clone)]
 pub struct PourRecording {
+    /// What the rig would have recorded (capacitance, weight as configured, meta).
     pub trial: Trial,
+    /// What really happened, at each capacitance sample.
     pub truth: PourTruth,
-    /// The scale's 10 Hz readings on the recording clock.
+    /// The scale's 10 Hz readings on the recording clock: their times, s,
     pub scale_t_s: Vec<f64>,
+    /// and their grams.
     pub scale_g: Vec<f64>,
 }
 

@@ -31,8 +31,12 @@ pub const FRINGE_BANDS: [(f64, f64); 2] = [(0.0, 0.7), (2.0, 0.3)];
 /// about 6 % of its full change for water and vinegar, about 20 % for oil, rice and lentils
 /// (a dielectric's field spreads further than a conductor's, which ends on its surface).
 pub const BOTTOM_SHARE_CONDUCTOR: f64 = 0.25;
+/// The share for a dielectric content (see [`BOTTOM_SHARE_CONDUCTOR`]); between the two, the
+/// share follows the content's conductor share.
 pub const BOTTOM_SHARE_DIELECTRIC: f64 = 0.75;
+/// Height above the bottom over which the bottom content's share falls off by `1/e`, mm.
 pub const BOTTOM_RANGE_MM: f64 = 10.0;
+/// Distance from the wall over which the bottom content's share falls off by `1/e`, mm.
 pub const BOTTOM_REACH_MM: f64 = 8.0;
 /// Longest internal step, s: the scale's 12 Hz oscillator and the avalanches need it.
 pub const MAX_SUBSTEP_S: f64 = 0.002;
@@ -47,6 +51,8 @@ pub const RECEIVER_AREA_MM2: f64 = 6362.0;
 /// Receiving cup and scale pan as a conducting body reached through the stream, pF: with
 /// nothing in the cup, and added by 150 ml of conducting liquid in it.
 pub const RECEIVER_EMPTY_PF: f64 = 30.0;
+/// Added by 150 ml of conducting liquid in the receiving cup, pF (growing with the cube root
+/// of the volume poured).
 pub const RECEIVER_FULL_PF: f64 = 6.0;
 /// Outflow above which the stream is continuous (an electrical path to the cup), g/s.
 pub const STREAM_CONTINUOUS_G_S: f64 = 4.0;
@@ -55,7 +61,9 @@ pub const STREAM_CONTINUOUS_G_S: f64 = 4.0;
 /// water, day 0, seed 0, held in a closed grasp.
 #[derive(Debug, Clone, PartialEq)]
 pub struct WorldConfig {
+    /// The container gripped.
     pub container: Container,
+    /// What is in it.
     pub substance: Substance,
     /// Grams in the container.
     pub fill_g: f64,
