@@ -21,9 +21,13 @@ use std::path::{Path, PathBuf};
 ///   JSON analogue of a column; the character position of a JSON syntax error is in `message`.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct TrialError {
+    /// The file the problem is in (or that is missing).
     pub file: PathBuf,
+    /// The 1-based physical line, if the problem is on one.
     pub line: Option<u64>,
+    /// The CSV column's header name, or the JSON file's top-level key.
     pub column: Option<String>,
+    /// What is wrong, in words.
     pub message: String,
 }
 
@@ -212,7 +216,9 @@ pub enum DatasetError {
     /// reports as a [`TrialError`] naming the file).
     #[error("{}: {source}", path.display())]
     Io {
+        /// The file or directory operated on.
         path: PathBuf,
+        /// What the file system said.
         #[source]
         source: std::io::Error,
     },

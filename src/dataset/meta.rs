@@ -25,7 +25,9 @@ use super::FORMAT;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum TrialKind {
+    /// Substance poured from a tilted container onto the scale.
     Pour,
+    /// A container held still in the gripper, for material classification.
     Grasp,
 }
 
@@ -65,12 +67,14 @@ impl FromStr for TrialKind {
 /// on write.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DatasetInfo {
+    /// What every trial of the dataset records.
     pub kind: TrialKind,
     /// Every key except `format` and `kind`.
     pub extra: Map<String, Value>,
 }
 
 impl DatasetInfo {
+    /// The info of a dataset of `kind` with no further keys.
     pub fn new(kind: TrialKind) -> DatasetInfo {
         DatasetInfo {
             kind,
@@ -88,8 +92,9 @@ pub struct TrialMeta {
     pub container: String,
     /// Grams in the container before the trial.
     pub fill_g: Option<f64>,
-    /// Recording day and the trial's iteration within it.
+    /// Recording day (the boards' offsets and gain drift from day to day).
     pub day: Option<u32>,
+    /// The trial's iteration within its day (the boards also drift slowly over a day).
     pub iteration: Option<u32>,
     /// Grams the pour aimed for.
     pub target_g: Option<f64>,
@@ -104,6 +109,7 @@ pub struct TrialMeta {
 }
 
 impl TrialMeta {
+    /// The meta of a trial of `substance` in `container`, everything else unknown.
     pub fn new(substance: impl Into<String>, container: impl Into<String>) -> TrialMeta {
         TrialMeta {
             substance: substance.into(),

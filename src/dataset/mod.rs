@@ -57,12 +57,17 @@ pub const FORMAT: &str = "robocap-dataset/1";
 /// Electrode columns `e0..e9` of `capacitance.csv`.
 pub const ELECTRODES: usize = 10;
 
-/// File names of the layout.
+/// The dataset's description at its root ([`DatasetInfo`]).
 pub const INFO_FILE: &str = "dataset.json";
+/// The folder under the root holding one folder per trial, named by its id.
 pub const TRIALS_DIR: &str = "trials";
+/// A trial's labels and facts ([`TrialMeta`]), in its folder.
 pub const META_FILE: &str = "meta.json";
+/// A trial's capacitance series ([`Capacitance`]), required.
 pub const CAPACITANCE_FILE: &str = "capacitance.csv";
+/// A trial's scale series ([`WeightSeries`]), optional.
 pub const WEIGHT_FILE: &str = "weight.csv";
+/// A trial's wrist-angle series ([`ArmSeries`]), optional.
 pub const ARM_FILE: &str = "arm.csv";
 
 /// One recording.
@@ -70,9 +75,13 @@ pub const ARM_FILE: &str = "arm.csv";
 pub struct Trial {
     /// The directory name under `trials/`.
     pub id: String,
+    /// `meta.json`: labels and what is known about the trial.
     pub meta: TrialMeta,
+    /// `capacitance.csv`: the electrodes' counts at 100 Hz.
     pub capacitance: Capacitance,
+    /// `weight.csv`, if the trial has one.
     pub weight: Option<WeightSeries>,
+    /// `arm.csv`, if the trial has one.
     pub arm: Option<ArmSeries>,
 }
 
@@ -81,6 +90,7 @@ pub struct Trial {
 pub struct Dataset {
     /// Where it was loaded from.
     pub root: PathBuf,
+    /// `dataset.json`: its kind and further keys.
     pub info: DatasetInfo,
     /// Sorted by id.
     pub trials: Vec<Trial>,
@@ -249,6 +259,7 @@ impl Trial {
         self.capacitance.len()
     }
 
+    /// Whether the trial has no capacitance sample.
     pub fn is_empty(&self) -> bool {
         self.capacitance.is_empty()
     }
@@ -455,10 +466,12 @@ impl DatasetWriter {
         Ok(())
     }
 
+    /// The dataset's root folder (the one holding `dataset.json`).
     pub fn root(&self) -> &Path {
         &self.root
     }
 
+    /// The dataset's `dataset.json`, as found on opening or as created.
     pub fn info(&self) -> &DatasetInfo {
         &self.info
     }

@@ -25,6 +25,7 @@ pub struct ExtraColumns {
 }
 
 impl ExtraColumns {
+    /// Whether the file had no columns beyond the format's.
     pub fn is_empty(&self) -> bool {
         self.names.is_empty()
     }
@@ -96,12 +97,16 @@ impl ExtraColumns {
 /// `capacitance.csv`: `t_s,e0,...,e9` at 100 Hz, counts as reported by the sensing boards.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Capacitance {
+    /// Sample times, seconds since the recording started (finite, strictly increasing).
     pub t_s: Vec<f64>,
+    /// Counts of electrodes `e0..e9` at each sample (jaw 0's five, then jaw 1's).
     pub counts: Vec<[f32; ELECTRODES]>,
+    /// Columns beyond `t_s,e0..e9`, kept verbatim.
     pub extra: ExtraColumns,
 }
 
 impl Capacitance {
+    /// A series of `counts` at `t_s` (of equal length), with no extra columns.
     pub fn new(t_s: Vec<f64>, counts: Vec<[f32; ELECTRODES]>) -> Capacitance {
         Capacitance {
             t_s,
@@ -115,6 +120,7 @@ impl Capacitance {
         self.t_s.len()
     }
 
+    /// Whether there is no sample.
     pub fn is_empty(&self) -> bool {
         self.t_s.is_empty()
     }
@@ -123,12 +129,16 @@ impl Capacitance {
 /// `weight.csv`: `t_s,grams`, the scale under the receiving container.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct WeightSeries {
+    /// Reading times, seconds since the recording started (finite, strictly increasing).
     pub t_s: Vec<f64>,
+    /// The scale's reading at each time, g.
     pub grams: Vec<f64>,
+    /// Columns beyond `t_s,grams`, kept verbatim.
     pub extra: ExtraColumns,
 }
 
 impl WeightSeries {
+    /// A series of `grams` at `t_s` (of equal length), with no extra columns.
     pub fn new(t_s: Vec<f64>, grams: Vec<f64>) -> WeightSeries {
         WeightSeries {
             t_s,
@@ -137,10 +147,12 @@ impl WeightSeries {
         }
     }
 
+    /// Number of readings.
     pub fn len(&self) -> usize {
         self.t_s.len()
     }
 
+    /// Whether there is no reading.
     pub fn is_empty(&self) -> bool {
         self.t_s.is_empty()
     }
@@ -170,7 +182,9 @@ impl WeightSeries {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ArmPhase {
+    /// Tilting towards the lip (pouring).
     Forward,
+    /// Rotating back towards upright (stopping the pour).
     Back,
 }
 
@@ -210,18 +224,23 @@ impl FromStr for ArmPhase {
 /// `arm.csv`: `t_s,angle_deg[,phase]`, the wrist angle during a pour.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct ArmSeries {
+    /// Sample times, seconds since the recording started (finite, strictly increasing).
     pub t_s: Vec<f64>,
+    /// The wrist's tilt at each time, deg.
     pub angle_deg: Vec<f64>,
     /// One entry per sample; `None` where the cell is empty or the file has no `phase` column.
     pub phase: Vec<Option<ArmPhase>>,
+    /// Columns beyond `t_s,angle_deg,phase`, kept verbatim.
     pub extra: ExtraColumns,
 }
 
 impl ArmSeries {
+    /// Number of samples.
     pub fn len(&self) -> usize {
         self.t_s.len()
     }
 
+    /// Whether there is no sample.
     pub fn is_empty(&self) -> bool {
         self.t_s.is_empty()
     }
