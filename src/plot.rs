@@ -44,12 +44,16 @@ pub enum SeriesStyle {
 /// One named data series of a [`LinePlot`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Series {
+    /// Its legend entry.
     pub name: String,
+    /// `(x, y)` in data units; non-finite points are skipped.
     pub points: Vec<(f64, f64)>,
+    /// Line, dashed line or markers.
     pub style: SeriesStyle,
 }
 
 impl Series {
+    /// A series drawn in `style`.
     pub fn new(name: impl Into<String>, points: Vec<(f64, f64)>, style: SeriesStyle) -> Self {
         Self {
             name: name.into(),
@@ -84,7 +88,9 @@ impl Series {
 /// plot with its label above the line at the right end.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HLine {
+    /// Where, in the y axis's data units.
     pub y: f64,
+    /// The text drawn above its right end.
     pub label: String,
 }
 
@@ -95,11 +101,17 @@ pub struct HLine {
 /// moves to the corner hiding the least data (upper-right, lower-right, lower-left).
 #[derive(Debug, Clone, PartialEq)]
 pub struct LinePlot {
+    /// Drawn above the plotting area.
     pub title: String,
+    /// The x axis's caption (with its unit, e.g. `time (s)`).
     pub x_label: String,
+    /// The y axis's caption (with its unit).
     pub y_label: String,
+    /// Drawn in order; series `i` takes palette colour `i` (listed at [`LinePlot::series()`]).
     pub series: Vec<Series>,
+    /// Horizontal reference lines.
     pub hlines: Vec<HLine>,
+    /// Logarithmic y axis; non-positive y values (and reference lines) are then skipped.
     pub log_y: bool,
     /// Image size in pixels (width, height); ignored when the plot is a panel of
     /// [`save_grid_png`].
@@ -188,10 +200,15 @@ pub fn save_grid_png(
 /// not drawn. `markers` are vertical dashed lines with a label (e.g. p99, p99.9).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Histogram {
+    /// Drawn above the plotting area.
     pub title: String,
+    /// The x axis's caption (with its unit, e.g. `latency (us)`).
     pub x_label: String,
+    /// `(lower, upper, count)` per bin, bounds in the x axis's units.
     pub bins: Vec<(f64, f64, u64)>,
+    /// `(x, label)` of each vertical dashed marker line.
     pub markers: Vec<(f64, String)>,
+    /// Image size in pixels (width, height).
     pub size: (u32, u32),
 }
 
