@@ -51,7 +51,9 @@ pub struct DemoConfig {
     /// Nominal fill, g, varied by `fill_spread_g` (uniform ±) and never below
     /// `target + min_headroom_g`.
     pub fill_g: f64,
+    /// Half-width of the uniform spread of the fill around `fill_g`, g.
     pub fill_spread_g: f64,
+    /// Grams the fill must exceed the target by, so that a demonstration can reach it.
     pub min_headroom_g: f64,
     /// After the wrist is upright again, how long the recording goes on, s (the controller's
     /// `settle_s`: the final weight is what the scale would show when a pour is done).
@@ -107,7 +109,9 @@ pub struct Demo {
     /// The pour as simulated (world, seed, fill, rotate-back, length): `record_pour` of it
     /// gives the trial again.
     pub config: PourSimConfig,
+    /// What was poured.
     pub substance: Substance,
+    /// The grams the demonstration aimed for (and landed within [`DemoConfig::tolerance_g`] of).
     pub target_g: f64,
     /// Tick (sample index) at which rotate-back began.
     pub stop_tick: usize,

@@ -109,6 +109,7 @@ impl OweCollectConfig {
 pub struct OwePour {
     /// Trial id, `owe-<substance>-s<stop>-r<repeat>`.
     pub id: String,
+    /// What was poured.
     pub substance: Substance,
     /// The stop value the controller rotated back at, g.
     pub stop_g: f64,
@@ -305,13 +306,18 @@ pub enum Collected<'a> {
     /// Poured and written (done or aborted: [`OwePour::is_done`]). `problems`: what of its
     /// record the writer would not keep (the rest was kept).
     Poured {
+        /// The pour and its trial.
         pour: &'a OwePour,
+        /// One message per part of the record that was not kept; empty when all was.
         problems: &'a [String],
     },
     /// It could not be poured or not be written at all; nothing of it was kept.
     Failed {
+        /// The trial id it would have had.
         id: &'a str,
+        /// What was to be poured.
         substance: Substance,
+        /// Why it failed, with its context.
         error: &'a str,
     },
 }
@@ -319,7 +325,9 @@ pub enum Collected<'a> {
 /// One pour that failed, for the summary.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FailedPour {
+    /// The trial id it would have had.
     pub id: String,
+    /// Why it failed, with its context.
     pub error: String,
 }
 
@@ -398,7 +406,9 @@ impl OweCollectSummary {
 pub struct PlannedPour {
     /// The substance's name.
     pub substance: String,
+    /// The estimate to rotate back at, g.
     pub stop_g: f64,
+    /// Repeat number of this substance and stop value, from 1.
     pub repeat: u32,
     /// [`trial_id_of`] of the above.
     pub id: String,

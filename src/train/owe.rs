@@ -69,6 +69,7 @@ pub enum SkipReason {
 /// One pour in the fit.
 #[derive(Debug, Clone, PartialEq)]
 pub struct OwePoint {
+    /// The pour's trial id.
     pub id: String,
     /// Estimate at rotate-back, g.
     pub x_g: f64,
@@ -93,8 +94,9 @@ pub struct OweFitStats {
     pub loo_rmse_g: f64,
     /// Largest leave-one-out residual, g.
     pub loo_max_abs_residual_g: f64,
-    /// Smallest and largest `x` fitted, g.
+    /// Smallest `x` fitted, g.
     pub x_min_g: f64,
+    /// Largest `x` fitted, g.
     pub x_max_g: f64,
 }
 
@@ -104,6 +106,7 @@ pub struct OweFit {
     /// The calibration, its `extra` holding a `[fit]` table with [`OweFitStats`], the number
     /// of pours fitted and skipped, and the dataset.
     pub calibration: OweCalibration,
+    /// In-sample and leave-one-out residuals, and the range of estimates fitted.
     pub stats: OweFitStats,
     /// The pours fitted, in the order given.
     pub points: Vec<OwePoint>,
@@ -114,17 +117,22 @@ pub struct OweFit {
 /// Why a fit could not be made.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum OweFitError {
+    /// Fewer usable pours of the substance than a parabola needs ([`MIN_POURS`]).
     #[error(
         "{dataset}: {usable} usable pour(s) of `{substance}` for an overpour fit, need at least \
          {MIN_POURS}{}",
         skipped_note(.skipped, *.total)
     )]
     TooFew {
+        /// Where the trials came from, as given to [`fit_owe`].
         dataset: String,
+        /// The substance to be fitted.
         substance: String,
+        /// Its pours that could be points of the fit.
         usable: usize,
         /// Pours of the substance in the dataset.
         total: usize,
+        /// Its pours left out, and why.
         skipped: Vec<Skipped>,
     },
 }
