@@ -46,7 +46,9 @@ impl Default for LockstepConfig {
 /// A finished lockstep pour.
 #[derive(Debug, Clone)]
 pub struct LockstepPour {
+    /// The controller's outcome: phase, fault, stop plan, estimate at stop.
     pub outcome: Outcome,
+    /// Every tick's record and the scale's readings, as the live recorder keeps them.
     pub log: PourLog,
     /// Grams that left the container (landed plus still in flight) at the end.
     pub true_g: f64,

@@ -100,11 +100,17 @@ pub struct LoopCounters {
 pub struct LoopResult {
     /// The rings, handed back so that the caller can drain what arrives after the loop.
     pub rings: LoopRings,
+    /// The controller as the loop left it (its transitions; it can still observe the arm).
     pub controller: Controller,
+    /// The controller's outcome when the loop ended.
     pub outcome: Outcome,
+    /// Ticks, overruns, wake-up lateness, compute time and tick-to-command latency.
     pub stats: LoopStats,
+    /// Each capacitance sample's age when the tick that used it started (received to start).
     pub sample_age: LatencyHistogram,
+    /// Each acknowledged command's time from issue to its write to the arm's socket.
     pub command_to_wire: LatencyHistogram,
+    /// What the control thread asked of the OS (core, `SCHED_FIFO`, mlockall) and was granted.
     pub grant: RtGrant,
 }
 

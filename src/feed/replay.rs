@@ -100,6 +100,8 @@ fn interpolate(ts: &[f64], ys: &[f64], t: f64) -> f64 {
     y0 + (y1 - y0) * (t - t0) / (t1 - t0)
 }
 
+/// How the forward phase of a replayed pour ended: why the controller began rotating back, or
+/// why it never did.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum StopKind {
