@@ -43,21 +43,25 @@ fn count_one() {
 unsafe impl GlobalAlloc for ThreadCountingAllocator {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         count_one();
-        // SAFETY: same contract as ours.
+        // SAFETY: our caller meets `GlobalAlloc::alloc`'s contract for `layout`, which is
+        // exactly what `System.alloc` requires.
         unsafe { System.alloc(layout) }
     }
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
         count_one();
-        // SAFETY: same contract as ours.
+        // SAFETY: our caller meets `alloc_zeroed`'s contract for `layout`, which is exactly what
+        // `System.alloc_zeroed` requires.
         unsafe { System.alloc_zeroed(layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
         count_one();
-        // SAFETY: same contract as ours.
+        // SAFETY: `ptr` was allocated by us with `layout`, that is by `System` (every allocation
+        // is forwarded there), and our caller meets `realloc`'s contract for `new_size`.
         unsafe { System.realloc(ptr, layout, new_size) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as ours.
+        // SAFETY: `ptr` was allocated by us with `layout`, that is by `System` (every allocation
+        // is forwarded there), and is not used again.
         unsafe { System.dealloc(ptr, layout) }
     }
 }

@@ -141,7 +141,8 @@ fn ctrl_c_mid_pour_rotates_back_and_keeps_the_trial() {
         .spawn()
         .unwrap();
     std::thread::sleep(Duration::from_secs(4));
-    // SAFETY: sending a signal to our own child process.
+    // SAFETY: `kill` takes plain integers and touches no memory of ours; the pid is the child
+    // this test spawned and has not reaped yet, so it cannot name another process.
     unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
     let start = Instant::now();
     let status = loop {
