@@ -1,7 +1,7 @@
 //! Bringing the wrist back upright before a pour: `robocap home`.
 //!
 //! A pour starts only with the wrist within `start_tolerance_deg` of `upright_deg`
-//! ([`super::Fault::NotUpright`]), because every tilt, the largest angle and "back at the
+//! ([`Fault::NotUpright`](robocap_controller::Fault::NotUpright)), because every tilt, the largest angle and "back at the
 //! start" are measured from upright. After an arm fault stopped the wrist where it stood, or
 //! after someone moved it by hand, this rotates it back slowly through the same velocity
 //! commands a pour uses, each in force for a short duration, so that if robocap stops the arm

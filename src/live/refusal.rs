@@ -5,7 +5,7 @@
 //! A refusal travels inside `anyhow::Error` like any other error; [`is_refusal`] finds it in
 //! the chain, under any context added on the way. The grasp's refusal to pour on an unsure or
 //! unknown classification ([`super::grasp::Refusal`]) counts too, and so does a pour that the
-//! controller refused before the wrist moved ([`super::Fault::is_refusal`]: not upright, not
+//! controller refused before the wrist moved ([`Fault::is_refusal`](robocap_controller::Fault::is_refusal): not upright, not
 //! ready), which ends as a pour report rather than an error.
 
 use crate::stop::owe::OweError;

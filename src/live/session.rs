@@ -214,7 +214,7 @@ pub enum PourStatus {
     /// A fault (or Ctrl-C) ended it after it started: rotated back or stopped safely.
     Aborted,
     /// The controller refused to start it before the wrist moved (not upright, devices not
-    /// ready): [`super::Fault::is_refusal`].
+    /// ready): [`Fault::is_refusal`](robocap_controller::Fault::is_refusal).
     Refused,
 }
 

@@ -500,7 +500,7 @@ pub enum ConfigError {
         /// Longest stall given.
         max: f64,
     },
-    /// More scale lines per burst than [`MAX_BATCH_LINES`].
+    /// More scale lines per burst than the rig allows (`MAX_BATCH_LINES`, 64).
     #[error("faults.scale.batch_lines = {0}: at most {MAX_BATCH_LINES}")]
     BatchLines(usize),
     /// A stuck or saturated electrode that the gripper does not have.

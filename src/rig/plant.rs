@@ -22,7 +22,7 @@ const PRE_TILT_RAD_S: f64 = 0.5;
 /// How long [`tilt_at_rest`] lets the content settle afterwards, s.
 const PRE_TILT_SETTLE_S: f64 = 1.0;
 
-/// Turns the world's wrist to `rad` before a run (at [`PRE_TILT_RAD_S`], then 1 s still so
+/// Turns the world's wrist to `rad` before a run (at 0.5 rad/s, `PRE_TILT_RAD_S`, then 1 s still so
 /// the content's surface settles), as if the arm had been left tilted: the world's clock
 /// advances by that time. Content above the lip spills meanwhile, as it would.
 pub fn tilt_at_rest(world: &mut World, rad: f64) {

@@ -8,18 +8,18 @@
 //!
 //! Read top to bottom, a tick ([`Controller::tick`]) is:
 //!
-//! 1. **Arm.** Take the arm's events ([`ArmView::update`]); between reports, keep the wrist's
-//!    angle by dead reckoning from the commanded velocity ([`Controller::dead_reckon`]).
+//! 1. **Arm.** Take the arm's events (`ArmView::update`); between reports, keep the wrist's
+//!    angle by dead reckoning from the commanded velocity (`Controller::dead_reckon`).
 //! 2. **Frames.** Judge each jaw's new samples by their own stamps and plausibility and join
 //!    the jaws slot by slot into 10-electrode frames ([`JawStreams`]: late deliveries are
 //!    caught up, rejected or lost samples bridged). For every frame completed (at most
 //!    [`MAX_FRAMES_PER_TICK`], so that a backlog after a stall is caught up over a few ticks
 //!    at a bounded cost) slide the 0.1 s window and, while the wrist moves, hand it to the
-//!    [`StopRule`] ([`Controller::take_frame`]); a PWP's grams, scaled by sample / window
+//!    [`StopRule`] (`Controller::take_frame`); a PWP's grams, scaled by sample / window
 //!    (0.01 s / 0.1 s, [`accumulate`]), grow the estimate in Forward.
 //! 3. **Lag.** While a delivery is stalled, the grams the current flow pours over the lag
 //!    ([`JawStreams::lag_ns`]) are what the stop decision adds.
-//! 4. **Faults** ([`Controller::detect_fault`]), by what they demand:
+//! 4. **Faults** (`Controller::detect_fault`), by what they demand:
 //!    - a jaw silent for `jaw_timeout_s`, a run of rejected samples or a hole in a jaw's
 //!      stamps longer than `max_gap_s`, a stuck electrode, a non-finite model output: rotate
 //!      back and abort, while pouring; after rotate-back began they no longer change the pour
@@ -32,10 +32,10 @@
 //!      refuses to start until the wrist is back upright (`robocap home`);
 //!    - before moving: a wrist not within `start_tolerance_deg` of `upright_deg` refuses the
 //!      pour ([`Fault::NotUpright`]).
-//! 5. **State machine** ([`Controller::step_phase`], the phases in [`crate::phase`]): in
+//! 5. **State machine** (`Controller::step_phase`, the phases in [`crate::phase`]): in
 //!    Forward the rule decides ([`StopRule::decide`]: the overpour rule's stop weight, the
 //!    behaviour-cloning policy, ...), then the largest tilt and the time limit; the command
-//!    of the phase entered or continued ([`Controller::command`]).
+//!    of the phase entered or continued (`Controller::command`).
 
 use crate::config::{ConfigError, ControlConfig};
 use crate::fault::Fault;

@@ -1,6 +1,6 @@
 //! The arm: a blocking client of the xArm's command port for set-up, a reader of its report
-//! stream, and the two threads that carry [`ArmCommand`](super::ArmCommand)s to the arm and
-//! [`ArmEvent`](super::ArmEvent)s back while the control loop runs. See `docs/arm.md`.
+//! stream, and the two threads that carry [`ArmCommand`](robocap_controller::ArmCommand)s to the arm and
+//! [`ArmEvent`](robocap_controller::ArmEvent)s back while the control loop runs. See `docs/arm.md`.
 //!
 //! * [`client`]: [`XarmClient`] — connect, `call`, typed helpers, `prepare_for_velocity`.
 //! * [`gripper`]: the gripper through register 124 (more methods of [`XarmClient`]).
