@@ -58,12 +58,17 @@ pub const FORMAT: &str = "robocap-dataset/1";
 /// ([`robocap_controller::ELECTRODES`], the one definition).
 pub use robocap_controller::ELECTRODES;
 
-/// File names of the layout.
+/// The dataset's description at its root ([`DatasetInfo`]).
 pub const INFO_FILE: &str = "dataset.json";
+/// The folder under the root holding one folder per trial, named by its id.
 pub const TRIALS_DIR: &str = "trials";
+/// A trial's labels and facts ([`TrialMeta`]), in its folder.
 pub const META_FILE: &str = "meta.json";
+/// A trial's capacitance series ([`Capacitance`]), required.
 pub const CAPACITANCE_FILE: &str = "capacitance.csv";
+/// A trial's scale series ([`WeightSeries`]), optional.
 pub const WEIGHT_FILE: &str = "weight.csv";
+/// A trial's wrist-angle series ([`ArmSeries`]), optional.
 pub const ARM_FILE: &str = "arm.csv";
 
 /// One recording.
@@ -71,9 +76,13 @@ pub const ARM_FILE: &str = "arm.csv";
 pub struct Trial {
     /// The directory name under `trials/`.
     pub id: String,
+    /// `meta.json`: labels and what is known about the trial.
     pub meta: TrialMeta,
+    /// `capacitance.csv`: the electrodes' counts at 100 Hz.
     pub capacitance: Capacitance,
+    /// `weight.csv`, if the trial has one.
     pub weight: Option<WeightSeries>,
+    /// `arm.csv`, if the trial has one.
     pub arm: Option<ArmSeries>,
 }
 
@@ -82,6 +91,7 @@ pub struct Trial {
 pub struct Dataset {
     /// Where it was loaded from.
     pub root: PathBuf,
+    /// `dataset.json`: its kind and further keys.
     pub info: DatasetInfo,
     /// Sorted by id.
     pub trials: Vec<Trial>,
@@ -250,6 +260,7 @@ impl Trial {
         self.capacitance.len()
     }
 
+    /// Whether the trial has no capacitance sample.
     pub fn is_empty(&self) -> bool {
         self.capacitance.is_empty()
     }
@@ -456,10 +467,12 @@ impl DatasetWriter {
         Ok(())
     }
 
+    /// The dataset's root folder (the one holding `dataset.json`).
     pub fn root(&self) -> &Path {
         &self.root
     }
 
+    /// The dataset's `dataset.json`, as found on opening or as created.
     pub fn info(&self) -> &DatasetInfo {
         &self.info
     }

@@ -1,7 +1,7 @@
 //! Bringing the wrist back upright before a pour: `robocap home`.
 //!
 //! A pour starts only with the wrist within `start_tolerance_deg` of `upright_deg`
-//! ([`super::Fault::NotUpright`]), because every tilt, the largest angle and "back at the
+//! ([`Fault::NotUpright`](robocap_controller::Fault::NotUpright)), because every tilt, the largest angle and "back at the
 //! start" are measured from upright. After an arm fault stopped the wrist where it stood, or
 //! after someone moved it by hand, this rotates it back slowly through the same velocity
 //! commands a pour uses, each in force for a short duration, so that if robocap stops the arm
@@ -59,7 +59,12 @@ pub enum HomeError {
         "the wrist is still {tilt_deg:.1} deg from upright after {seconds:.0} s; check that it \
          can move (no error, not blocked) and try again"
     )]
-    TimedOut { tilt_deg: f64, seconds: f64 },
+    TimedOut {
+        /// The wrist's last tilt from upright, deg.
+        tilt_deg: f64,
+        /// How long it was commanded before giving up, s.
+        seconds: f64,
+    },
 }
 
 /// Command period and each command's duration: a stalled loop stops the arm within 0.2 s.
