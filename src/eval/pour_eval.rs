@@ -28,7 +28,7 @@
 
 use super::table::TextTable;
 use crate::feed::lockstep::{self, LockstepConfig};
-use crate::live::record::PourLog;
+use crate::feed::log::PourLog;
 use crate::plot::{save_grid_png, LinePlot, Series};
 use crate::pwp::{PwpModel, PwpPredictor};
 use crate::rng::Rng;

@@ -8,8 +8,8 @@
 //! log's weight. The tick's command goes to the simulated arm controller at once (the arm's
 //! own latency is in [`LockstepConfig::command_latency_ticks`]).
 
+use crate::feed::log::PourLog;
 use crate::io::arm::{ack_status, arm_state};
-use crate::live::record::PourLog;
 use crate::proto::xarm::cmd::mode;
 use crate::rig::arm::ArmModel;
 use crate::rig::plant::{Plant, SAMPLE_EVERY};

@@ -10,5 +10,6 @@
 //! The tests drive the controller through feeds of their own, scripted tick by tick.
 
 pub mod lockstep;
+pub mod log;
 pub mod realtime;
 pub mod replay;

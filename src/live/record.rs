@@ -8,6 +8,7 @@ use crate::dataset::{
     ArmPhase, ArmSeries, Capacitance, DatasetError, DatasetWriter, Trial, TrialMeta, WeightSeries,
     ELECTRODES,
 };
+use crate::feed::log::PourLog;
 use crate::plot::{save_grid_png, LinePlot, Series};
 use anyhow::Result;
 use robocap_controller::Phase;
@@ -15,15 +16,6 @@ use robocap_controller::SAMPLE_PERIOD_NS;
 use robocap_controller::{FrameRecord, Outcome, TickRecord};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
-
-/// Everything recorded during one pour.
-#[derive(Debug, Clone, Default)]
-pub struct PourLog {
-    /// One per tick, in order.
-    pub ticks: Vec<TickRecord>,
-    /// Scale readings: (seconds on the ticks' clock, grams).
-    pub scale: Vec<(f64, f64)>,
-}
 
 /// What the trial's `meta.json` says about the pour beyond its records.
 #[derive(Debug, Clone)]
@@ -44,39 +36,7 @@ pub struct PourFacts {
     pub extra: serde_json::Map<String, Value>,
 }
 
-/// Readings in the last this-many seconds are averaged for the final weight.
-const SETTLED_SPAN_S: f64 = 0.5;
-
 impl PourLog {
-    /// A log with room for `seconds` of ticks (so that the recorder does not reallocate
-    /// during an ordinary pour).
-    pub fn with_capacity_s(seconds: f64) -> PourLog {
-        let ticks = (seconds * 100.0).ceil() as usize;
-        PourLog {
-            ticks: Vec::with_capacity(ticks),
-            scale: Vec::with_capacity(ticks / 5),
-        }
-    }
-
-    /// The scale's final weight: the median of the readings in the last 0.5 s; `None`
-    /// without readings.
-    pub fn settled_scale_g(&self) -> Option<f64> {
-        let end = self.scale.last()?.0;
-        let mut last: Vec<f64> = self
-            .scale
-            .iter()
-            .filter(|(t, _)| *t >= end - SETTLED_SPAN_S)
-            .map(|&(_, g)| g)
-            .collect();
-        last.sort_by(f64::total_cmp);
-        Some(last[last.len() / 2])
-    }
-
-    /// Whether any tick carried a frame (a trial needs capacitance).
-    pub fn has_frames(&self) -> bool {
-        self.ticks.iter().any(|r| !r.frames.as_slice().is_empty())
-    }
-
     /// The ticks from the first that carried a frame (both jaws had spoken) on.
     fn framed(&self) -> impl Iterator<Item = &TickRecord> {
         self.ticks

@@ -12,9 +12,10 @@
 //! same code runs against the lab's devices and against the virtual rig: only the paths and
 //! addresses in [`Devices`] differ.
 
-use super::record::{write_keeping_what_it_can, PourFacts, PourLog};
+use super::record::{write_keeping_what_it_can, PourFacts};
 use super::refusal::Refused;
 use crate::dataset::{DatasetInfo, DatasetWriter, TrialKind};
+use crate::feed::log::PourLog;
 use crate::feed::realtime::{
     spawn_control_thread, LoopConfig, LoopCounters, LoopResult, LoopRings,
 };

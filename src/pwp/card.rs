@@ -58,7 +58,10 @@ pub enum InputReference {
     /// the window before the tilt begins), plus that level itself as ten more inputs,
     /// standardized with `levels` (the training pours' resting levels). The electrodes' offsets
     /// cancel from the counts, and the level tells the network how full the cup was.
-    Rest { levels: Normalization },
+    Rest {
+        /// How the resting levels themselves (10 more inputs) are standardized.
+        levels: Normalization,
+    },
 }
 
 impl InputReference {
