@@ -9,8 +9,7 @@
 //! own latency is in [`LockstepConfig::command_latency_ticks`]).
 
 use crate::feed::log::PourLog;
-use crate::io::arm::{ack_status, arm_state};
-use crate::proto::xarm::cmd::mode;
+use crate::io::arm::{ack_status, arm_state, is_velocity_mode};
 use crate::rig::arm::ArmModel;
 use crate::rig::plant::{Plant, SAMPLE_EVERY};
 use crate::rig::ArmFaults;
@@ -180,7 +179,7 @@ impl Feed for LockstepFeed {
         self.events.push(ArmEvent::Report {
             received_ns: now_ns,
             state: arm_state(self.plant.arm.state()),
-            velocity_mode: self.plant.arm.mode() == mode::JOINT_VELOCITY,
+            velocity_mode: is_velocity_mode(self.plant.arm.mode()),
             joint7_rad: self.plant.joints()[6],
         });
         if self.tick % 10 == 0 {
