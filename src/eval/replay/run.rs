@@ -1,0 +1,190 @@
+//! The replays themselves: each [`Case`] (a pour at a target with its stop plan) through the
+//! real controller tick ([`replay_stop`]), on a few worker threads, into one [`ReplayRow`]
+//! with the stop's outcome and whether the row counts.
+
+use super::flow::{recording_facts, stop_outcome, RecordingFacts, StopOutcome};
+use super::ReplayConfig;
+use crate::dataset::{Dataset, Trial};
+use crate::eval::crossval::ModelChoice;
+use crate::feed::replay::{replay_stop, StopKind, WristAngle};
+use crate::pwp::{PwpModel, PwpPredictor};
+use anyhow::Result;
+use robocap_controller::StopPlan;
+use serde::Serialize;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// One replayed pour at one target.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReplayRow {
+    pub id: String,
+    pub substance: String,
+    /// Index of the judging model, and whether every model had seen the pour.
+    pub model: usize,
+    pub in_sample: bool,
+    pub target_g: f64,
+    /// The OWE plan (`None` when the polynomial has no stop weight for the target).
+    pub stop_weight_g: Option<f64>,
+    pub expected_overpour_g: Option<f64>,
+    pub extrapolated: bool,
+    /// Where the wrist angle came from: `arm.csv` or `profile`.
+    pub angle_source: &'static str,
+    pub facts: RecordingFacts,
+    /// `total >= target + headroom`.
+    pub reachable: bool,
+    pub stop: StopKind,
+    pub stop_s: Option<f64>,
+    pub estimate_at_stop_g: Option<f64>,
+    /// Present when the controller stopped (any [`StopKind::is_stop`]).
+    pub outcome: Option<StopOutcome>,
+    /// `final - target`, g.
+    pub error_g: Option<f64>,
+    /// Whether the row counts in the summary.
+    pub counted: bool,
+    /// Why it does not (empty when counted).
+    pub status: String,
+    /// The Forward estimate, for the plots.
+    #[serde(skip)]
+    pub trace: Vec<(f64, f64)>,
+}
+
+/// One case to replay: a pour, a target, its judge and its stop plan.
+pub(super) struct Case {
+    /// Index of the trial in the dataset.
+    pub(super) trial: usize,
+    /// The target (or, uncorrected, the stop weight), g.
+    pub(super) target_g: f64,
+    /// The model that judges the pour.
+    pub(super) choice: ModelChoice,
+    /// The stop plan, or why there is none.
+    pub(super) plan: std::result::Result<StopPlan, String>,
+}
+
+/// Replays `cases` on `cfg.threads` workers; the rows come back in the cases' order.
+pub(super) fn run_cases(
+    models: &[PwpModel],
+    dataset: &Dataset,
+    cases: &[Case],
+    cfg: &ReplayConfig,
+    progress: &indicatif::ProgressBar,
+) -> Result<Vec<ReplayRow>> {
+    let next = AtomicUsize::new(0);
+    let worker = || -> Result<Vec<(usize, ReplayRow)>> {
+        // As the control thread does, so that the tick's predictions are the live loop's.
+        robocap_rt::flush_denormals();
+        let mut done = Vec::new();
+        loop {
+            let k = next.fetch_add(1, Ordering::Relaxed);
+            let Some(case) = cases.get(k) else {
+                return Ok(done);
+            };
+            let trial = &dataset.trials[case.trial];
+            progress.set_message(trial.id.clone());
+            done.push((k, replay_case(models, trial, case, cfg)?));
+            progress.inc(1);
+        }
+    };
+    let threads = cfg.threads.clamp(1, cases.len().max(1));
+    // Always on spawned threads: flush-to-zero must not leak into the caller's thread.
+    let parts: Vec<Result<Vec<(usize, ReplayRow)>>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads).map(|_| s.spawn(worker)).collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("replay worker panicked"))
+            .collect()
+    });
+    let mut rows: Vec<Option<ReplayRow>> = vec![None; cases.len()];
+    for part in parts {
+        for (k, row) in part? {
+            rows[k] = Some(row);
+        }
+    }
+    Ok(rows
+        .into_iter()
+        .map(|r| r.expect("every case was replayed"))
+        .collect())
+}
+
+fn replay_case(
+    models: &[PwpModel],
+    trial: &Trial,
+    case: &Case,
+    cfg: &ReplayConfig,
+) -> Result<ReplayRow> {
+    let facts = recording_facts(trial, cfg).expect("cases have a weight series");
+    let angle = WristAngle::of(trial, cfg.tilt);
+    let reachable = facts.total_g >= case.target_g + cfg.headroom_g;
+    let mut row = ReplayRow {
+        id: trial.id.clone(),
+        substance: trial.meta.substance.clone(),
+        model: case.choice.model,
+        in_sample: case.choice.in_sample,
+        target_g: case.target_g,
+        stop_weight_g: None,
+        expected_overpour_g: None,
+        extrapolated: false,
+        angle_source: angle.source(),
+        facts,
+        reachable,
+        stop: StopKind::NoDecision,
+        stop_s: None,
+        estimate_at_stop_g: None,
+        outcome: None,
+        error_g: None,
+        counted: false,
+        status: String::new(),
+        trace: Vec::new(),
+    };
+    let plan = match &case.plan {
+        Ok(p) => *p,
+        Err(e) => {
+            row.stop = StopKind::NoPlan(e.clone());
+            row.status = if reachable {
+                "no stop weight".into()
+            } else {
+                "not reachable".into()
+            };
+            return Ok(row);
+        }
+    };
+    row.stop_weight_g = Some(plan.stop_weight_g);
+    row.expected_overpour_g = Some(plan.expected_overpour_g);
+    row.extrapolated = plan.extrapolated;
+
+    let model = &models[case.choice.model];
+    let substance_row = model
+        .card
+        .substance_row(&trial.meta.substance)
+        .expect("choose_model picks a model that knows the substance");
+    let controller = crate::stop::owe_controller(
+        cfg.control.clone(),
+        plan,
+        PwpPredictor::new(model.clone(), 1),
+        substance_row,
+    )
+    .map_err(|e| anyhow::anyhow!("trial {}: controller: {e}", trial.id))?;
+    let replay = replay_stop(controller, trial, &angle);
+    row.stop = replay.kind.clone();
+    row.stop_s = replay.stop_s;
+    row.estimate_at_stop_g = replay.estimate_at_stop_g;
+    row.trace = replay.trace;
+    if let (true, Some(stop_s), Some(est)) = (
+        replay.kind.is_stop(),
+        replay.stop_s,
+        replay.estimate_at_stop_g,
+    ) {
+        let o = stop_outcome(trial, &facts, &angle, stop_s, est, cfg);
+        row.error_g = Some(o.final_g - case.target_g);
+        row.outcome = Some(o);
+    }
+    row.status = if !reachable {
+        "not reachable".into()
+    } else if row.outcome.is_none() {
+        row.stop.label()
+    } else if row.in_sample && !cfg.include_in_sample {
+        "in-sample".into()
+    } else {
+        String::new()
+    };
+    row.counted = row.status.is_empty();
+    Ok(row)
+}
