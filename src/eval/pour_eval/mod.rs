@@ -23,8 +23,9 @@
 //!   [`save_fig8`] (final weight against target, one panel per substance) and
 //!   [`save_trace_png`] (one pour over time, like Fig. 7, with the truth).
 //!
-//! The final weight of a pour is [`PourLog::settled_scale_g`](crate::live::record::PourLog::settled_scale_g): the median scale reading over
-//! the last 0.5 s of the run, which ends `settle_s` after the wrist is back upright.
+//! The final weight of a pour is
+//! [`PourLog::settled_scale_g`](crate::live::record::PourLog::settled_scale_g): the median scale
+//! reading over the last 0.5 s of the run, which ends `settle_s` after the wrist is back upright.
 //!
 //! The files, one job each:
 //! - `grid.rs`: which pours to make ([`GridConfig`] -> [`PourCase`]s), their seeds and fills.

@@ -6,6 +6,7 @@ use super::run::{run_cases, Case, ReplayRow};
 use super::ReplayConfig;
 use crate::dataset::Dataset;
 use crate::eval::crossval::ModelChoice;
+use crate::eval::fit_quadratic;
 use crate::feed::replay::StopKind;
 use crate::pwp::PwpModel;
 use crate::stop::owe::{self, OweCalibration};
@@ -142,7 +143,7 @@ fn loo_plans(
                         xs.len()
                     ));
                 }
-                let mut cal = OweCalibration::new(substance.clone(), crate::eval::fit_quadratic(&xs, &ys));
+                let mut cal = OweCalibration::new(substance.clone(), fit_quadratic(&xs, &ys));
                 let lo = xs.iter().copied().fold(f64::INFINITY, f64::min);
                 let hi = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
                 cal.fit_range_g = Some([lo, hi]);

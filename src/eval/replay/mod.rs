@@ -2,9 +2,10 @@
 //!
 //! A closed-loop pour cannot be re-run on a recording: the recorded wrist kept tilting where a
 //! controller would have rotated back. The stop decision can: every recorded capacitance
-//! sample goes through the real [`Controller::tick`] in virtual time, exactly as the live loop
-//! would see it, and the tick at which the controller begins rotating back (Forward -> Back)
-//! is the stop moment `t_stop`. What the pour would then have weighed has two parts:
+//! sample goes through the real [`Controller::tick`](robocap_controller::Controller::tick) in
+//! virtual time, exactly as the live loop would see it, and the tick at which the controller
+//! begins rotating back (Forward -> Back) is the stop moment `t_stop`. What the pour would then
+//! have weighed has two parts:
 //!
 //! - **measured** (from `weight.csv`): the scale at `t_stop` plus what it shows arriving
 //!   within the stream's fall delay `d` after it, `W(t_stop + d)` less the tare. That is what
