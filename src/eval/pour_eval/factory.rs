@@ -15,9 +15,14 @@ use std::path::Path;
 /// settings. Everything that can be checked before pouring is checked when it is made.
 #[derive(Debug, Clone)]
 pub struct ControllerFactory {
+    /// The PWP (Poured Weight Predictor) every pour's controller estimates with; its card must
+    /// have a row for each substance poured ([`ControllerFactory::check`]).
     pub model: PwpModel,
-    /// Per substance name.
+    /// Each substance's overpour (OWE) calibration, by substance name (loaded from
+    /// `owe-<substance>.toml`); it turns a target into the pour's stop plan.
     pub calibrations: BTreeMap<String, OweCalibration>,
+    /// The control settings every pour's controller gets (validated by
+    /// [`ControllerFactory::check`]).
     pub control: ControlConfig,
 }
 

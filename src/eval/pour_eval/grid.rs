@@ -22,6 +22,8 @@ pub const PAPER_TARGETS_G: [f64; 4] = [50.0, 75.0, 100.0, 125.0];
 /// One pour of the experiment.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PourCase {
+    /// What is poured (sets the simulated world's substance and picks the PWP row and the
+    /// overpour calibration).
     pub substance: Substance,
     /// Grams to pour.
     pub target_g: f64,
@@ -74,7 +76,9 @@ pub(super) fn fmt_g(g: f64) -> String {
 /// Which pours to make.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GridConfig {
+    /// Substances to pour, in the grid's (substance-major) order; each at most once.
     pub substances: Vec<Substance>,
+    /// Targets, g, in the order poured within each substance; each positive and at most once.
     pub targets_g: Vec<f64>,
     /// Pours per substance and target.
     pub repeats: u32,

@@ -30,6 +30,8 @@ pub enum PourStatus {
 }
 
 impl PourStatus {
+    /// The snake_case name, as in `results.csv`'s `status` column and the log lines: `done`,
+    /// `limit`, `aborted`, `unfinished` or `error`.
     pub fn name(self) -> &'static str {
         match self {
             PourStatus::Done => "done",
@@ -49,11 +51,17 @@ pub enum StopReason {
     StopWeight,
     /// A behaviour-cloning policy said rotate back.
     Policy,
+    /// The wrist reached the control settings' maximum tilt (`max_angle_deg`) before the
+    /// stop weight.
     MaxAngle,
+    /// The forward pour lasted the control settings' `pour_time_limit_s` before the stop
+    /// weight.
     TimeLimit,
 }
 
 impl StopReason {
+    /// The snake_case name, as in `results.csv`'s `stop_reason` column: `stop_weight`,
+    /// `policy`, `max_angle` or `time_limit`.
     pub fn name(self) -> &'static str {
         match self {
             StopReason::StopWeight => "stop_weight",
@@ -67,16 +75,23 @@ impl StopReason {
 /// What a kept pour looked like over time.
 #[derive(Debug, Clone)]
 pub struct PourTrace {
+    /// The run's log from [`lockstep::run`]: every tick's record and the scale readings
+    /// (s on the ticks' clock, g).
     pub log: PourLog,
     /// (seconds on the ticks' clock, true grams that left the container).
     pub truth: Vec<(f64, f64)>,
+    /// The controller's outcome: final phase, fault, stop plan, estimate and time at
+    /// rotate-back.
     pub outcome: Outcome,
 }
 
 /// One finished pour.
 #[derive(Debug, Clone)]
 pub struct PourResult {
+    /// The pour that was made (substance, target, repeat, seed, fill, day).
     pub case: PourCase,
+    /// How it ended; [`PourStatus::Done`] and [`PourStatus::Limit`] with a scale reading
+    /// count in the statistics ([`PourResult::counted`]).
     pub status: PourStatus,
     /// The controller's final phase (`None` for [`PourStatus::Error`]).
     pub phase: Option<Phase>,
@@ -84,7 +99,11 @@ pub struct PourResult {
     pub fault: Option<&'static str>,
     /// The fault's or the error's message.
     pub message: Option<String>,
+    /// Why the wrist began rotating back (the reason of the Forward -> Back transition);
+    /// `None` when it never did or the pour was not run.
     pub stop_reason: Option<StopReason>,
+    /// The stop plan's stop weight, g: rotate back once the estimate reaches it (from the
+    /// substance's overpour calibration for the target; `None` for [`PourStatus::Error`]).
     pub stop_weight_g: Option<f64>,
     /// The stop weight lies outside the estimates the calibration was fitted on.
     pub stop_extrapolated: bool,

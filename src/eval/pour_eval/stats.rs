@@ -20,13 +20,16 @@ pub struct ErrorStats {
     pub failed: usize,
     /// Counted pours that rotated back at the maximum angle or the time limit.
     pub limit_stops: usize,
-    /// Mean and max of |final_g - target| over the counted pours.
+    /// Mean |final_g - target| over the counted pours, g.
     pub mean_abs_g: Option<f64>,
+    /// Largest |final_g - target| over the counted pours, g.
     pub max_abs_g: Option<f64>,
     /// Mean of final_g - target (over- is positive).
     pub mean_error_g: Option<f64>,
-    /// The same on the simulator's truth, over the same pours.
+    /// Mean |true_g - target| over the same counted pours, g (the simulator's truth: grams
+    /// that left the container).
     pub mean_abs_true_g: Option<f64>,
+    /// Largest |true_g - target| over the same counted pours, g.
     pub max_abs_true_g: Option<f64>,
 }
 
@@ -85,8 +88,11 @@ pub fn max(v: &[f64]) -> Option<f64> {
 /// One substance x target cell.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CellSummary {
+    /// The substance's name (e.g. `water`).
     pub substance: String,
+    /// The target, g.
     pub target_g: f64,
+    /// The statistics of this substance's pours at this target.
     #[serde(flatten)]
     pub stats: ErrorStats,
 }
@@ -94,7 +100,9 @@ pub struct CellSummary {
 /// One substance over all targets.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SubstanceSummary {
+    /// The substance's name (e.g. `water`).
     pub substance: String,
+    /// The statistics of this substance's pours at every target.
     #[serde(flatten)]
     pub stats: ErrorStats,
 }
@@ -102,7 +110,9 @@ pub struct SubstanceSummary {
 /// One target over all substances.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TargetSummary {
+    /// The target, g.
     pub target_g: f64,
+    /// The statistics of every substance's pours at this target.
     #[serde(flatten)]
     pub stats: ErrorStats,
 }
@@ -110,15 +120,21 @@ pub struct TargetSummary {
 /// A pour that did not count, and why.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FailureNote {
+    /// The pour's [`PourCase::id`](super::grid::PourCase::id), e.g. `water-50-3`.
     pub id: String,
+    /// How it ended ([`PourStatus::Aborted`], [`PourStatus::Unfinished`] or
+    /// [`PourStatus::Error`], or done/limit without a scale reading).
     pub status: PourStatus,
+    /// `Fault::kind` of the fault that aborted it, if one did.
     pub fault: Option<&'static str>,
+    /// The fault's or error's message, else `no scale reading` when the pour has none.
     pub message: Option<String>,
 }
 
 /// The experiment's numbers.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PourEvalSummary {
+    /// Every pour of the experiment as one group.
     pub overall: ErrorStats,
     /// In the order the substances first appear among the results.
     pub by_substance: Vec<SubstanceSummary>,

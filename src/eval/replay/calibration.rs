@@ -26,7 +26,11 @@ pub enum ReplayCalibration {
     /// estimate. A pour's plan for each target then comes from the OWE polynomial fitted by
     /// ordinary least squares to the points of the *other* pours of its substance, so no pour
     /// is stopped by a calibration that saw it.
-    LeaveOnePourOut { stops_g: Vec<f64> },
+    LeaveOnePourOut {
+        /// Stop weights of the uncorrected replays, g (at least 3): each pour is replayed
+        /// stopping when the estimate reaches each of them, one OWE fit point per stop.
+        stops_g: Vec<f64>,
+    },
 }
 
 impl ReplayCalibration {

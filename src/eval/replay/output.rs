@@ -82,23 +82,49 @@ pub fn results_csv(rows: &[ReplayRow]) -> String {
 /// What `summary.json` holds.
 #[derive(Debug, Serialize)]
 pub struct ReplaySummary<'a> {
+    /// The file's format and version, [`SUMMARY_FORMAT`].
     pub format: &'static str,
+    /// The dataset replayed, as the caller labels it (`robocap eval-replay`: its path).
     pub dataset: &'a str,
+    /// The PWP models, as the caller labels them (their paths), in the order whose indices
+    /// [`ReplayRow::model`] holds.
     pub models: &'a [String],
+    /// Where the stop plans came from, in words
+    /// ([`ReplayCalibration::describe`](super::ReplayCalibration::describe)).
     pub calibration: &'a str,
+    /// The targets replayed, g ([`ReplayConfig::targets_g`]).
     pub targets_g: &'a [f64],
+    /// The stream's fall delay `d` from the lip to the scale, s
+    /// ([`ReplayConfig::fall_delay_s`]).
     pub fall_delay_s: f64,
+    /// Half the window of the scale slope that gives the outflow rate, s
+    /// ([`ReplayConfig::rate_half_window_s`]).
     pub rate_half_window_s: f64,
+    /// Rise above the tare at which the flow counts as begun, g
+    /// ([`ReplayConfig::onset_rise_g`]).
     pub onset_rise_g: f64,
+    /// A target counts only in recordings whose total is at least target + this, g
+    /// ([`ReplayConfig::headroom_g`]).
     pub headroom_g: f64,
+    /// The controller's rotate-back speed, deg/s; also sets the flow model's rotate-back time.
     pub back_deg_s: f64,
+    /// The controller's wait before pouring forward, s (0 in the replay,
+    /// [`replay_control_config`](super::replay_control_config)).
     pub ready_min_s: f64,
+    /// The controller's maximum tilt, deg (0.001 deg below the recordings' 123.5 deg hold by
+    /// default).
     pub max_angle_deg: f64,
+    /// The assumed wrist motion of recordings without `arm.csv` ([`ReplayConfig::tilt`]).
     pub tilt_profile: TiltProfile,
+    /// What the measured part of the final weight is, in words ([`MEASURED_TEXT`]).
     pub measured: &'static str,
+    /// What the modelled part of the final weight is, in words ([`MODELLED_TEXT`]).
     pub modelled: &'static str,
+    /// The paper's mean absolute error after the OWE stop rule, g (3.2), for comparison.
     pub paper_mean_abs_error_g: f64,
+    /// Trials not replayed, with why (no `weight.csv`).
     pub skipped: &'a [SkippedTrial],
+    /// Statistics per substance x target, substance, target and overall ([`summarize`]).
     pub groups: Vec<GroupStats>,
 }
 

@@ -16,23 +16,39 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 /// One replayed pour at one target.
 #[derive(Debug, Clone, Serialize)]
 pub struct ReplayRow {
+    /// The recorded trial's id in the dataset.
     pub id: String,
+    /// The trial's substance (from its metadata).
     pub substance: String,
-    /// Index of the judging model, and whether every model had seen the pour.
+    /// Index of the judging model in the models given ([`choose_model`](crate::eval::crossval::choose_model)).
     pub model: usize,
+    /// Whether the judging model trained or validated on the pour (only when every model
+    /// that knows its substance did); such rows do not count unless
+    /// [`ReplayConfig::include_in_sample`].
     pub in_sample: bool,
+    /// The target, g (for an uncorrected replay of a leave-one-pour-out calibration, the
+    /// stop weight).
     pub target_g: f64,
-    /// The OWE plan (`None` when the polynomial has no stop weight for the target).
+    /// The OWE plan's stop weight, g: rotate back once the estimate reaches it (`None` when
+    /// the polynomial has no stop weight for the target).
     pub stop_weight_g: Option<f64>,
+    /// What the OWE plan expects still to arrive after the stop, g (`None` without a plan).
     pub expected_overpour_g: Option<f64>,
+    /// Whether the stop weight lies outside the estimates the calibration was fitted on.
     pub extrapolated: bool,
     /// Where the wrist angle came from: `arm.csv` or `profile`.
     pub angle_source: &'static str,
+    /// The recording's tare, total and flow onset on the scale ([`recording_facts`]).
     pub facts: RecordingFacts,
     /// `total >= target + headroom`.
     pub reachable: bool,
+    /// How the replayed controller's forward pour ended: at the stop weight, the maximum
+    /// angle or the time limit, or with no decision, a fault or no plan.
     pub stop: StopKind,
+    /// `t_stop`: recording time of the tick at which rotate-back began, s (`None`: it did
+    /// not).
     pub stop_s: Option<f64>,
+    /// The PWP estimate at `t_stop`, g.
     pub estimate_at_stop_g: Option<f64>,
     /// Present when the controller stopped (any [`StopKind::is_stop`]).
     pub outcome: Option<StopOutcome>,

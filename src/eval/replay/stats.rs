@@ -31,10 +31,17 @@ pub struct GroupStats {
     pub limit_stops: usize,
     /// Counted rows whose modelled part was capped by the content left.
     pub capped: usize,
+    /// Mean |final - target| over the counted rows, g (final = measured + modelled).
     pub mean_abs_error_g: Option<f64>,
+    /// Largest |final - target| over the counted rows, g.
     pub max_abs_error_g: Option<f64>,
+    /// Mean signed final - target over the counted rows, g (over- is positive).
     pub mean_error_g: Option<f64>,
+    /// Mean measured part of the final weight over the counted rows, g
+    /// (`W(t_stop + d) - tare`, from `weight.csv`).
     pub mean_measured_g: Option<f64>,
+    /// Mean modelled part of the final weight over the counted rows, g (what still flows
+    /// out during rotate-back, after the cap).
     pub mean_modelled_g: Option<f64>,
     /// Mean `|estimate - measured|` at the decision.
     pub mean_abs_tracking_g: Option<f64>,
