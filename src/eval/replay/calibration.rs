@@ -53,7 +53,32 @@ impl ReplayCalibration {
 
 /// One pour's stop plan per target, keyed by the target's bits (`f64::to_bits`); the error
 /// says why a target has none.
-pub(super) type TargetPlans = BTreeMap<u64, std::result::Result<StopPlan, String>>;
+pub(super) type TargetPlans = BTreeMap<u64, std::result::Result<StopPlan, NoPlan>>;
+
+/// Why a replayed pour has no stop plan for a target.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum NoPlan {
+    /// The calibration gives no stop weight for the target (shared: every case of the pour
+    /// and target carries it).
+    #[error(transparent)]
+    Calibration(std::sync::Arc<owe::OweError>),
+    /// Too few other pours of the substance stopped to fit a leave-one-pour-out polynomial.
+    #[error(
+        "only {pours} uncorrected replays of other `{substance}` pours stopped: too few to fit"
+    )]
+    TooFewPours {
+        /// The substance.
+        substance: String,
+        /// Other pours of it whose uncorrected replay stopped at the stop weight.
+        pours: usize,
+    },
+}
+
+impl From<owe::OweError> for NoPlan {
+    fn from(e: owe::OweError) -> NoPlan {
+        NoPlan::Calibration(std::sync::Arc::new(e))
+    }
+}
 
 /// Each pour's [`TargetPlans`] (`pours[k]`'s at `k`), as `calibration` says. A
 /// leave-one-pour-out calibration first replays every pour uncorrected at each of its stops
@@ -82,7 +107,7 @@ pub(super) fn plans(
                 plans.push(
                     cfg.targets_g
                         .iter()
-                        .map(|&g| (g.to_bits(), cal.plan(g).map_err(|e| e.to_string())))
+                        .map(|&g| (g.to_bits(), cal.plan(g).map_err(NoPlan::from)))
                         .collect(),
                 );
             }
@@ -103,7 +128,7 @@ pub(super) fn plans(
                         choice,
                         plan: OweCalibration::new(substance.clone(), [0.0; 3])
                             .plan(stop_g)
-                            .map_err(|e| e.to_string()),
+                            .map_err(NoPlan::from),
                     })
                 })
                 .collect();
@@ -142,16 +167,16 @@ fn loo_plans(
                 .unzip();
             let plan_for = |target_g: f64| {
                 if xs.len() < crate::train::owe::MIN_POURS {
-                    return Err(format!(
-                        "only {} uncorrected replays of other `{substance}` pours stopped: too few to fit",
-                        xs.len()
-                    ));
+                    return Err(NoPlan::TooFewPours {
+                        substance: substance.clone(),
+                        pours: xs.len(),
+                    });
                 }
                 let mut cal = OweCalibration::new(substance.clone(), fit_quadratic(&xs, &ys));
                 let lo = xs.iter().copied().fold(f64::INFINITY, f64::min);
                 let hi = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
                 cal.fit_range_g = Some([lo, hi]);
-                cal.plan(target_g).map_err(|e| e.to_string())
+                cal.plan(target_g).map_err(NoPlan::from)
             };
             targets_g
                 .iter()

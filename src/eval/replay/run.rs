@@ -2,6 +2,7 @@
 //! real controller tick ([`replay_stop`]), on a few worker threads, into one [`ReplayRow`]
 //! with the stop's outcome and whether the row counts.
 
+use super::calibration::NoPlan;
 use super::flow::{recording_facts, stop_outcome, RecordingFacts, StopOutcome};
 use super::ReplayConfig;
 use crate::dataset::{Dataset, Trial};
@@ -72,7 +73,7 @@ pub(super) struct Case {
     /// The model that judges the pour.
     pub(super) choice: ModelChoice,
     /// The stop plan, or why there is none.
-    pub(super) plan: std::result::Result<StopPlan, String>,
+    pub(super) plan: std::result::Result<StopPlan, NoPlan>,
 }
 
 /// Replays `cases` on `cfg.threads` workers; the rows come back in the cases' order.
@@ -153,7 +154,7 @@ fn replay_case(
     let plan = match &case.plan {
         Ok(p) => *p,
         Err(e) => {
-            row.stop = StopKind::NoPlan(e.clone());
+            row.stop = StopKind::NoPlan(e.to_string());
             row.status = if reachable {
                 "no stop weight".into()
             } else {
