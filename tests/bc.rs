@@ -1,6 +1,9 @@
 //! The behaviour-cloning baseline: its demonstrations, its loss, its inference, its place in
 //! the control tick, and its model files.
 
+mod ideal_arm;
+
+use ideal_arm::IdealArm;
 use robocap::bc::demos::{find_demo, label_at, stop_tick_of, write_demos, DemoConfig};
 use robocap::bc::{paper_architecture, BcCard, BcModel, BcPolicy};
 use robocap::dataset::{ArmPhase, Dataset};
@@ -13,8 +16,8 @@ use robocap::sim::{Substance, World, WorldConfig};
 use robocap::stop::bc_controller;
 use robocap::train::bc::loss::weighted_bce;
 use robocap_controller::{
-    ArmCommand, ArmEvent, ArmState, ControlConfig, Controller, JawSample, Phase, Reason,
-    TickInputs, TickOutputs, TICK_NS, WINDOW_LEN,
+    ArmCommand, ArmEvent, ControlConfig, Controller, JawSample, Phase, Reason, TickInputs,
+    TickOutputs, TICK_NS, WINDOW_LEN,
 };
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -338,26 +341,17 @@ fn policy_inference_and_bc_ticks_allocate_nothing() {
 /// is a fixed array.
 struct Feed {
     k: u64,
-    joint7: f32,
-    velocity: f32,
-    unacked: Option<u64>,
+    arm: IdealArm,
     jaws: [[JawSample; 1]; 2],
     events: [ArmEvent; 2],
 }
 
 impl Default for Feed {
     fn default() -> Self {
-        let report = ArmEvent::Report {
-            received_ns: 0,
-            state: ArmState::Moving,
-            velocity_mode: true,
-            joint7_rad: 0.0,
-        };
+        let (report, _) = IdealArm::default().tick(0);
         Feed {
             k: 0,
-            joint7: 0.0,
-            velocity: 0.0,
-            unacked: None,
+            arm: IdealArm::default(),
             jaws: Default::default(),
             events: [report; 2],
         }
@@ -377,12 +371,8 @@ impl robocap_controller::Feed for Feed {
         let (k, now) = (self.k, 3_600_000_000_000 + self.k * TICK_NS);
         let counts = core::array::from_fn(|e| 600 + ((k * 7 + e as u64) % 9) as u16);
         self.jaws = JawSample::pair_at(&counts, now).map(|s| [s]);
-        self.joint7 += self.velocity * 0.01;
-        let report = ArmEvent::velocity_report(now, ArmState::Moving, self.joint7);
-        let ack = self
-            .unacked
-            .take()
-            .map(|issued_ns| ArmEvent::wrist_accepted(issued_ns, now));
+        // A fixed pair of events (the report twice when nothing is acknowledged): no Vec.
+        let (report, ack) = self.arm.tick(now);
         self.events = [report, ack.unwrap_or(report)];
         Some(TickInputs {
             now_ns: now,
@@ -393,15 +383,7 @@ impl robocap_controller::Feed for Feed {
     }
 
     fn apply(&mut self, _c: &Controller, out: &TickOutputs) -> ControlFlow<()> {
-        if let Some(ArmCommand::Wrist {
-            velocity_rad_s,
-            issued_ns,
-            ..
-        }) = out.command
-        {
-            self.velocity = velocity_rad_s;
-            self.unacked = Some(issued_ns);
-        }
+        self.arm.obey(out.command);
         ControlFlow::Continue(())
     }
 }

@@ -2,6 +2,9 @@
 //! every fault the tick detects, fed through its inputs exactly as the I/O threads would.
 
 use robocap::feed::lockstep::{self, LockstepConfig};
+mod ideal_arm;
+
+use ideal_arm::IdealArm;
 use robocap::io::arm::ack_status;
 use robocap::pwp::{PwpModel, PwpPredictor};
 use robocap::sim::{Substance, World, WorldConfig};
@@ -173,11 +176,9 @@ struct Feed {
     interrupt: bool,
     now: u64,
     k: u64,
-    joint7: f32,
-    velocity: f32,
+    /// The arm, doing what it is told.
+    arm_model: IdealArm,
     counts: [u16; 10],
-    /// Last tick's velocity command, acknowledged with the next tick's events.
-    unacked: Option<u64>,
     /// Recorded frames to deliver instead of the synthetic counts (one per tick).
     rows: Option<Vec<[u16; 10]>>,
 }
@@ -190,10 +191,8 @@ impl Feed {
             interrupt: false,
             now: 0,
             k: 0,
-            joint7: 0.0,
-            velocity: 0.0,
+            arm_model: IdealArm::default(),
             counts: [600, 760, 790, 630, 860, 680, 700, 720, 560, 680],
-            unacked: None,
             rows: None,
         }
     }
@@ -248,18 +247,10 @@ impl Feed {
         self.k += 1;
         // Far from 0, as the monotonic clock is.
         let now = EPOCH_NS + self.k * TICK_NS;
-        self.joint7 += self.velocity * 0.01;
         self.jaws = [vec![self.jaw(0, now)], vec![self.jaw(1, now)]];
-        let state = if self.velocity != 0.0 {
-            ArmState::Moving
-        } else {
-            ArmState::Ready
-        };
-        self.arm = vec![ArmEvent::velocity_report(now, state, self.joint7)];
-        if let Some(issued_ns) = self.unacked.take() {
-            self.arm
-                .push(ArmEvent::wrist_accepted(issued_ns, issued_ns + 50_000));
-        }
+        let (report, ack) = self.arm_model.tick(now);
+        self.arm = vec![report];
+        self.arm.extend(ack);
         self.interrupt = false;
         self.now = now;
         edit(&mut self.jaws, &mut self.arm, &mut self.interrupt);
@@ -279,18 +270,7 @@ impl robocap_controller::Feed for Feed {
     }
 
     fn apply(&mut self, _c: &Controller, out: &TickOutputs) -> ControlFlow<()> {
-        match out.command {
-            Some(ArmCommand::Wrist {
-                velocity_rad_s,
-                issued_ns,
-                ..
-            }) => {
-                self.velocity = velocity_rad_s;
-                self.unacked = Some(issued_ns);
-            }
-            Some(ArmCommand::Stop { .. }) => self.velocity = 0.0,
-            _ => {}
-        }
+        self.arm_model.obey(out.command);
         ControlFlow::Continue(())
     }
 }
@@ -357,9 +337,9 @@ fn a_silent_jaw_rotates_back_and_aborts_with_the_jaw_named() {
         .iter()
         .any(|c| matches!(c, ArmCommand::Stop { .. })));
     assert!(
-        f.joint7.to_degrees().abs() <= 1.5,
+        f.arm_model.joint7.to_degrees().abs() <= 1.5,
         "{}",
-        f.joint7.to_degrees()
+        f.arm_model.joint7.to_degrees()
     );
     let t = c.transitions();
     assert_eq!(t[t.len() - 2].to, Phase::Aborting);
@@ -637,7 +617,7 @@ fn a_rest_referenced_pwp_reads_every_window_against_the_window_before_the_tilt()
 #[test]
 fn an_arm_that_stops_reporting_is_rotated_back_by_dead_reckoning() {
     let (mut c, mut f) = pouring();
-    let tilt_before = f.joint7.to_degrees();
+    let tilt_before = f.arm_model.joint7.to_degrees();
     assert!(tilt_before > 3.0, "{tilt_before}");
     let mut commands = Vec::new();
     for _ in 0..2000 {
@@ -662,9 +642,9 @@ fn an_arm_that_stops_reporting_is_rotated_back_by_dead_reckoning() {
         .any(|c| matches!(c, ArmCommand::Stop { .. })));
     // The feed's wrist integrates exactly what was commanded, so the reckoning brings it back.
     assert!(
-        f.joint7.to_degrees().abs() <= 1.5,
+        f.arm_model.joint7.to_degrees().abs() <= 1.5,
         "{}",
-        f.joint7.to_degrees()
+        f.arm_model.joint7.to_degrees()
     );
 }
 
@@ -672,7 +652,7 @@ fn an_arm_that_stops_reporting_is_rotated_back_by_dead_reckoning() {
 fn a_wrist_off_upright_refuses_the_pour_before_moving() {
     let mut c = controller(ControlConfig::default(), "water", 60.0);
     let mut f = Feed::new();
-    f.joint7 = 10f32.to_radians();
+    f.arm_model.joint7 = 10f32.to_radians();
     let mut commands = Vec::new();
     for _ in 0..400 {
         let out = f.tick(&mut c, |_, _, _| {});
@@ -695,10 +675,10 @@ fn a_wrist_off_upright_refuses_the_pour_before_moving() {
     // Within the tolerance it pours, and tilts are measured from upright, not from the start.
     let mut c = controller(ControlConfig::default(), "water", 500.0);
     let mut f = Feed::new();
-    f.joint7 = 1.5f32.to_radians();
+    f.arm_model.joint7 = 1.5f32.to_radians();
     f.pour_for(&mut c, 10);
     let out = f.tick(&mut c, |_, _, _| {});
-    assert!((out.record.tilt_deg - f.joint7.to_degrees() as f64).abs() < 0.2);
+    assert!((out.record.tilt_deg - f.arm_model.joint7.to_degrees() as f64).abs() < 0.2);
 }
 
 /// The estimate after `ticks` forward ticks, with jaw 1's samples from tick `from` on held

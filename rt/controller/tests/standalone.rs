@@ -3,10 +3,14 @@
 //! the rig and the simulator, these check with nothing but the controller's own types: a new
 //! rule is a new type, a new driver a new feed.
 
+#[path = "../../../tests/ideal_arm/mod.rs"]
+mod ideal_arm;
+
+use ideal_arm::IdealArm;
 use robocap_controller::{
-    run, step, ArmCommand, ArmEvent, ArmState, ControlConfig, Controller, Decision, Fault, Feed,
-    JawSample, Phase, PwpOutput, Reading, Reason, StopPlan, StopQuery, StopRule, TickInputs,
-    TickOutputs, Window, TICK_NS,
+    run, step, ArmCommand, ArmEvent, ControlConfig, Controller, Decision, Fault, Feed, JawSample,
+    Phase, PwpOutput, Reading, Reason, StopPlan, StopQuery, StopRule, TickInputs, TickOutputs,
+    Window, TICK_NS,
 };
 use std::ops::ControlFlow;
 
@@ -71,9 +75,7 @@ impl StopRule for ConstantFlow {
 /// back over a range of ticks and delivers them all at its end, as a busy host does.
 struct Bench {
     k: u64,
-    joint7: f32,
-    velocity: f32,
-    unacked: Option<u64>,
+    arm: IdealArm,
     stall: std::ops::Range<u64>,
     held: [Vec<JawSample>; 2],
     jaws: [Vec<JawSample>; 2],
@@ -87,9 +89,7 @@ impl Bench {
     fn new() -> Bench {
         Bench {
             k: 0,
-            joint7: 0.0,
-            velocity: 0.0,
-            unacked: None,
+            arm: IdealArm::default(),
             stall: 0..0,
             held: Default::default(),
             jaws: Default::default(),
@@ -108,7 +108,6 @@ impl Feed for Bench {
         }
         self.k += 1;
         let now = 3_600_000_000_000 + self.k * TICK_NS;
-        self.joint7 += self.velocity * 0.01;
         let counts = core::array::from_fn(|e| 600 + e as u16);
         for (j, sample) in JawSample::pair_at(&counts, now).into_iter().enumerate() {
             self.held[j].push(sample);
@@ -118,17 +117,9 @@ impl Feed for Bench {
             }
         }
         self.events.clear();
-        let state = if self.velocity != 0.0 {
-            ArmState::Moving
-        } else {
-            ArmState::Ready
-        };
-        self.events
-            .push(ArmEvent::velocity_report(now, state, self.joint7));
-        if let Some(issued_ns) = self.unacked.take() {
-            self.events
-                .push(ArmEvent::wrist_accepted(issued_ns, issued_ns));
-        }
+        let (report, ack) = self.arm.tick(now);
+        self.events.push(report);
+        self.events.extend(ack);
         Some(TickInputs {
             now_ns: now,
             jaws: [&self.jaws[0], &self.jaws[1]],
@@ -138,18 +129,7 @@ impl Feed for Bench {
     }
 
     fn apply(&mut self, _c: &Controller, out: &TickOutputs) -> ControlFlow<()> {
-        match out.command {
-            Some(ArmCommand::Wrist {
-                velocity_rad_s,
-                issued_ns,
-                ..
-            }) => {
-                self.velocity = velocity_rad_s;
-                self.unacked = Some(issued_ns);
-            }
-            Some(ArmCommand::Stop { .. }) => self.velocity = 0.0,
-            _ => {}
-        }
+        self.arm.obey(out.command);
         self.commands.extend(out.command);
         self.records.push(*out);
         ControlFlow::Continue(())
