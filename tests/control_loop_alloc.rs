@@ -33,13 +33,7 @@ const PERIOD_NS: u64 = 1_000_000;
 
 #[test]
 fn ten_thousand_ticks_with_the_real_pwp_allocate_nothing() {
-    // The counter counts, here and on another thread.
-    let before = allocations();
-    drop(std::hint::black_box(vec![1u8; 64]));
-    std::thread::spawn(|| drop(std::hint::black_box(Box::new(7u64))))
-        .join()
-        .unwrap();
-    assert!(allocations() >= before + 2, "the counting allocator counts");
+    counting_alloc::assert_it_counts();
 
     // The virtual rig's PWP: it reads every window against the resting level, which the tick
     // sets when the pour starts, so that path is measured too.

@@ -62,47 +62,9 @@ fn predictor(rest: bool) -> PwpPredictor {
     PwpPredictor::new(PwpModel { mlp, card }, 1)
 }
 
-/// The counter sees allocations on this thread and on other threads.
-fn check_counter_sees_allocations() {
-    let before = allocations();
-    let v = black_box(vec![0u8; 10]);
-    let after = allocations();
-    drop(v);
-    assert!(
-        after > before,
-        "counter missed vec![0u8; 10] ({before} -> {after})"
-    );
-
-    let seen_on_other_thread = std::thread::spawn(|| {
-        let before = allocations();
-        let v = black_box(vec![1u32; 100]);
-        let after = allocations();
-        drop(v);
-        after - before
-    })
-    .join()
-    .unwrap();
-    assert!(
-        seen_on_other_thread >= 1,
-        "counter missed an allocation on another thread"
-    );
-
-    // A growing Vec goes through realloc.
-    let before = allocations();
-    let mut v: Vec<u64> = black_box(Vec::with_capacity(1));
-    for i in 0..64 {
-        v.push(black_box(i));
-    }
-    let after = allocations();
-    assert!(
-        after - before >= 2,
-        "counter missed reallocs ({before} -> {after})"
-    );
-}
-
 #[test]
 fn pwp_predict_allocates_nothing_and_the_counter_works() {
-    check_counter_sees_allocations();
+    counting_alloc::assert_it_counts();
 
     for rest in [false, true] {
         predicts_allocate_nothing(predictor(rest));

@@ -5,6 +5,7 @@
 #![allow(dead_code)]
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::hint::black_box;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 /// `alloc` + `alloc_zeroed` + `realloc` calls, all threads.
@@ -46,4 +47,43 @@ unsafe impl GlobalAlloc for CountingAllocator {
 /// Allocations counted so far, all threads.
 pub fn allocations() -> u64 {
     ALLOCATIONS.load(Ordering::SeqCst)
+}
+
+/// Checks that the counter sees allocations on this thread, on another thread and through
+/// `realloc`: what a zero in a test is worth. Every allocation test calls it first.
+pub fn assert_it_counts() {
+    let before = allocations();
+    let v = black_box(vec![0u8; 10]);
+    let after = allocations();
+    drop(v);
+    assert!(
+        after > before,
+        "counter missed vec![0u8; 10] ({before} -> {after})"
+    );
+
+    let seen_on_other_thread = std::thread::spawn(|| {
+        let before = allocations();
+        let v = black_box(vec![1u32; 100]);
+        let after = allocations();
+        drop(v);
+        after - before
+    })
+    .join()
+    .unwrap();
+    assert!(
+        seen_on_other_thread >= 1,
+        "counter missed an allocation on another thread"
+    );
+
+    // A growing Vec goes through realloc.
+    let before = allocations();
+    let mut v: Vec<u64> = black_box(Vec::with_capacity(1));
+    for i in 0..64 {
+        v.push(black_box(i));
+    }
+    let after = allocations();
+    assert!(
+        after - before >= 2,
+        "counter missed reallocs ({before} -> {after})"
+    );
 }

@@ -21,30 +21,9 @@ static GLOBAL: counting_alloc::CountingAllocator = counting_alloc::CountingAlloc
 
 const MS: u64 = 1_000_000;
 
-fn check_counter_sees_allocations() {
-    let before = allocations();
-    let v = black_box(vec![0u8; 10]);
-    assert!(allocations() > before, "counter missed vec![0u8; 10]");
-    drop(v);
-
-    let seen_on_other_thread = std::thread::spawn(|| {
-        let before = allocations();
-        let v = black_box(vec![1u32; 100]);
-        let after = allocations();
-        drop(v);
-        after - before
-    })
-    .join()
-    .unwrap();
-    assert!(
-        seen_on_other_thread >= 1,
-        "counter missed an allocation on another thread"
-    );
-}
-
 #[test]
 fn wait_and_record_allocate_nothing_and_the_counter_works() {
-    check_counter_sees_allocations();
+    counting_alloc::assert_it_counts();
 
     // Everything built before measuring.
     let mut stats = LoopStats::new();
