@@ -185,3 +185,35 @@ fn batched_scale_lines_are_all_kept_and_a_plot_failure_still_reports() {
     let trial = Trial::load(&out.join("trials/no-plot")).unwrap();
     assert!(trial.weight.is_some());
 }
+
+/// `--targets` of eval-pour and eval-replay are checked like pour's `--target`: a negative,
+/// zero or absurd target is a set-up error naming the flag and the value, before any work.
+#[test]
+fn evaluations_refuse_targets_that_are_not_grams() {
+    for (command, bad) in [
+        ("eval-pour", "-5"),
+        ("eval-pour", "50,0"),
+        ("eval-replay", "50,-25"),
+        ("eval-replay", "1e9"),
+    ] {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_robocap"));
+        c.args([command, "--targets", bad, "--out"])
+            .arg(std::env::temp_dir().join("robocap-bad-targets"));
+        if command == "eval-replay" {
+            // Checked before the dataset is read: any path will do.
+            c.args(["--dataset", "/nonexistent"]);
+        }
+        let o = c.output().unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(
+            o.status.code(),
+            Some(1),
+            "{command} --targets {bad}: {stderr}"
+        );
+        assert!(
+            stderr.contains("--targets must be a number of grams in (0, 10000]"),
+            "{command} --targets {bad}: {stderr}"
+        );
+        assert!(!stderr.contains("unexpected argument"), "{stderr}");
+    }
+}

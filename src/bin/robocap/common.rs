@@ -155,3 +155,22 @@ pub fn project_dir() -> Result<PathBuf> {
         PathBuf::from(env!("CARGO_MANIFEST_DIR"))
     })
 }
+
+/// Largest target accepted by `pour`, `eval-pour` and `eval-replay`, grams.
+pub const MAX_TARGET_G: f64 = 10_000.0;
+
+/// Why `flag`'s `target_g` is not a target, if it is not one: a number of grams in
+/// `(0, MAX_TARGET_G]`. One check for every command that takes targets.
+pub fn target_problem(flag: &str, target_g: f64) -> Option<String> {
+    (!(target_g.is_finite() && target_g > 0.0 && target_g <= MAX_TARGET_G))
+        .then(|| format!("{flag} must be a number of grams in (0, {MAX_TARGET_G}], got {target_g}"))
+}
+
+/// Every target of a `--targets` list checked ([`target_problem`]), and at least one.
+pub fn check_targets(flag: &str, targets_g: &[f64]) -> Result<()> {
+    anyhow::ensure!(!targets_g.is_empty(), "{flag} needs at least one target");
+    match targets_g.iter().find_map(|&t| target_problem(flag, t)) {
+        Some(problem) => anyhow::bail!(problem),
+        None => Ok(()),
+    }
+}

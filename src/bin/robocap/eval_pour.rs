@@ -78,12 +78,14 @@ pub struct EvalPourArgs {
         default_value = "water,vinegar,oil,rice,lentils"
     )]
     pub substances: Vec<String>,
-    /// Targets, g, comma-separated.
+    /// Targets, g, comma-separated, each in (0, 10000] (a negative one is refused as a target,
+    /// not taken for an unknown argument).
     #[arg(
         long,
         value_delimiter = ',',
         value_name = "G",
-        default_value = "50,75,100,125"
+        default_value = "50,75,100,125",
+        allow_negative_numbers = true
     )]
     pub targets: Vec<f64>,
     /// Pours per substance and target.
@@ -163,6 +165,7 @@ pub fn run(a: EvalPourArgs) -> Result<()> {
     if a.threads == 0 {
         bail!("--threads must be at least 1");
     }
+    super::common::check_targets("--targets", &a.targets)?;
     let grid = GridConfig {
         substances: substances.clone(),
         targets_g: a.targets.clone(),

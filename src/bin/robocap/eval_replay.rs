@@ -57,8 +57,15 @@ pub struct EvalReplayArgs {
     /// PWP weights with their cards; repeat, or name a folder for every `*.safetensors`.
     #[arg(long = "model", value_name = "M", default_value = "models/pwp-cv")]
     pub models: Vec<PathBuf>,
-    /// Targets, grams, comma-separated.
-    #[arg(long, value_name = "G,...", value_delimiter = ',', default_values_t = DEFAULT_TARGETS_G)]
+    /// Targets, grams, comma-separated, each in (0, 10000] (a negative one is refused as a
+    /// target, not taken for an unknown argument).
+    #[arg(
+        long,
+        value_name = "G,...",
+        value_delimiter = ',',
+        default_values_t = DEFAULT_TARGETS_G,
+        allow_negative_numbers = true
+    )]
     pub targets: Vec<f64>,
     /// Folder of the overpour calibrations `owe-<substance>.toml` (default: the authors' rig's,
     /// fitted with their stop), or `loo`: fit the OWE for this controller on the recordings
@@ -97,6 +104,7 @@ pub struct EvalReplayArgs {
 }
 
 pub fn run(args: EvalReplayArgs) -> Result<()> {
+    super::common::check_targets("--targets", &args.targets)?;
     let (models, labels) = load_models(&args.models)?;
     let mut dataset = load_dataset(&args.dataset)?;
     if let Some(n) = args.limit {

@@ -142,16 +142,9 @@ fn pour_policy(args: &PourArgs) -> Result<PourPolicy> {
     })
 }
 
-/// Largest `--target` accepted, grams.
-pub const MAX_TARGET_G: f64 = 10_000.0;
-
 pub fn run(args: PourArgs) -> Result<()> {
-    if !(args.target.is_finite() && args.target > 0.0 && args.target <= MAX_TARGET_G) {
-        return Err(Refused::Target(format!(
-            "--target must be a number of grams in (0, {MAX_TARGET_G}], got {}",
-            args.target
-        ))
-        .into());
+    if let Some(problem) = super::common::target_problem("--target", args.target) {
+        return Err(Refused::Target(problem).into());
     }
     let interrupt = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
