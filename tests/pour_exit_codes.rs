@@ -217,3 +217,43 @@ fn evaluations_refuse_targets_that_are_not_grams() {
         assert!(!stderr.contains("unexpected argument"), "{stderr}");
     }
 }
+
+/// A pour through a robocap.toml whose arm is not there fails as a set-up error and leaves
+/// nothing behind: no `dataset.json`, no folder (issue 15.5: it used to leave an empty
+/// dataset).
+#[test]
+fn a_pour_that_cannot_start_leaves_no_empty_dataset() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("robocap.toml");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    // Port 1 on loopback: nothing listens, the connection is refused at once.
+    std::fs::write(
+        &config,
+        format!(
+            "[devices]\nteensy0 = \"/nonexistent/ttyACM0\"\nteensy1 = \"/nonexistent/ttyACM1\"\n\
+             arm = \"127.0.0.1:1\"\n[model]\npwp = {:?}\ncalibration = {:?}\n",
+            root.join(robocap::rig::VIRTUAL_RIG_MODEL),
+            root.join(robocap::rig::VIRTUAL_RIG_CALIBRATION),
+        ),
+    )
+    .unwrap();
+    let out = dir.path().join("runs");
+    let config = config.to_string_lossy().into_owned();
+    let (code, _, stderr) = pour(
+        &[
+            "--target",
+            "50",
+            "--substance",
+            "water",
+            "--config",
+            &config,
+        ],
+        &out,
+    );
+    assert_eq!(code, Some(1), "a missing arm is a set-up error: {stderr}");
+    assert!(
+        !out.join("dataset.json").exists(),
+        "an empty dataset was left at {}",
+        out.display()
+    );
+}

@@ -410,8 +410,11 @@ pub fn run_pour_with(
 ) -> Result<PourReport> {
     let (controller, plan) = build_controller_with(setup, job, policy)?;
     let id = job.id.clone().unwrap_or_else(|| default_id(&job.substance));
-    let mut writer = open_dataset(&setup.out_dir, TrialKind::Pour)?;
-    if writer.contains(&id) {
+    // An existing dataset is checked now (the id must be free); a new one is created only once
+    // the devices are up, so that a pour that cannot start leaves no empty dataset behind.
+    if setup.out_dir.join("dataset.json").exists()
+        && open_dataset(&setup.out_dir, TrialKind::Pour)?.contains(&id)
+    {
         return Err(Refused::IdTaken {
             dir: setup.out_dir.clone(),
             id,
@@ -449,6 +452,7 @@ pub fn run_pour_with(
         }
         None => (None, None),
     };
+    let mut writer = open_dataset(&setup.out_dir, TrialKind::Pour)?;
     let expected_s = setup.control.pour_time_limit_s + setup.control.settle_s + 20.0;
     let recorder = spawn_recorder(tel_rx, scale_rx, recorder_stop.clone(), expected_s)?;
 
