@@ -3,6 +3,7 @@
 pub mod bc;
 pub mod classify;
 pub mod epochs;
+pub mod limits;
 pub mod owe;
 pub(crate) mod parallel;
 pub mod pwp;

@@ -202,6 +202,10 @@ impl TrainArgs {
         if let Some(v) = self.threads {
             c.threads = v;
         }
+        c.validate().map_err(|e| match &self.config {
+            Some(p) => anyhow::anyhow!("{} or its flag: {e}", p.display()),
+            None => anyhow::anyhow!("hyperparameter {e}"),
+        })?;
         Ok(c)
     }
 }

@@ -1,6 +1,7 @@
 //! Hyperparameters of `robocap-train bc`, readable from TOML, every default with its reason.
 
 use crate::train::epochs::Schedule;
+use crate::train::limits::{self, End, OutOfRange};
 use serde::{Deserialize, Serialize};
 
 /// Everything that shapes a BC training run.
@@ -68,6 +69,29 @@ impl Default for BcTrainConfig {
 }
 
 impl BcTrainConfig {
+    /// Refuses settings no run can use, each bounded above too; the message names the key.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        limits::common(
+            self.epochs,
+            self.threads,
+            self.lr,
+            self.weight_decay,
+            self.dropout,
+            self.val_fraction,
+        )?;
+        limits::count("batch_size", self.batch_size, 1, 1 << 20)?;
+        limits::count("warmup_steps", self.warmup_steps, 0, 10_000_000)?;
+        // Ticks of a pour: 100 Hz, far longer than any pour (10 min).
+        limits::count("near_ticks", self.near_ticks, 0, 60_000)?;
+        limits::count("far_stride", self.far_stride, 1, 60_000)?;
+        limits::count("after_ticks", self.after_ticks, 0, 60_000)?;
+        limits::count("back_ticks", self.back_ticks, 0, 60_000)?;
+        if let Some(w) = self.pos_weight {
+            limits::real("pos_weight", w.into(), (0.0, End::Open), (1e4, End::Closed))?;
+        }
+        Ok(())
+    }
+
     /// Reads a TOML file; unknown keys are an error that names them.
     pub fn from_toml_file(path: &std::path::Path) -> anyhow::Result<Self> {
         crate::train::read_toml_config(path)
@@ -84,6 +108,31 @@ impl BcTrainConfig {
         Schedule {
             peak: self.lr,
             warmup_steps: self.warmup_steps,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_defaults_pass_and_absurd_values_are_named() {
+        assert!(BcTrainConfig::default().validate().is_ok());
+        type Change = fn(&mut BcTrainConfig);
+        let cases: [(Change, &str); 6] = [
+            (|c| c.epochs = usize::MAX, "epochs"),
+            (|c| c.batch_size = 0, "batch_size"),
+            (|c| c.lr = f32::NAN, "lr"),
+            (|c| c.dropout = 7.5, "dropout"),
+            (|c| c.threads = 100_000, "threads"),
+            (|c| c.pos_weight = Some(f32::INFINITY), "pos_weight"),
+        ];
+        for (change, key) in cases {
+            let mut c = BcTrainConfig::default();
+            change(&mut c);
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.starts_with(key), "{e}");
         }
     }
 }

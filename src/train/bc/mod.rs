@@ -133,9 +133,7 @@ fn demos_hash(demos: &[Demo], names: &[String]) -> String {
 /// Trains a BC policy as `job` says.
 pub fn train_bc(job: BcTrainJob<'_>) -> Result<BcTrainOutcome> {
     let cfg = job.config.clone();
-    if cfg.batch_size == 0 || cfg.threads == 0 || cfg.epochs == 0 {
-        bail!("epochs, batch_size and threads must be positive");
-    }
+    cfg.validate()?;
     if cfg.back_ticks == 0 && cfg.after_ticks == 0 {
         bail!("after_ticks or back_ticks must keep at least one rotate-back tick");
     }

@@ -3,6 +3,7 @@
 //! compared under one recipe.
 
 use crate::classify::StandardizationScope;
+use crate::train::limits::{self, End, OutOfRange};
 use serde::{Deserialize, Serialize};
 
 /// Learning-rate schedule over the epochs.
@@ -139,44 +140,66 @@ impl ClassifyTrainConfig {
     }
 
     /// Refuses settings no run can use; the message names the key.
-    pub fn validate(&self) -> anyhow::Result<()> {
-        anyhow::ensure!(self.epochs > 0, "epochs must be positive");
-        anyhow::ensure!(self.threads > 0, "threads must be positive");
-        anyhow::ensure!(self.eval_every > 0, "eval_every must be positive");
-        anyhow::ensure!(
-            self.lr.is_finite() && self.lr > 0.0,
-            "lr must be positive, got {}",
-            self.lr
-        );
-        anyhow::ensure!(
-            self.weight_decay.is_finite() && self.weight_decay >= 0.0,
-            "weight_decay must be non-negative"
-        );
-        anyhow::ensure!(
-            (0.0..1.0).contains(&self.dropout),
-            "dropout must lie in [0, 1), got {}",
-            self.dropout
-        );
-        anyhow::ensure!(
-            self.offset_augmentation_counts.is_finite() && self.offset_augmentation_counts >= 0.0,
-            "offset_augmentation_counts must be non-negative"
-        );
-        anyhow::ensure!(
-            self.common_offset_augmentation_counts.is_finite()
-                && self.common_offset_augmentation_counts >= 0.0,
-            "common_offset_augmentation_counts must be non-negative"
-        );
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        use End::{Closed, Open};
+        limits::common(
+            self.epochs,
+            self.threads,
+            self.lr,
+            self.weight_decay,
+            self.dropout,
+            self.val_fraction,
+        )?;
+        limits::count("eval_every", self.eval_every, 1, 100_000)?;
+        if let Some(p) = self.patience {
+            limits::count("patience", p, 0, 100_000)?;
+        }
+        // Offsets in touchRead counts: no more than the counts' whole range.
+        for (key, v) in [
+            (
+                "offset_augmentation_counts",
+                self.offset_augmentation_counts,
+            ),
+            (
+                "common_offset_augmentation_counts",
+                self.common_offset_augmentation_counts,
+            ),
+        ] {
+            limits::real(key, v.into(), (0.0, Closed), (65535.0, Closed))?;
+        }
+        limits::real(
+            "test_fraction",
+            self.test_fraction,
+            (0.0, Open),
+            (1.0, Open),
+        )
+    }
+}
 
-        anyhow::ensure!(
-            self.test_fraction > 0.0 && self.test_fraction < 1.0,
-            "test_fraction must lie in (0, 1), got {}",
-            self.test_fraction
-        );
-        anyhow::ensure!(
-            (0.0..1.0).contains(&self.val_fraction),
-            "val_fraction must lie in [0, 1), got {}",
-            self.val_fraction
-        );
-        Ok(())
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_defaults_pass_and_absurd_values_are_named() {
+        assert!(ClassifyTrainConfig::default().validate().is_ok());
+        type Change = fn(&mut ClassifyTrainConfig);
+        let cases: [(Change, &str); 6] = [
+            (|c| c.epochs = usize::MAX, "epochs"),
+            (|c| c.eval_every = 0, "eval_every"),
+            (|c| c.lr = 1e30, "lr"),
+            (|c| c.threads = 0, "threads"),
+            (
+                |c| c.offset_augmentation_counts = 1e12,
+                "offset_augmentation_counts",
+            ),
+            (|c| c.test_fraction = 1.0, "test_fraction"),
+        ];
+        for (change, key) in cases {
+            let mut c = ClassifyTrainConfig::default();
+            change(&mut c);
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.starts_with(key), "{e}");
+        }
     }
 }

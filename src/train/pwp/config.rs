@@ -2,6 +2,7 @@
 
 use super::loss::LossConfig;
 use crate::train::epochs::Schedule;
+use crate::train::limits::{self, End, OutOfRange};
 use serde::{Deserialize, Serialize};
 
 /// Which input a fresh model reads ([`crate::pwp::InputReference`], whose rest levels the
@@ -93,60 +94,30 @@ impl PwpTrainConfig {
     /// Checks every number's range, naming the key (as in the TOML file and the flags):
     /// called before anything is loaded or written, so `--epochs 0` or `--lr NaN` is refused
     /// up front instead of panicking or training on nothing.
-    pub fn validate(&self) -> anyhow::Result<()> {
-        let count = |key: &str, v: usize, min: usize, max: usize| {
-            if (min..=max).contains(&v) {
-                Ok(())
-            } else {
-                Err(anyhow::anyhow!("{key} is {v}, must be {min}..={max}"))
-            }
-        };
-        count("epochs", self.epochs, 1, 100_000)?;
-        count("batch_size", self.batch_size, 1, 1 << 20)?;
-        count("warmup_steps", self.warmup_steps, 0, 10_000_000)?;
-        count("aux_prefixes", self.aux_prefixes, 0, 1024)?;
-        count("threads", self.threads, 1, 256)?;
-        let real = |key: &str, v: f64, lo: f64, hi: f64, open_lo: bool, open_hi: bool| {
-            let above = if open_lo { v > lo } else { v >= lo };
-            let below = if open_hi { v < hi } else { v <= hi };
-            if v.is_finite() && above && below {
-                Ok(())
-            } else {
-                let (l, h) = (
-                    if open_lo { "(" } else { "[" },
-                    if open_hi { ")" } else { "]" },
-                );
-                Err(anyhow::anyhow!(
-                    "{key} is {v}, must lie in {l}{lo}, {hi}{h}"
-                ))
-            }
-        };
-        real("lr", self.lr.into(), 0.0, 1.0, true, false)?;
-        real(
-            "weight_decay",
-            self.weight_decay.into(),
-            0.0,
-            1.0,
-            false,
-            false,
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        use End::{Closed, Open};
+        limits::common(
+            self.epochs,
+            self.threads,
+            self.lr,
+            self.weight_decay,
+            self.dropout,
+            self.val_fraction,
         )?;
-        real("dropout", self.dropout.into(), 0.0, 1.0, false, true)?;
-        real(
+        limits::count("batch_size", self.batch_size, 1, 1 << 20)?;
+        limits::count("warmup_steps", self.warmup_steps, 0, 10_000_000)?;
+        limits::count("aux_prefixes", self.aux_prefixes, 0, 1024)?;
+        limits::real(
             "prefix_margin_s",
             self.prefix_margin_s,
-            0.0,
-            3600.0,
-            false,
-            false,
+            (0.0, Closed),
+            (3600.0, Closed),
         )?;
-        real("val_fraction", self.val_fraction, 0.0, 1.0, false, true)?;
-        real(
+        limits::real(
             "std_floor_counts",
             self.std_floor_counts.into(),
-            0.0,
-            65535.0,
-            true,
-            false,
+            (0.0, Open),
+            (65535.0, Closed),
         )?;
         let l = &self.loss;
         for (key, v) in [
@@ -156,7 +127,7 @@ impl PwpTrainConfig {
             ("loss.o_min_samples", l.o_min_samples),
             ("loss.target_floor_g", l.target_floor_g),
         ] {
-            real(key, v.into(), 0.0, 1e6, false, false)?;
+            limits::real(key, v.into(), (0.0, Closed), (1e6, Closed))?;
         }
         Ok(())
     }
