@@ -72,9 +72,9 @@ impl Drop for PendingFile {
 }
 
 /// Writes `bytes` to `path` through a temporary name and a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let mut f = PendingFile::create(path)?;
-    f.write_all(bytes)?;
+pub fn write_atomic(path: impl AsRef<Path>, bytes: impl AsRef<[u8]>) -> std::io::Result<()> {
+    let mut f = PendingFile::create(path.as_ref())?;
+    f.write_all(bytes.as_ref())?;
     f.commit()
 }
 

@@ -313,8 +313,16 @@ pub fn confusion_default_size(n: usize) -> (u32, u32) {
 // Shared helpers: output, fonts, palette, ranges, axes
 // ---------------------------------------------------------------------------------------------
 
-/// Creates the parent directories, checks the font, draws with `draw` and writes the PNG.
+/// Creates the parent directories, checks the font, draws with `draw` and writes the PNG:
+/// under a temporary name beside it ([`crate::output::temp_path`], with `.png` kept so the
+/// encoder knows the format), renamed into place only once complete, so that a failed plot
+/// leaves the old file (or none), never half an image.
 fn render_png(path: &Path, size: (u32, u32), draw: impl FnOnce(&Area) -> Result<()>) -> Result<()> {
+    let tmp = {
+        let t = crate::output::temp_path(path);
+        let name = t.file_name().map(|n| n.to_string_lossy().into_owned());
+        t.with_file_name(format!("{}.png", name.unwrap_or_default()))
+    };
     let result = (|| {
         if size.0 == 0 || size.1 == 0 {
             bail!("image size must be non-zero, got {}x{}", size.0, size.1);
@@ -324,11 +332,17 @@ fn render_png(path: &Path, size: (u32, u32), draw: impl FnOnce(&Area) -> Result<
             fs::create_dir_all(parent)
                 .with_context(|| format!("cannot create directory {}", parent.display()))?;
         }
-        let root = BitMapBackend::new(path, size).into_drawing_area();
-        root.fill(&WHITE).map_err(draw_err)?;
-        draw(&root)?;
-        root.present().map_err(draw_err)
+        {
+            let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+            root.fill(&WHITE).map_err(draw_err)?;
+            draw(&root)?;
+            root.present().map_err(draw_err)?;
+        }
+        fs::rename(&tmp, path).map_err(anyhow::Error::new)
     })();
+    if result.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
     result.with_context(|| format!("failed to write plot {}", path.display()))
 }
 
@@ -1226,6 +1240,23 @@ fn draw_confusion(root: &Area, title: &str, labels: &[String], counts: &[Vec<u64
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_failed_plot_leaves_the_old_file_and_no_temporary() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("loss.png");
+        std::fs::write(&path, b"the old plot").unwrap();
+        let failed = render_png(&path, (64, 48), |_| anyhow::bail!("drawing failed"));
+        assert!(failed.is_err());
+        assert_eq!(std::fs::read(&path).unwrap(), b"the old plot");
+        let plot = LinePlot::new("loss", "epoch", "loss")
+            .series(Series::line("train", vec![(0.0, 1.0), (1.0, 0.5)]))
+            .size(160, 120);
+        plot.save_png(&path).unwrap();
+        assert!(std::fs::read(&path).unwrap().starts_with(b"\x89PNG"));
+        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+        assert_eq!(left.len(), 1, "only loss.png: {left:?}");
+    }
 
     #[test]
     fn ranges_handle_degenerate_data() {

@@ -94,6 +94,7 @@ impl ClassifierModel {
         save_tensors(path, &self.net.tensors(), self.net.params(), Some(meta))?;
         let cpath = card_path(path);
         let json = serde_json::to_string_pretty(&self.card).expect("card serializes");
-        std::fs::write(&cpath, json + "\n").map_err(|error| ModelError::Io { path: cpath, error })
+        crate::output::write_atomic(&cpath, json + "\n")
+            .map_err(|error| ModelError::Io { path: cpath, error })
     }
 }

@@ -596,7 +596,7 @@ pub fn write_summary(out: &Path, summary: &OweCollectSummary) {
     let path = dir.join("collect-owe.json");
     let written = std::fs::create_dir_all(&dir).and_then(|()| {
         let text = serde_json::to_string_pretty(summary).map_err(std::io::Error::other)?;
-        std::fs::write(&path, text)
+        crate::output::write_atomic(&path, text)
     });
     if let Err(e) = written {
         tracing::warn!("writing {}: {e}", path.display());

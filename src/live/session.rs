@@ -621,7 +621,7 @@ pub fn run_pour_with(
     };
     let written = serde_json::to_string_pretty(&report)
         .map_err(std::io::Error::other)
-        .and_then(|text| std::fs::write(&report.report, text));
+        .and_then(|text| crate::output::write_atomic(&report.report, text));
     if let Err(e) = written {
         report
             .save_problems

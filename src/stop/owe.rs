@@ -316,7 +316,7 @@ impl OweCalibration {
             path: path.to_owned(),
             message: e.to_string(),
         })?;
-        std::fs::write(path, text).map_err(|source| OweError::Io {
+        crate::output::write_atomic(path, text).map_err(|source| OweError::Io {
             path: path.to_owned(),
             source,
         })

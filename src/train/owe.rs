@@ -332,7 +332,8 @@ pub fn write_calibration(
         text.push('\n');
     }
     text.push_str(&body);
-    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
+    crate::output::write_atomic(&path, text)
+        .with_context(|| format!("writing {}", path.display()))?;
     let back = crate::stop::owe::load_for(dir, &cal.substance)
         .with_context(|| format!("reading back {}", path.display()))?;
     anyhow::ensure!(

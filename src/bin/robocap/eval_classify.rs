@@ -89,7 +89,7 @@ pub fn run(args: EvalClassifyArgs) -> Result<()> {
     print!("{table}");
     let write = |name: &str, text: String| {
         let p = args.out.join(name);
-        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
+        robocap::output::write_atomic(&p, text).with_context(|| format!("writing {}", p.display()))
     };
     write("table1.txt", table)?;
     let json = serde_json::to_string_pretty(&evals).expect("evaluation serializes");

@@ -264,7 +264,7 @@ fn finish(
 
     let summary = summarize(&results);
     let csv = a.out.join("results.csv");
-    std::fs::write(&csv, results_csv(&results))
+    robocap::output::write_atomic(&csv, results_csv(&results))
         .with_context(|| format!("writing {}", csv.display()))?;
     let mut doc = serde_json::to_value(&summary).context("serializing the summary")?;
     doc.as_object_mut().expect("the summary is an object").insert(
@@ -294,7 +294,7 @@ fn finish(
         }),
     );
     let json_path = a.out.join("summary.json");
-    std::fs::write(&json_path, serde_json::to_string_pretty(&doc)? + "\n")
+    robocap::output::write_atomic(&json_path, serde_json::to_string_pretty(&doc)? + "\n")
         .with_context(|| format!("writing {}", json_path.display()))?;
     let fig = a.out.join("fig8.png");
     save_fig8(&fig, &results).with_context(|| format!("writing {}", fig.display()))?;

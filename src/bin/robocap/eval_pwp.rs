@@ -152,7 +152,8 @@ fn write_outputs(
     let report = ev.report(labels, &dataset_label, args.allow_in_sample);
     let path = args.out.join("metrics.json");
     let text = serde_json::to_string_pretty(&report).context("serializing metrics")?;
-    std::fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))?;
+    robocap::output::write_atomic(&path, text + "\n")
+        .with_context(|| format!("writing {}", path.display()))?;
 
     let pred_dir = args.out.join("predictions");
     let plot_dir = args.out.join("plots");

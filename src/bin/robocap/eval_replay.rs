@@ -144,14 +144,15 @@ pub fn run(args: EvalReplayArgs) -> Result<()> {
 
     create_dir(&args.out)?;
     let csv = args.out.join("replay.csv");
-    std::fs::write(&csv, results_csv(&ev.rows))
+    robocap::output::write_atomic(&csv, results_csv(&ev.rows))
         .with_context(|| format!("writing {}", csv.display()))?;
     let dataset_label = args.dataset.display().to_string();
     let calibration_label = calibration.describe();
     let summary = ev.summary(&cfg, &dataset_label, &labels, &calibration_label);
     let json = args.out.join("summary.json");
     let text = serde_json::to_string_pretty(&summary).context("serializing the summary")?;
-    std::fs::write(&json, text + "\n").with_context(|| format!("writing {}", json.display()))?;
+    robocap::output::write_atomic(&json, text + "\n")
+        .with_context(|| format!("writing {}", json.display()))?;
     if !args.no_plots {
         let dir = args.out.join("plots");
         create_dir(&dir)?;
