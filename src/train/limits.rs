@@ -85,6 +85,26 @@ pub fn common(
     real("val_fraction", val_fraction, (0.0, Closed), (1.0, Open))
 }
 
+/// For the configs' tests: a change to a default config, and the key its error must name.
+#[cfg(test)]
+pub(crate) type Case<C> = (fn(&mut C), &'static str);
+
+/// For the configs' tests: the default `C` passes `validate`, and each change in `cases`
+/// makes it fail with a message that starts with the key named beside it.
+#[cfg(test)]
+pub(crate) fn assert_each_is_named<C: Default>(
+    validate: fn(&C) -> Result<(), OutOfRange>,
+    cases: &[Case<C>],
+) {
+    assert!(validate(&C::default()).is_ok(), "the defaults pass");
+    for (change, key) in cases {
+        let mut c = C::default();
+        change(&mut c);
+        let e = validate(&c).expect_err(key).to_string();
+        assert!(e.starts_with(key), "{e}");
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -118,7 +118,6 @@ mod tests {
 
     #[test]
     fn the_defaults_pass_and_absurd_values_are_named() {
-        assert!(BcTrainConfig::default().validate().is_ok());
         type Change = fn(&mut BcTrainConfig);
         let cases: [(Change, &str); 6] = [
             (|c| c.epochs = usize::MAX, "epochs"),
@@ -128,11 +127,6 @@ mod tests {
             (|c| c.threads = 100_000, "threads"),
             (|c| c.pos_weight = Some(f32::INFINITY), "pos_weight"),
         ];
-        for (change, key) in cases {
-            let mut c = BcTrainConfig::default();
-            change(&mut c);
-            let e = c.validate().unwrap_err().to_string();
-            assert!(e.starts_with(key), "{e}");
-        }
+        crate::train::limits::assert_each_is_named(BcTrainConfig::validate, &cases);
     }
 }

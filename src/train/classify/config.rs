@@ -182,7 +182,6 @@ mod tests {
 
     #[test]
     fn the_defaults_pass_and_absurd_values_are_named() {
-        assert!(ClassifyTrainConfig::default().validate().is_ok());
         type Change = fn(&mut ClassifyTrainConfig);
         let cases: [(Change, &str); 6] = [
             (|c| c.epochs = usize::MAX, "epochs"),
@@ -195,11 +194,6 @@ mod tests {
             ),
             (|c| c.test_fraction = 1.0, "test_fraction"),
         ];
-        for (change, key) in cases {
-            let mut c = ClassifyTrainConfig::default();
-            change(&mut c);
-            let e = c.validate().unwrap_err().to_string();
-            assert!(e.starts_with(key), "{e}");
-        }
+        crate::train::limits::assert_each_is_named(ClassifyTrainConfig::validate, &cases);
     }
 }

@@ -164,7 +164,6 @@ mod tests {
 
     #[test]
     fn out_of_range_numbers_are_named() {
-        assert!(PwpTrainConfig::default().validate().is_ok());
         type Change = fn(&mut PwpTrainConfig);
         let cases: [(Change, &str); 6] = [
             (|c| c.epochs = 0, "epochs"),
@@ -174,12 +173,7 @@ mod tests {
             (|c| c.val_fraction = 1.0, "val_fraction"),
             (|c| c.loss.aux_weight = f32::INFINITY, "loss.aux_weight"),
         ];
-        for (change, key) in cases {
-            let mut c = PwpTrainConfig::default();
-            change(&mut c);
-            let e = c.validate().unwrap_err().to_string();
-            assert!(e.starts_with(key), "{e}");
-        }
+        crate::train::limits::assert_each_is_named(PwpTrainConfig::validate, &cases);
     }
 
     #[test]
