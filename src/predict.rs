@@ -14,8 +14,10 @@
 //! the first full window (start sample 0). The CSV written by [`write_predictions_csv`] is the
 //! contract of DESIGN.md ("Predictions of a PWP over a recorded trial").
 
+use crate::dataset::wrist::{TiltProfile, WristAngle};
 use crate::dataset::{Trial, ELECTRODES};
-use crate::pwp::{rest_level, PwpCard, PwpOutput, PwpPredictor};
+use crate::pwp::context::recorded_context;
+use crate::pwp::{rest_level, PwpCard, PwpOutput, PwpPredictor, WindowContext};
 use anyhow::{bail, ensure, Context, Result};
 use robocap_controller::accumulate;
 use serde::Serialize;
@@ -110,7 +112,9 @@ pub fn window_count(n: usize, window: usize, stride: usize) -> usize {
 /// Runs the PWP over every window of `trial` (a window every `stride_samples`, starting at
 /// sample 0) and returns one row per window with the accumulated estimate.
 ///
-/// A rest-referenced model reads the trial against its first window ([`rest_level`]).
+/// A rest-referenced model reads the trial against its first window ([`rest_level`]); a model
+/// that reads the wrist angle gets `arm.csv`'s, or the authors' tilt ([`TiltProfile`]) for a
+/// trial without one, at each window's last sample.
 ///
 /// Errors when the trial's substance is not in the model's card (the message lists the
 /// model's substances), when `stride_samples` is 0 or when the model's electrode count differs
@@ -144,10 +148,16 @@ pub fn predict_trial(
     let flat: &[f32] = cap.counts.as_flattened();
     let n = window_count(cap.counts.len(), window, stride_samples);
     let len = window * ELECTRODES;
-    if n > 0 {
-        // A recording starts with the cup standing still: its first window is the resting level.
-        pred.set_rest_level(&rest_level(&flat[..len]));
-    }
+    let rest = if n > 0 {
+        rest_level(&flat[..len])
+    } else {
+        [0.0; ELECTRODES]
+    };
+    // A recording starts with the cup standing still: its first window is the resting level.
+    pred.set_rest_level(&rest);
+    let context = pred.model().card.kind.context;
+    let wrist = WristAngle::of(trial, TiltProfile::default());
+    let mut contexts = vec![WindowContext::at_rest(&rest); PREDICT_BATCH];
 
     let mut rows = Vec::with_capacity(n);
     let mut windows = vec![0.0f32; PREDICT_BATCH * len];
@@ -164,9 +174,12 @@ pub fn predict_trial(
         for (b, dst) in windows[..batch * len].chunks_exact_mut(len).enumerate() {
             let start = (first + b) * stride_samples;
             dst.copy_from_slice(&flat[start * ELECTRODES..start * ELECTRODES + len]);
+            let wrist_deg = wrist.deg(cap.t_s[start + window - 1]) as f32;
+            recorded_context(&context, flat, start, wrist_deg, &rest, &mut contexts[b]);
         }
         pred.predict_batch(
             &windows[..batch * len],
+            &contexts[..batch],
             &substances[..batch],
             &mut out[..batch],
         );
@@ -321,10 +334,10 @@ mod tests {
         let flat = trial.capacitance.counts.as_flattened().to_vec();
         let mut c = card(&["water"], &[], &[]);
         c.kind.input_reference = InputReference::Rest {
-            levels: Normalization {
+            levels: Some(Normalization {
                 mean: vec![640.0; ELECTRODES],
                 std: vec![30.0; ELECTRODES],
-            },
+            }),
         };
         c.architecture.inputs += ELECTRODES;
         c.validate().unwrap();

@@ -562,10 +562,10 @@ fn a_rest_referenced_pwp_reads_every_window_against_the_window_before_the_tilt()
     // test is about what the network is fed, not what it says).
     let mut card = model().card;
     card.kind.input_reference = robocap::pwp::InputReference::Rest {
-        levels: robocap::pwp::Normalization {
+        levels: Some(robocap::pwp::Normalization {
             mean: card.kind.normalization.mean.clone(),
             std: vec![20.0; 10],
-        },
+        }),
     };
     card.kind.normalization.mean = vec![0.0; 10];
     card.architecture.inputs += 10;
@@ -612,6 +612,86 @@ fn a_rest_referenced_pwp_reads_every_window_against_the_window_before_the_tilt()
     shifted.set_rest_level(&rest.map(|r| r + 20.0));
     let k = start + 50;
     assert_ne!(shifted.predict(&window(k), row), ticks[k].pwp.unwrap());
+}
+
+#[test]
+fn a_pwp_with_wrist_and_history_reads_live_what_it_reads_offline() {
+    // Rest-referenced counts without levels, the wrist angle and five 0.1 s blocks of
+    // history (random weights): every forward tick's output must be the model's output on
+    // the context built offline from the same frames, by the function the trainer uses.
+    use robocap::pwp::context::recorded_context;
+    use robocap::pwp::{HistorySpec, InputContext, ScalarNorm, WindowContext};
+    let mut card = model().card;
+    card.kind.input_reference = robocap::pwp::InputReference::Rest { levels: None };
+    card.kind.normalization.mean = vec![0.0; 10];
+    card.kind.context = InputContext {
+        wrist_deg: Some(ScalarNorm {
+            mean: 60.0,
+            std: 30.0,
+        }),
+        history: Some(HistorySpec {
+            blocks: 5,
+            block_samples: 10,
+        }),
+    };
+    card.architecture.inputs += 1 + 5 * 10;
+    card.validate().unwrap();
+    let mlp =
+        robocap::nn::ResidualMlp::init(card.architecture, &mut robocap::rng::Rng::seed_from_u64(4));
+    let model = PwpModel { mlp, card };
+    let row = model.card.substance_row("water").unwrap();
+    let plan = OweCalibration::new("water", [0.0; 3]).plan(60.0).unwrap();
+    let c = owe_controller(
+        ControlConfig::default(),
+        plan,
+        PwpPredictor::new(model.clone(), 1),
+        row,
+    )
+    .unwrap();
+    let pour = lockstep::run(c, world("water", 6), &LockstepConfig::default());
+    let ticks = &pour.log.ticks;
+    let start = ticks
+        .iter()
+        .position(|t| t.phase == Phase::Forward)
+        .expect("the pour started");
+    // The pour's samples from the resting window on, as a recording would hold them.
+    let counts: Vec<f32> = ticks[start - 9..]
+        .iter()
+        .flat_map(|t| t.counts.map(f32::from))
+        .collect();
+    let rest = robocap::pwp::rest_level(&counts[..100]);
+    let mut reference = PwpPredictor::new(model.clone(), 1);
+    reference.set_rest_level(&rest);
+    let mut ctx = WindowContext::at_rest(&rest);
+    let (mut checked, mut tilted) = (0, false);
+    for (k, tick) in ticks.iter().enumerate().skip(start + 1) {
+        let (Some(out), Phase::Forward) = (tick.pwp, tick.phase) else {
+            continue;
+        };
+        let first = k - 9 - (start - 9);
+        recorded_context(
+            &model.card.kind.context,
+            &counts,
+            first,
+            tick.tilt_deg as f32,
+            &rest,
+            &mut ctx,
+        );
+        let window = &counts[first * 10..(first + 10) * 10];
+        assert_eq!(reference.predict_with(window, &ctx, row), out, "tick {k}");
+        tilted |= tick.tilt_deg > 2.0;
+        checked += 1;
+    }
+    assert!(checked > 100 && tilted, "only {checked} forward ticks");
+    // The context matters: the same window read upright and at rest says something else.
+    let k = start + 80;
+    let first = k - 9 - (start - 9);
+    let upright = WindowContext::at_rest(&rest);
+    let window = &counts[first * 10..(first + 10) * 10];
+    assert_ne!(
+        reference.predict_with(window, &upright, row),
+        ticks[k].pwp.unwrap()
+    );
 }
 
 #[test]

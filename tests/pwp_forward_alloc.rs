@@ -37,10 +37,10 @@ fn predictor(rest: bool) -> PwpPredictor {
     let mut spec = paper_architecture(SUBSTANCES, ELECTRODES);
     let reference = if rest {
         InputReference::Rest {
-            levels: Normalization {
+            levels: Some(Normalization {
                 mean: vec![700.0; ELECTRODES],
                 std: vec![25.0; ELECTRODES],
-            },
+            }),
         }
     } else {
         InputReference::Absolute

@@ -39,6 +39,7 @@ mod error;
 mod json;
 mod meta;
 mod series;
+pub mod wrist;
 
 #[cfg(test)]
 mod tests;

@@ -516,6 +516,7 @@ pub(crate) mod tests {
                     mean: vec![0.0; 10],
                     std: vec![1.0; 10],
                 },
+                context: Default::default(),
             },
             outputs: PwpCard::output_names(),
             training: TrainingInfo {

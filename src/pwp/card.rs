@@ -1,5 +1,6 @@
 //! The JSON model card written beside every PWP weight file.
 
+use super::context::InputContext;
 use crate::nn::bounds::{bounded, product, MAX_ROWS, MAX_WIDTH};
 use crate::nn::MlpSpec;
 use serde::{Deserialize, Serialize};
@@ -55,12 +56,16 @@ pub enum InputReference {
     #[default]
     Absolute,
     /// Counts less the pour's resting level ([`super::rest_level`]: each electrode's mean over
-    /// the window before the tilt begins), plus that level itself as ten more inputs,
-    /// standardized with `levels` (the training pours' resting levels). The electrodes' offsets
-    /// cancel from the counts, and the level tells the network how full the cup was.
+    /// the window before the tilt begins), plus, with `levels`, that level itself as ten more
+    /// inputs, standardized with `levels` (the training pours' resting levels). The
+    /// electrodes' offsets cancel from the counts, and the level tells the network how full
+    /// the cup was; without `levels` the network reads only how the content moved since rest
+    /// (one fill, or a grasp that moves the levels: the real pours' vinegar-01).
     Rest {
-        /// How the resting levels themselves (10 more inputs) are standardized.
-        levels: Normalization,
+        /// How the resting levels themselves (10 more inputs) are standardized; `None`: the
+        /// levels are not inputs.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        levels: Option<Normalization>,
     },
 }
 
@@ -69,7 +74,8 @@ impl InputReference {
     pub fn extra_inputs(&self, electrodes: usize) -> usize {
         match self {
             InputReference::Absolute => 0,
-            InputReference::Rest { .. } => electrodes,
+            InputReference::Rest { levels: Some(_) } => electrodes,
+            InputReference::Rest { levels: None } => 0,
         }
     }
 }
@@ -325,22 +331,29 @@ pub struct PwpKind {
     pub input_reference: InputReference,
     /// Input normalization, of counts taken relative to `input_reference`.
     pub normalization: Normalization,
+    /// What the network reads beyond the window (absent: nothing; [`InputContext`]).
+    #[serde(default, skip_serializing_if = "InputContext::is_empty")]
+    pub context: InputContext,
 }
 
 impl CardKind for PwpKind {
     const MODEL: &'static str = "pwp";
     const ELECTRODES: Option<usize> = Some(crate::dataset::ELECTRODES);
     const OUTPUTS: (usize, &'static str) = (3, "dw_g, o_start, o_end");
-    const EXTRA_INPUTS_ARE: &'static str = "input_reference";
+    const EXTRA_INPUTS_ARE: &'static str = "input_reference and context";
 
     fn extra_inputs(&self, electrodes: usize) -> usize {
-        self.input_reference.extra_inputs(electrodes)
+        self.input_reference.extra_inputs(electrodes) + self.context.extra_inputs()
     }
 
     fn validate(&self, _: &MlpSpec, electrodes: usize) -> Result<(), CardError> {
-        if let InputReference::Rest { levels } = &self.input_reference {
+        if let InputReference::Rest {
+            levels: Some(levels),
+        } = &self.input_reference
+        {
             levels.validate("input_reference.levels", electrodes)?;
         }
+        self.context.validate()?;
         self.normalization.validate("normalization", electrodes)
     }
 }
@@ -383,6 +396,7 @@ impl PwpCard {
         let kind = PwpKind {
             input_reference: InputReference::Absolute,
             normalization,
+            context: InputContext::default(),
         };
         ModelCard::with_kind(
             architecture,

@@ -6,6 +6,7 @@
 //! with `O_min` = 15 samples); [`PwpPredictor`] converts them to seconds.
 
 pub mod card;
+pub mod context;
 pub mod input;
 pub mod model;
 pub mod predictor;
@@ -14,6 +15,7 @@ pub use card::{
     card_path, CardError, CardKind, InputReference, ModelCard, Normalization, PwpCard, PwpKind,
     TrainingInfo, CARD_FORMAT,
 };
+pub use context::{HistorySpec, InputContext, PastSamples, ScalarNorm, WindowContext};
 pub use input::InputEncoder;
 pub use model::{ModelError, PwpModel};
 pub use predictor::{PwpOutput, PwpPredictor};

@@ -1,5 +1,6 @@
 //! Allocation-free PWP inference on one 0.1 s window: the control tick's model call.
 
+use super::context::{PastSamples, WindowContext};
 use super::input::InputEncoder;
 use super::model::PwpModel;
 use crate::nn::MlpWorkspace;
@@ -78,30 +79,79 @@ impl PwpPredictor {
     ///
     /// # Panics
     /// When `window` has the wrong length or `substance` is not a row of the model.
+    ///
+    /// A model that reads a context ([`super::InputContext`]) sees the cup upright and at
+    /// rest before the window; use [`predict_with`](Self::predict_with) to give the real one.
     #[inline]
     pub fn predict(&mut self, window: &[f32], substance: usize) -> PwpOutput {
+        let ctx = WindowContext::at_rest(self.encoder.rest());
+        self.predict_with(window, &ctx, substance)
+    }
+
+    /// [`predict`](Self::predict) with the window's context (wrist angle, history).
+    #[inline]
+    pub fn predict_with(
+        &mut self,
+        window: &[f32],
+        ctx: &WindowContext,
+        substance: usize,
+    ) -> PwpOutput {
         let mut out = [PwpOutput {
             dw_g: 0.0,
             o_start_s: 0.0,
             o_end_s: 0.0,
         }];
-        self.predict_batch(window, &[substance], &mut out);
+        self.predict_batch(window, std::slice::from_ref(ctx), &[substance], &mut out);
         out[0]
     }
 
+    /// Samples of history the model reads before a window (0 without a history).
+    pub fn history_samples(&self) -> usize {
+        self.encoder.context().history.map_or(0, |h| h.samples())
+    }
+
+    /// Fills `ctx.history` from the samples seen live, `past.back(0)` being the window's newest
+    /// sample; what `past` no longer holds (or never held) reads as the resting level.
+    #[inline]
+    pub fn fill_history(&self, ctx: &mut WindowContext, past: &PastSamples, window_samples: usize) {
+        if let Some(h) = self.encoder.context().history {
+            h.fill(&mut ctx.history, self.encoder.rest(), |k| {
+                past.back(window_samples + k)
+            });
+        }
+    }
+
+    /// Whether the model reads the wrist angle.
+    pub fn reads_wrist(&self) -> bool {
+        self.encoder.context().wrist_deg.is_some()
+    }
+
     /// Predicts `out.len()` windows at once (offline evaluation); `windows` holds them back to
-    /// back. Allocates nothing while `out.len()` is within the capacity.
-    pub fn predict_batch(&mut self, windows: &[f32], substances: &[usize], out: &mut [PwpOutput]) {
+    /// back, `contexts` one per window (or one for all). Allocates nothing while `out.len()` is
+    /// within the capacity.
+    pub fn predict_batch(
+        &mut self,
+        windows: &[f32],
+        contexts: &[WindowContext],
+        substances: &[usize],
+        out: &mut [PwpOutput],
+    ) {
         let n = self.window_len();
         let batch = out.len();
         assert_eq!(windows.len(), batch * n, "window length");
         assert!(batch <= self.rows.len(), "batch above capacity");
+        assert!(
+            contexts.len() == batch || contexts.len() == 1,
+            "one context per window, or one for all"
+        );
         let width = self.encoder.width();
-        for (dst, src) in self.encoded[..batch * width]
+        for (i, (dst, src)) in self.encoded[..batch * width]
             .chunks_exact_mut(width)
             .zip(windows.chunks_exact(n))
+            .enumerate()
         {
-            self.encoder.encode(src, dst);
+            self.encoder
+                .encode(src, &contexts[i.min(contexts.len() - 1)], dst);
         }
         self.rows[..batch].copy_from_slice(substances);
         let per_s = 1.0 / self.model.card.sample_rate_hz as f32;

@@ -53,7 +53,7 @@ impl StopRule for BcRule {
         self.pending = None;
     }
 
-    fn read(&mut self, window: &Window, phase: Phase) -> Reading {
+    fn read(&mut self, window: &Window, phase: Phase, _tilt_deg: f32) -> Reading {
         if phase != Phase::Forward {
             return Reading::default();
         }

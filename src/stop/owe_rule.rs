@@ -2,10 +2,10 @@
 //! weight.
 
 use super::RuleError;
-use crate::pwp::{rest_level, PwpPredictor};
+use crate::pwp::{rest_level, PastSamples, PwpPredictor, WindowContext};
 use robocap_controller::{
     ControlConfig, Controller, Decision, Phase, Reading, StopPlan, StopQuery, StopRule, Window,
-    ELECTRODES, WINDOW_LEN,
+    ELECTRODES, WINDOW_LEN, WINDOW_SAMPLES,
 };
 
 /// Rotate back once the PWP's estimate, plus what a stalled delivery most likely holds,
@@ -13,6 +13,11 @@ use robocap_controller::{
 pub struct OweRule {
     predictor: PwpPredictor,
     substance_row: usize,
+    /// The samples of this pour so far (the resting window, then each frame read), for a
+    /// model that reads the history before its window; sized at construction.
+    past: PastSamples,
+    /// The context handed to the model, rebuilt in place each frame.
+    context: WindowContext,
 }
 
 impl OweRule {
@@ -32,9 +37,13 @@ impl OweRule {
             });
         }
         debug_assert_eq!(WINDOW_LEN % ELECTRODES, 0);
+        let past = PastSamples::new(predictor.history_samples() + WINDOW_SAMPLES);
+        let context = WindowContext::at_rest(&[0.0; ELECTRODES]);
         Ok(OweRule {
             predictor,
             substance_row,
+            past,
+            context,
         })
     }
 }
@@ -45,11 +54,24 @@ impl StopRule for OweRule {
     }
 
     fn begin(&mut self, rest: &Window) {
-        self.predictor.set_rest_level(&rest_level(rest));
+        let level = rest_level(rest);
+        self.predictor.set_rest_level(&level);
+        self.context = WindowContext::at_rest(&level);
+        self.past.clear();
+        for sample in rest.chunks_exact(ELECTRODES) {
+            self.past.push(sample);
+        }
     }
 
-    fn read(&mut self, window: &Window, _phase: Phase) -> Reading {
-        let out = self.predictor.predict(window, self.substance_row);
+    fn read(&mut self, window: &Window, _phase: Phase, tilt_deg: f32) -> Reading {
+        // One read per frame: the window's newest sample is the frame just completed.
+        self.past.push(&window[WINDOW_LEN - ELECTRODES..]);
+        self.predictor
+            .fill_history(&mut self.context, &self.past, WINDOW_SAMPLES);
+        self.context.wrist_deg = tilt_deg;
+        let out = self
+            .predictor
+            .predict_with(window, &self.context, self.substance_row);
         Reading {
             pwp: Some(out),
             not_finite: !out.is_finite(),

@@ -8,8 +8,8 @@
 //! 2. [`StopRule::begin`] once, on the tick that starts the forward tilt, with the window
 //!    before it (the cup at rest: what a rest-referenced PWP reads every later window against);
 //! 3. [`StopRule::read`] for every frame completed while the wrist moves (Forward, Back,
-//!    Aborting), with the 0.1 s window ending at that frame: a PWP's output in the
-//!    [`Reading`] goes into the estimate (in Forward) and into the records;
+//!    Aborting), with the 0.1 s window ending at that frame and the wrist's tilt: a PWP's
+//!    output in the [`Reading`] goes into the estimate (in Forward) and into the records;
 //! 4. [`StopRule::decide`] once per tick in Forward when nothing faulted, with the estimate,
 //!    the grams extrapolated over a stalled delivery and the plan: rotate back now or not.
 //!
@@ -115,8 +115,11 @@ pub trait StopRule: Send {
     /// The forward tilt begins; `rest` is the last window before it.
     fn begin(&mut self, rest: &Window);
 
-    /// One window, completed while the wrist moves in `phase`.
-    fn read(&mut self, window: &Window, phase: Phase) -> Reading;
+    /// One window, completed while the wrist moves in `phase`, the wrist `tilt_deg` from
+    /// upright (the newest arm report plus the motion commanded since, at the tick: frames
+    /// that arrive together after a stalled delivery all read the tick's tilt, within
+    /// 9 deg/s x the stall of their own).
+    fn read(&mut self, window: &Window, phase: Phase, tilt_deg: f32) -> Reading;
 
     /// Whether to rotate back now (called in Forward, once per tick, after the tick's frames).
     fn decide(&mut self, query: &StopQuery) -> Decision;

@@ -475,7 +475,9 @@ impl Controller {
         let mut model_fault = false;
         if self.phase.is_moving() && self.window.is_full() {
             self.window.write_to(&mut self.input);
-            let reading = self.rule.read(&self.input, self.phase);
+            let reading = self
+                .rule
+                .read(&self.input, self.phase, self.tilt_deg() as f32);
             model_fault = reading.not_finite;
             if let Some(out) = reading.pwp {
                 if !out.is_finite() {

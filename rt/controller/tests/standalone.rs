@@ -41,7 +41,7 @@ impl StopRule for ConstantFlow {
         self.rest = Some(rest.iter().sum::<f32>() / rest.len() as f32);
     }
 
-    fn read(&mut self, window: &Window, _phase: Phase) -> Reading {
+    fn read(&mut self, window: &Window, _phase: Phase, _tilt_deg: f32) -> Reading {
         // The tick hands the resting window over before the first read, and the windows are
         // the jaws' counts joined e0-e9 (the bench sends 600..609).
         assert!(self.rest.is_some(), "read before begin");

@@ -17,6 +17,48 @@ pub enum ReferenceChoice {
     Rest,
 }
 
+/// What a fresh model reads beyond one window ([`crate::pwp::InputContext`]); a fine-tune
+/// keeps its model's.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ContextChoice {
+    /// The wrist's tilt at the window's last sample (`arm.csv`, or the authors' tilt profile
+    /// for recordings without one).
+    pub wrist_angle: bool,
+    /// Blocks of counts before the window (0: none).
+    pub history_blocks: usize,
+    /// Samples per history block.
+    pub history_block_samples: usize,
+}
+
+/// Random changes to each training window, drawn afresh every time a window is used; what a
+/// real rig changes between pours that 40 recordings cannot show. All zero: none.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Augment {
+    /// Standard deviation of a per-electrode gain on the counts' change from rest (a board
+    /// that reads the same movement 5 % larger: 0.05).
+    pub gain_std: f32,
+    /// Standard deviation of a per-electrode offset added to every count and to the resting
+    /// level, counts (another board, another grasp).
+    pub offset_counts: f32,
+    /// Standard deviation of independent noise on every count, counts.
+    pub noise_counts: f32,
+    /// Standard deviation of an offset on the wrist angle the network reads, deg (another
+    /// fill starts to flow at another angle).
+    pub wrist_jitter_deg: f32,
+}
+
+impl Augment {
+    /// Whether any change is drawn.
+    pub fn is_on(&self) -> bool {
+        self.gain_std > 0.0
+            || self.offset_counts > 0.0
+            || self.noise_counts > 0.0
+            || self.wrist_jitter_deg > 0.0
+    }
+}
+
 /// Everything that shapes a PWP training run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -36,6 +78,10 @@ pub struct PwpTrainConfig {
     pub weight_decay: f32,
     /// Dropout inside the residual blocks (paper: 0.05).
     pub dropout: f32,
+    /// Width of a fresh model's hidden layers (paper: 256).
+    pub hidden: usize,
+    /// Residual blocks of a fresh model (paper: 7).
+    pub blocks: usize,
     /// Random prefixes per step for `L_aux`/`L_p2`. The authors cut one prefix per batch element
     /// (128 per step, about 13,000 extra windows), which is why their epoch takes minutes; two per
     /// step give the same expected gradient direction at 1/64 of the cost.
@@ -60,6 +106,13 @@ pub struct PwpTrainConfig {
     /// model moves its total from 152 to 105 g on one count of e8/e9 offset. 1 keeps only a
     /// dead electrode from dividing by zero (the paper's behaviour).
     pub std_floor_counts: f32,
+    /// With `input_reference = "rest"`: whether the resting levels themselves are ten more
+    /// inputs (they tell the fill; in recordings of one fill they tell only the grasp).
+    pub rest_level_inputs: bool,
+    /// What a fresh model reads beyond the window.
+    pub context: ContextChoice,
+    /// Random changes to the training windows.
+    pub augment: Augment,
     /// Loss weights and constants.
     pub loss: LossConfig,
 }
@@ -73,6 +126,8 @@ impl Default for PwpTrainConfig {
             warmup_steps: 100,
             weight_decay: 1e-3,
             dropout: 0.05,
+            hidden: 256,
+            blocks: 7,
             aux_prefixes: 2,
             prefix_margin_s: 5.0,
             val_fraction: 0.25,
@@ -80,6 +135,9 @@ impl Default for PwpTrainConfig {
             threads: 2,
             input_reference: ReferenceChoice::Absolute,
             std_floor_counts: 1.0,
+            rest_level_inputs: true,
+            context: ContextChoice::default(),
+            augment: Augment::default(),
             loss: LossConfig::default(),
         }
     }
@@ -105,6 +163,8 @@ impl PwpTrainConfig {
             self.val_fraction,
         )?;
         limits::count("batch_size", self.batch_size, 1, 1 << 20)?;
+        limits::count("hidden", self.hidden, 1, 4096)?;
+        limits::count("blocks", self.blocks, 0, 64)?;
         limits::count("warmup_steps", self.warmup_steps, 0, 10_000_000)?;
         limits::count("aux_prefixes", self.aux_prefixes, 0, 1024)?;
         limits::real(
@@ -119,6 +179,30 @@ impl PwpTrainConfig {
             (0.0, Open),
             (65535.0, Closed),
         )?;
+        let c = &self.context;
+        limits::count(
+            "context.history_blocks",
+            c.history_blocks,
+            0,
+            crate::pwp::context::MAX_HISTORY_BLOCKS,
+        )?;
+        if c.history_blocks > 0 {
+            limits::count(
+                "context.history_block_samples",
+                c.history_block_samples,
+                1,
+                crate::pwp::context::MAX_BLOCK_SAMPLES,
+            )?;
+        }
+        let a = &self.augment;
+        for (key, v, hi) in [
+            ("augment.gain_std", a.gain_std, 1.0),
+            ("augment.offset_counts", a.offset_counts, 1000.0),
+            ("augment.noise_counts", a.noise_counts, 1000.0),
+            ("augment.wrist_jitter_deg", a.wrist_jitter_deg, 90.0),
+        ] {
+            limits::real(key, v.into(), (0.0, Closed), (hi, Closed))?;
+        }
         let l = &self.loss;
         for (key, v) in [
             ("loss.aux_weight", l.aux_weight),

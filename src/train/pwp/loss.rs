@@ -237,6 +237,7 @@ mod tests {
             substance: 0,
             counts: vec![0.0; n * ELECTRODES],
             weight,
+            wrist_deg: vec![0.0; n],
         }]
     }
 

@@ -12,15 +12,15 @@ mod objective;
 pub mod series;
 pub mod split;
 
-pub use config::{PwpTrainConfig, ReferenceChoice};
+pub use config::{Augment, ContextChoice, PwpTrainConfig, ReferenceChoice};
 pub use loss::{LossConfig, LossTerms};
 pub use series::PourSeries;
 
 use crate::dataset::{Dataset, TrialKind, ELECTRODES};
 use crate::nn::{EmbeddingSpec, ResidualMlp};
 use crate::pwp::{
-    paper_architecture, InputEncoder, InputReference, PwpCard, PwpModel, TrainingInfo,
-    WINDOW_SAMPLES,
+    paper_architecture, HistorySpec, InputContext, InputEncoder, InputReference, PwpCard, PwpModel,
+    TrainingInfo, WINDOW_SAMPLES,
 };
 use crate::rng::Rng;
 use crate::train::epochs::{run_epochs, EpochPlan};
@@ -167,6 +167,7 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
     let mut init_rng = rng.fork(2);
     let mut order_rng = rng.fork(3);
     let prefix_rng = rng.fork(4);
+    let augment_rng = rng.fork(5);
     let subs_of: Vec<usize> = series.iter().map(|s| s.substance).collect();
     let (train_idx, val_idx) = split::holdout_split(&subs_of, cfg.val_fraction, &mut split_rng);
     if train_idx.is_empty() {
@@ -174,29 +175,41 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
     }
     let train_series: Vec<PourSeries> = train_idx.iter().map(|&i| series[i].clone()).collect();
     // A fine-tune keeps its model's input; a fresh model reads what the config chose.
-    let (norm, reference) = match &job.init {
+    let (norm, reference, context) = match &job.init {
         Some(m) => (
             m.card.kind.normalization.clone(),
             m.card.kind.input_reference.clone(),
+            m.card.kind.context,
         ),
         None => {
             let relative = cfg.input_reference == ReferenceChoice::Rest;
             let norm = series::fit_normalization(&train_series, cfg.std_floor_counts, relative);
             let reference = if relative {
                 InputReference::Rest {
-                    levels: series::fit_rest_levels(&train_series, cfg.std_floor_counts),
+                    levels: cfg
+                        .rest_level_inputs
+                        .then(|| series::fit_rest_levels(&train_series, cfg.std_floor_counts)),
                 }
             } else {
                 InputReference::Absolute
             };
-            (norm, reference)
+            let c = cfg.context;
+            let context = InputContext {
+                wrist_deg: c.wrist_angle.then(|| series::fit_wrist(&train_series)),
+                history: (c.history_blocks > 0).then_some(HistorySpec {
+                    blocks: c.history_blocks,
+                    block_samples: c.history_block_samples,
+                }),
+            };
+            (norm, reference, context)
         }
     };
     // Each pour read against its own resting level (a no-op for absolute counts).
     let encoders: Vec<InputEncoder> = series
         .iter()
         .map(|s| {
-            let mut enc = InputEncoder::from_parts(&norm, &reference, WINDOW_SAMPLES * ELECTRODES);
+            let mut enc =
+                InputEncoder::from_parts(&norm, &reference, &context, WINDOW_SAMPLES * ELECTRODES);
             enc.set_rest_level(&s.rest_level());
             enc
         })
@@ -205,8 +218,10 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
         Some(m) => widen_embedding(&m.mlp, substances.len(), &mut init_rng),
         None => {
             let mut spec = paper_architecture(substances.len(), ELECTRODES);
-            spec.inputs += reference.extra_inputs(ELECTRODES);
+            spec.inputs += reference.extra_inputs(ELECTRODES) + context.extra_inputs();
             spec.dropout = cfg.dropout;
+            spec.hidden = cfg.hidden;
+            spec.blocks = cfg.blocks;
             let mut mlp = ResidualMlp::init(spec, &mut init_rng);
             start_outputs_alive(&mut mlp, &cfg.loss);
             mlp
@@ -231,7 +246,14 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
         progress: job.progress,
     };
     let mut objective = PwpObjective::new(
-        &series, &encoders, &train_idx, &val_idx, &cfg, margin, prefix_rng,
+        &series,
+        &encoders,
+        &train_idx,
+        &val_idx,
+        &cfg,
+        margin,
+        prefix_rng,
+        augment_rng,
     );
     let trained = run_epochs(
         &mut objective,
@@ -270,6 +292,7 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
     };
     let mut card = PwpCard::new(spec, substances, norm, training);
     card.kind.input_reference = reference;
+    card.kind.context = context;
     card.metrics = metrics;
     Ok(PwpTrainOutcome {
         model: PwpModel {

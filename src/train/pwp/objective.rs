@@ -2,21 +2,75 @@
 //! into consecutive windows, the paper's loss ([`super::loss`]), and the validation loss on
 //! every window and a fixed set of prefixes of the held-out trials.
 
+use super::config::Augment;
 use super::loss::{batch_loss, LossConfig, LossSums, LossTerms, PrefixRef, WindowRef};
 use super::{EpochLog, PourSeries, PwpTrainConfig};
+use crate::dataset::ELECTRODES;
 use crate::nn::{MlpWorkspace, ResidualMlp};
-use crate::pwp::{InputEncoder, WINDOW_SAMPLES};
+use crate::pwp::context::{recorded_context, MAX_HISTORY_BLOCKS};
+use crate::pwp::{InputEncoder, WindowContext, WINDOW_SAMPLES};
 use crate::rng::Rng;
 use crate::train::epochs::{EpochSummary, Objective};
 use crate::train::parallel::BatchInputs;
 
 /// A batch being assembled: normalized inputs, embedding rows, and what each row is.
-#[derive(Default)]
 struct Batch {
     x: Vec<f32>,
     rows: Vec<usize>,
     main: Vec<WindowRef>,
     prefixes: Vec<PrefixRef>,
+    /// The window being encoded, its context and (augmented) raw counts.
+    ctx: WindowContext,
+    raw: Vec<f32>,
+}
+
+impl Default for Batch {
+    fn default() -> Self {
+        Batch {
+            x: Vec::new(),
+            rows: Vec::new(),
+            main: Vec::new(),
+            prefixes: Vec::new(),
+            ctx: WindowContext::at_rest(&[0.0; ELECTRODES]),
+            raw: Vec::new(),
+        }
+    }
+}
+
+/// One draw of [`Augment`]'s changes, applied to a window, its history and resting level.
+struct Perturbation {
+    gain: [f32; ELECTRODES],
+    offset: [f32; ELECTRODES],
+    noise_counts: f32,
+    wrist_deg: f32,
+}
+
+impl Perturbation {
+    fn draw(a: &Augment, rng: &mut Rng) -> Self {
+        let mut normal = |std: f32| std * rng.normal() as f32;
+        let gain = std::array::from_fn(|_| 1.0 + normal(a.gain_std));
+        let offset = std::array::from_fn(|_| normal(a.offset_counts));
+        let wrist_deg = normal(a.wrist_jitter_deg);
+        Perturbation {
+            gain,
+            offset,
+            noise_counts: a.noise_counts,
+            wrist_deg,
+        }
+    }
+
+    /// `rest + gain (count - rest) + offset (+ noise)` for each electrode of each sample.
+    fn apply(&self, samples: &mut [f32], rest: &[f32; ELECTRODES], rng: &mut Rng, noisy: bool) {
+        for sample in samples.chunks_exact_mut(ELECTRODES) {
+            for e in 0..ELECTRODES {
+                let mut v = rest[e] + self.gain[e] * (sample[e] - rest[e]) + self.offset[e];
+                if noisy && self.noise_counts > 0.0 {
+                    v += self.noise_counts * rng.normal() as f32;
+                }
+                sample[e] = v;
+            }
+        }
+    }
 }
 
 impl Batch {
@@ -27,10 +81,45 @@ impl Batch {
         self.prefixes.clear();
     }
 
-    fn push_window(&mut self, s: &PourSeries, start: usize, enc: &InputEncoder) {
+    /// Encodes the window of `s` at `start` with its context; `augment` draws changes to it.
+    fn push_window(
+        &mut self,
+        s: &PourSeries,
+        start: usize,
+        enc: &InputEncoder,
+        augment: Option<(&Augment, &mut Rng)>,
+    ) {
         let n = self.x.len();
         self.x.resize(n + enc.width(), 0.0);
-        enc.encode(s.window(start), &mut self.x[n..]);
+        let rest = *enc.rest();
+        let wrist_deg = s.wrist_deg[start + WINDOW_SAMPLES - 1];
+        recorded_context(
+            enc.context(),
+            &s.counts,
+            start,
+            wrist_deg,
+            &rest,
+            &mut self.ctx,
+        );
+        match augment {
+            Some((a, rng)) if a.is_on() => {
+                let p = Perturbation::draw(a, rng);
+                self.raw.clear();
+                self.raw.extend_from_slice(s.window(start));
+                p.apply(&mut self.raw, &rest, rng, true);
+                let blocks = enc.context().history.map_or(0, |h| h.blocks);
+                let history = &mut self.ctx.history[..blocks.min(MAX_HISTORY_BLOCKS)];
+                // Block means average the noise away: gains and offsets only.
+                p.apply(history.as_flattened_mut(), &rest, rng, false);
+                self.ctx.wrist_deg += p.wrist_deg;
+                let mut moved = rest;
+                for e in 0..ELECTRODES {
+                    moved[e] += p.offset[e];
+                }
+                enc.encode_at(&self.raw, &moved, &self.ctx, &mut self.x[n..]);
+            }
+            _ => enc.encode(s.window(start), &self.ctx, &mut self.x[n..]),
+        }
         self.rows.push(s.substance);
     }
 
@@ -41,6 +130,7 @@ impl Batch {
         first_start: usize,
         windows: usize,
         enc: &InputEncoder,
+        mut augment: Option<(&Augment, &mut Rng)>,
     ) {
         self.prefixes.push(PrefixRef {
             trial,
@@ -49,7 +139,8 @@ impl Batch {
             first_row: self.rows.len(),
         });
         for k in 0..windows {
-            self.push_window(s, first_start + k * WINDOW_SAMPLES, enc);
+            let aug = augment.as_mut().map(|(a, rng)| (*a, &mut **rng));
+            self.push_window(s, first_start + k * WINDOW_SAMPLES, enc, aug);
         }
     }
 
@@ -75,6 +166,8 @@ pub(super) struct PwpObjective<'a> {
     pub margin: usize,
     /// Draws the random prefixes.
     pub prefix_rng: Rng,
+    /// Draws the augmentation.
+    pub augment_rng: Rng,
     batch: Batch,
 }
 
@@ -88,6 +181,7 @@ impl<'a> PwpObjective<'a> {
         cfg: &'a PwpTrainConfig,
         margin: usize,
         prefix_rng: Rng,
+        augment_rng: Rng,
     ) -> Self {
         PwpObjective {
             series,
@@ -97,6 +191,7 @@ impl<'a> PwpObjective<'a> {
             cfg,
             margin,
             prefix_rng,
+            augment_rng,
             batch: Batch::default(),
         }
     }
@@ -113,14 +208,16 @@ impl Objective for PwpObjective<'_> {
         self.batch.clear();
         for w in items {
             self.batch.main.push(*w);
+            let aug = Some((&self.cfg.augment, &mut self.augment_rng));
             self.batch
-                .push_window(&series[w.trial], w.start, &encoders[w.trial]);
+                .push_window(&series[w.trial], w.start, &encoders[w.trial], aug);
         }
         for _ in 0..self.cfg.aux_prefixes {
             let t = self.train_idx[self.prefix_rng.below(self.train_idx.len())];
             let (first_start, n) = draw_prefix(&series[t], self.margin, &mut self.prefix_rng);
+            let aug = Some((&self.cfg.augment, &mut self.augment_rng));
             self.batch
-                .push_prefix(t, &series[t], first_start, n, &encoders[t]);
+                .push_prefix(t, &series[t], first_start, n, &encoders[t], aug);
         }
     }
 
@@ -253,7 +350,7 @@ fn evaluate(
                 flush(&mut batch, &mut sums);
             }
             batch.main.push(WindowRef { trial: t, start });
-            batch.push_window(s, start, &encoders[t]);
+            batch.push_window(s, start, &encoders[t], None);
         }
     }
     flush(&mut batch, &mut sums);
@@ -269,7 +366,7 @@ fn evaluate(
                 margin + usable * q / 4
             };
             let windows = (end / WINDOW_SAMPLES).clamp(1, CHUNK);
-            batch.push_prefix(t, s, 0, windows, &encoders[t]);
+            batch.push_prefix(t, s, 0, windows, &encoders[t], None);
             flush(&mut batch, &mut sums);
         }
     }

@@ -1,6 +1,7 @@
 //! Recorded pours as the trainer sees them: raw counts and the scale weight resampled onto the
 //! capacitance clock, both as flat `f32` arrays indexed by sample.
 
+use crate::dataset::wrist::{TiltProfile, WristAngle};
 use crate::dataset::{Trial, ELECTRODES};
 use crate::pwp::{rest_level, Normalization, WINDOW_SAMPLES};
 use anyhow::{bail, Result};
@@ -16,6 +17,8 @@ pub struct PourSeries {
     pub counts: Vec<f32>,
     /// Grams on the scale at each capacitance sample.
     pub weight: Vec<f32>,
+    /// The wrist's tilt at each capacitance sample, deg (`arm.csv`, or the authors' profile).
+    pub wrist_deg: Vec<f32>,
 }
 
 impl PourSeries {
@@ -37,11 +40,14 @@ impl PourSeries {
             .iter()
             .map(|t| trial.weight_at(*t).expect("weight present") as f32)
             .collect();
+        let wrist = WristAngle::of(trial, TiltProfile::default());
+        let wrist_deg = cap.t_s.iter().map(|t| wrist.deg(*t) as f32).collect();
         Ok(PourSeries {
             id: trial.id.clone(),
             substance,
             counts,
             weight,
+            wrist_deg,
         })
     }
 
@@ -105,6 +111,23 @@ pub fn fit_normalization(series: &[PourSeries], std_floor: f32, relative: bool) 
         }
     }
     stats.normalization(std_floor)
+}
+
+/// Mean and standard deviation of the wrist angle over every sample of `series`, no standard
+/// deviation below 1 deg.
+pub fn fit_wrist(series: &[PourSeries]) -> crate::pwp::ScalarNorm {
+    let (mut sum, mut sq, mut n) = (0.0f64, 0.0f64, 0usize);
+    for v in series.iter().flat_map(|s| &s.wrist_deg) {
+        sum += f64::from(*v);
+        sq += f64::from(*v).powi(2);
+        n += 1;
+    }
+    let n = n.max(1) as f64;
+    let mean = sum / n;
+    crate::pwp::ScalarNorm {
+        mean: mean as f32,
+        std: ((sq / n - mean * mean).max(0.0).sqrt() as f32).max(1.0),
+    }
 }
 
 /// Mean and standard deviation of the pours' resting levels, per electrode, no standard
@@ -173,6 +196,7 @@ mod tests {
             substance: 0,
             counts: vec![0.0; 4 * ELECTRODES],
             weight: vec![0.0, 1.0, 3.0, 6.0],
+            wrist_deg: vec![0.0; 4],
         };
         assert_eq!(s.weight_at(1.5), (2.0, 2.0));
         assert_eq!(s.weight_at(0.0), (0.0, 0.0));
@@ -188,6 +212,7 @@ mod tests {
                 .map(|i| 500.0 + (i % ELECTRODES) as f32 * 10.0 + (i / ELECTRODES) as f32)
                 .collect(),
             weight: vec![0.0; samples],
+            wrist_deg: vec![0.0; samples],
         }
     }
 
