@@ -90,6 +90,7 @@ fn write_model(path: &Path, substances: &[&str], train: &[&str], seed: u64) {
             dataset_sha256: String::new(),
             train_trials: train.iter().map(|s| s.to_string()).collect(),
             validation_trials: vec![],
+            trial_sha256: Default::default(),
             seed,
             epochs: 0,
             best_epoch: 0,

@@ -138,7 +138,7 @@ fn the_replayed_stop_is_where_predict_at_10_ms_crosses_the_stop_weight() {
     let cards: Vec<&PwpCard> = folds().iter().map(|m| &m.card).collect();
     let mut compared = 0;
     for trial in &data.trials {
-        let choice = choose_model(&cards, &trial.id, &trial.meta.substance).unwrap();
+        let choice = choose_model(&cards, trial).unwrap();
         assert!(!choice.in_sample, "{}", trial.id);
         let model = &folds()[choice.model];
         let row = model.card.substance_row(&trial.meta.substance).unwrap();

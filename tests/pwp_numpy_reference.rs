@@ -50,6 +50,7 @@ fn test_model() -> PwpModel {
             dataset_sha256: "0".repeat(64),
             train_trials: vec![],
             validation_trials: vec![],
+            trial_sha256: Default::default(),
             seed: 20_240_917,
             epochs: 0,
             best_epoch: 0,

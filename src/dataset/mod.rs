@@ -240,6 +240,30 @@ impl Trial {
         write_atomic(dir, META_FILE, &meta::meta_json(&self.meta))
     }
 
+    /// SHA-256 of what the trial recorded: its capacitance (times and counts) and its scale
+    /// (times and grams), not its id or folder. A model card lists the fingerprints of the
+    /// trials it was fitted on, so that an evaluator knows a pour it saw under another name,
+    /// and does not mistake another pour that happens to share an id for one it saw.
+    pub fn fingerprint(&self) -> String {
+        use sha2::{Digest, Sha256};
+        let mut h = Sha256::new();
+        let cap = &self.capacitance;
+        for (t, c) in cap.t_s.iter().zip(&cap.counts) {
+            h.update(t.to_le_bytes());
+            for v in c {
+                h.update(v.to_le_bytes());
+            }
+        }
+        if let Some(w) = &self.weight {
+            h.update(b"weight");
+            for (t, g) in w.t_s.iter().zip(&w.grams) {
+                h.update(t.to_le_bytes());
+                h.update(g.to_le_bytes());
+            }
+        }
+        h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    }
+
     /// Grams on the scale at `t_s`, linearly interpolated between the samples of `weight.csv`
     /// and clamped to the first/last sample outside them. `None` if the trial has no (or an
     /// empty) weight series, or `t_s` is NaN.

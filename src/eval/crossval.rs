@@ -1,8 +1,11 @@
 //! Cross-validation aware evaluation of one or more PWP models over a dataset.
 //!
 //! A pour is never judged by a model that saw it: each trial goes to the first model whose
-//! card lists it neither in `training.train_trials` nor in `training.validation_trials`
-//! ([`choose_model`]). Given the fold models of a cross-validation, every trial is thus judged
+//! card lists it neither among its training nor its validation trials ([`choose_model`]):
+//! by content ([`Trial::fingerprint`], `training.trial_sha256`) when the card has the
+//! fingerprints, so that a renamed copy of a training pour is in-sample and another
+//! dataset's pour that shares an id is not; by id (`training.train_trials`,
+//! `training.validation_trials`) for older cards. Given the fold models of a cross-validation, every trial is thus judged
 //! by the model of the fold that held it out. When every model saw a trial it is still
 //! evaluated, by the first model that knows its substance, but marked in-sample, and the
 //! headline aggregates leave it out unless asked otherwise.
@@ -22,11 +25,16 @@ use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-/// Whether a model's card lists the trial among its training or validation trials.
-pub fn trained_on(card: &PwpCard, trial_id: &str) -> bool {
+/// Whether a model was fitted (trained or validated) on the trial: by content when the card
+/// lists its trials' fingerprints, else by id.
+pub fn trained_on(card: &PwpCard, trial: &Trial) -> bool {
     let t = &card.training;
-    t.train_trials.iter().any(|id| id == trial_id)
-        || t.validation_trials.iter().any(|id| id == trial_id)
+    if !t.trial_sha256.is_empty() {
+        let fingerprint = trial.fingerprint();
+        return t.trial_sha256.values().any(|f| *f == fingerprint);
+    }
+    t.train_trials.iter().any(|id| *id == trial.id)
+        || t.validation_trials.iter().any(|id| *id == trial.id)
 }
 
 /// Which model judges a trial.
@@ -41,7 +49,8 @@ pub struct ModelChoice {
 /// Picks the model that judges a trial: among the models whose card knows the trial's
 /// substance, the first that neither trained nor validated on it; failing that, the first of
 /// them, in-sample. Errors when no model knows the substance.
-pub fn choose_model(cards: &[&PwpCard], trial_id: &str, substance: &str) -> Result<ModelChoice> {
+pub fn choose_model(cards: &[&PwpCard], trial: &Trial) -> Result<ModelChoice> {
+    let (trial_id, substance) = (trial.id.as_str(), trial.meta.substance.as_str());
     let knows = |c: &&PwpCard| c.substance_row(substance).is_some();
     let candidates: Vec<usize> = (0..cards.len()).filter(|&i| knows(&cards[i])).collect();
     let Some(&first) = candidates.first() else {
@@ -56,10 +65,7 @@ pub fn choose_model(cards: &[&PwpCard], trial_id: &str, substance: &str) -> Resu
         );
     };
     Ok(
-        match candidates
-            .iter()
-            .find(|&&i| !trained_on(cards[i], trial_id))
-        {
+        match candidates.iter().find(|&&i| !trained_on(cards[i], trial)) {
             Some(&model) => ModelChoice {
                 model,
                 in_sample: false,
@@ -185,7 +191,7 @@ pub fn evaluate_pwp(
             });
             continue;
         }
-        judged.push((i, choose_model(&cards, &t.id, &t.meta.substance)?));
+        judged.push((i, choose_model(&cards, t)?));
     }
     ensure!(
         !judged.is_empty(),
@@ -524,6 +530,7 @@ pub(crate) mod tests {
                 dataset_sha256: String::new(),
                 train_trials: train.iter().map(|s| s.to_string()).collect(),
                 validation_trials: val.iter().map(|s| s.to_string()).collect(),
+                trial_sha256: Default::default(),
                 seed: 0,
                 epochs: 0,
                 best_epoch: 0,
@@ -541,7 +548,8 @@ pub(crate) mod tests {
         let b = card(&["water", "rice"], &["w2", "w3"], &["w0"]);
         let c = card(&["water"], &[], &[]);
         let cards = [&a, &b, &c];
-        let pick = |id: &str, s: &str| choose_model(&cards, id, s).unwrap();
+        let trial = |id: &str, s: &str| crate::eval::pwp::tests::ramp_trial(id, s, 10.0, 1.0);
+        let pick = |id: &str, s: &str| choose_model(&cards, &trial(id, s)).unwrap();
         assert_eq!(
             pick("w3", "water"),
             ModelChoice {
@@ -571,11 +579,33 @@ pub(crate) mod tests {
                 in_sample: true
             }
         );
-        let err = choose_model(&cards, "o0", "oil").unwrap_err().to_string();
+        let err = choose_model(&cards, &trial("o0", "oil"))
+            .unwrap_err()
+            .to_string();
         assert!(
             err.contains("`oil`") && err.contains("rice, water"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn a_card_with_fingerprints_knows_its_pours_by_content_not_by_id() {
+        let seen = crate::eval::pwp::tests::ramp_trial("w0", "water", 10.0, 1.0);
+        let mut a = card(&["water"], &["w0"], &[]);
+        a.training.trial_sha256 = [("w0".to_string(), seen.fingerprint())].into();
+        let b = card(&["water"], &[], &[]);
+        let cards = [&a, &b];
+        // Another dataset's pour that shares the id: not seen, judged by the first model.
+        let other = crate::eval::pwp::tests::ramp_trial("w0", "water", 12.0, 1.0);
+        assert_ne!(other.fingerprint(), seen.fingerprint());
+        assert_eq!(choose_model(&cards, &other).unwrap().model, 0);
+        // The very pour under another name: seen, judged by the second model.
+        let mut renamed = seen.clone();
+        renamed.id = "copy".into();
+        assert_eq!(choose_model(&cards, &renamed).unwrap().model, 1);
+        // Without fingerprints (an older card), the id decides.
+        a.training.trial_sha256.clear();
+        assert_eq!(choose_model(&[&a, &b], &other).unwrap().model, 1);
     }
 
     /// A model whose weights are all zero but for the output biases: it predicts `out`

@@ -91,6 +91,10 @@ pub struct TrainingInfo {
     pub train_trials: Vec<String>,
     /// Ids of the trials used to pick the best epoch.
     pub validation_trials: Vec<String>,
+    /// [`crate::dataset::Trial::fingerprint`] of every training and validation trial, by id
+    /// (absent in cards written before it existed: then only the ids are compared).
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub trial_sha256: std::collections::BTreeMap<String, String>,
     /// Seed of the run.
     pub seed: u64,
     /// Epochs run.
@@ -374,6 +378,7 @@ impl TrainingInfo {
             dataset_sha256: "0".repeat(64),
             train_trials: Vec::new(),
             validation_trials: Vec::new(),
+            trial_sha256: Default::default(),
             seed,
             epochs: 0,
             best_epoch: 0,

@@ -16,8 +16,10 @@ pub const LONG_ABOUT: &str = "\
 Evaluate one or more Poured Weight Predictors on the recorded pours of a dataset.
 
 Cross-validation aware: each trial is judged by the first --model whose card knows its
-substance and lists the trial neither in training.train_trials nor in
-training.validation_trials. Pass the fold models of a cross-validation and every pour is judged
+substance and was neither trained nor validated on it. Cards list the content fingerprints of
+their trials (training.trial_sha256: capacitance and scale, not the id), so a pour of another
+dataset that shares an id with a training pour is not in-sample, and a renamed copy of one is;
+older cards are compared by id (training.train_trials, training.validation_trials). Pass the fold models of a cross-validation and every pour is judged
 by the fold that held it out. A trial that every model saw is still evaluated (by the first
 model knowing its substance), marked in-sample in metrics.json, and left out of the table
 unless --allow-in-sample is given.

@@ -189,7 +189,7 @@ pub fn evaluate_replay(
             });
             continue;
         }
-        pours.push((i, choose_model(&cards, &t.id, &t.meta.substance)?));
+        pours.push((i, choose_model(&cards, t)?));
     }
     ensure!(
         !pours.is_empty(),

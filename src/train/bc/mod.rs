@@ -304,6 +304,7 @@ pub fn train_bc(job: BcTrainJob<'_>) -> Result<BcTrainOutcome> {
         dataset_sha256: demos_hash(&train_demos, &substances),
         train_trials: ids(&train_idx),
         validation_trials: ids(&val_idx),
+        trial_sha256: Default::default(),
         seed: cfg.seed,
         epochs: cfg.epochs,
         best_epoch: trained.best_epoch,

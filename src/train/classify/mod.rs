@@ -454,6 +454,7 @@ pub fn train_classifier(job: ClassifyTrainJob<'_>) -> Result<ClassifyTrainOutcom
         dataset_sha256: closings_hash(closings, &split.train),
         train_trials: ids(&fit_idx),
         validation_trials: ids(&val_idx),
+        trial_sha256: Default::default(),
         seed: cfg.seed,
         epochs: history.last().map_or(0, |r| r.epoch),
         best_epoch,

@@ -47,11 +47,24 @@ pub struct Augment {
     /// Standard deviation of an offset on the wrist angle the network reads, deg (another
     /// fill starts to flow at another angle).
     pub wrist_jitter_deg: f32,
+    /// Time warp of the tilt: each training pour is also trained on as if tilted `1 - w` and
+    /// `1 + w` times as fast (counts, scale and wrist resampled together; 0: not). A rig's
+    /// tilt speed, and how fast a content gives way, differ from the recordings'.
+    pub time_warp: f32,
 }
 
 impl Augment {
     /// Whether any change is drawn.
     pub fn is_on(&self) -> bool {
+        self.gain_std > 0.0
+            || self.offset_counts > 0.0
+            || self.noise_counts > 0.0
+            || self.wrist_jitter_deg > 0.0
+    }
+
+    /// Whether windows are drawn and changed per use (the time warp is applied once, to
+    /// copies of the pours, not per window).
+    pub fn changes_windows(&self) -> bool {
         self.gain_std > 0.0
             || self.offset_counts > 0.0
             || self.noise_counts > 0.0
@@ -200,6 +213,7 @@ impl PwpTrainConfig {
             ("augment.offset_counts", a.offset_counts, 1000.0),
             ("augment.noise_counts", a.noise_counts, 1000.0),
             ("augment.wrist_jitter_deg", a.wrist_jitter_deg, 90.0),
+            ("augment.time_warp", a.time_warp, 0.5),
         ] {
             limits::real(key, v.into(), (0.0, Closed), (hi, Closed))?;
         }

@@ -151,7 +151,7 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
             substances.push(s);
         }
     }
-    let series: Vec<PourSeries> = trials
+    let mut series: Vec<PourSeries> = trials
         .iter()
         .map(|t| {
             let row = substances
@@ -174,6 +174,17 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
         bail!("no training trials left after holding out validation trials");
     }
     let train_series: Vec<PourSeries> = train_idx.iter().map(|&i| series[i].clone()).collect();
+    // The pours the steps draw from: the training pours, and their time-warped copies.
+    let mut fit_idx = train_idx.clone();
+    let warp = cfg.augment.time_warp;
+    if warp > 0.0 {
+        for &i in &train_idx {
+            for factor in [1.0 - warp, 1.0 + warp] {
+                fit_idx.push(series.len());
+                series.push(series[i].time_warped(factor));
+            }
+        }
+    }
     // A fine-tune keeps its model's input; a fresh model reads what the config chose.
     let (norm, reference, context) = match &job.init {
         Some(m) => (
@@ -230,7 +241,7 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
     let spec = *mlp.spec();
     let margin = (cfg.prefix_margin_s * 100.0).round() as usize;
 
-    let mut windows: Vec<WindowRef> = train_idx
+    let mut windows: Vec<WindowRef> = fit_idx
         .iter()
         .flat_map(|&t| {
             (0..series[t].window_count()).map(move |start| WindowRef { trial: t, start })
@@ -248,7 +259,7 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
     let mut objective = PwpObjective::new(
         &series,
         &encoders,
-        &train_idx,
+        &fit_idx,
         &val_idx,
         &cfg,
         margin,
@@ -284,6 +295,11 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
         dataset_sha256,
         train_trials: ids(&train_idx),
         validation_trials: ids(&val_idx),
+        trial_sha256: train_idx
+            .iter()
+            .chain(&val_idx)
+            .map(|&i| (trials[i].id.clone(), trials[i].fingerprint()))
+            .collect(),
         seed: cfg.seed,
         epochs: cfg.epochs,
         best_epoch,

@@ -102,7 +102,7 @@ impl Batch {
             &mut self.ctx,
         );
         match augment {
-            Some((a, rng)) if a.is_on() => {
+            Some((a, rng)) if a.changes_windows() => {
                 let p = Perturbation::draw(a, rng);
                 self.raw.clear();
                 self.raw.extend_from_slice(s.window(start));

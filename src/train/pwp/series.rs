@@ -51,6 +51,39 @@ impl PourSeries {
         })
     }
 
+    /// The pour as if everything had happened `factor` times as fast: sample `i` of the copy
+    /// is the recording at sample position `i x factor` (counts, scale and wrist linearly
+    /// interpolated together), named `<id>@x<factor>`.
+    pub fn time_warped(&self, factor: f32) -> PourSeries {
+        let n = self.len();
+        let len = (((n - 1) as f32 / factor).floor() as usize + 1).max(1);
+        let mut counts = Vec::with_capacity(len * ELECTRODES);
+        let mut weight = Vec::with_capacity(len);
+        let mut wrist_deg = Vec::with_capacity(len);
+        for i in 0..len {
+            let pos = i as f32 * factor;
+            let lo = (pos.floor() as usize).min(n - 1);
+            let hi = (lo + 1).min(n - 1);
+            let frac = pos - lo as f32;
+            let lerp = |a: f32, b: f32| a + frac * (b - a);
+            for e in 0..ELECTRODES {
+                counts.push(lerp(
+                    self.counts[lo * ELECTRODES + e],
+                    self.counts[hi * ELECTRODES + e],
+                ));
+            }
+            weight.push(lerp(self.weight[lo], self.weight[hi]));
+            wrist_deg.push(lerp(self.wrist_deg[lo], self.wrist_deg[hi]));
+        }
+        PourSeries {
+            id: format!("{}@x{factor:.2}", self.id),
+            substance: self.substance,
+            counts,
+            weight,
+            wrist_deg,
+        }
+    }
+
     /// The resting level of the pour ([`rest_level`] of its first window).
     pub fn rest_level(&self) -> [f32; ELECTRODES] {
         rest_level(self.window(0))
@@ -231,6 +264,28 @@ mod tests {
         let a = fit_normalization(std::slice::from_ref(&s), 0.0, false);
         assert!((a.mean[3] - 544.5).abs() < 1e-3, "{:?}", a.mean);
         assert_eq!(n.std, a.std);
+    }
+
+    #[test]
+    fn a_time_warped_pour_is_the_same_pour_faster() {
+        let mut s = ramp_series(101);
+        s.weight = (0..101).map(|i| i as f32).collect();
+        s.wrist_deg = (0..101).map(|i| 0.09 * i as f32).collect();
+        let fast = s.time_warped(1.25);
+        assert_eq!(fast.len(), 81);
+        // Sample 8 of the copy is sample 10 of the recording, for every series at once.
+        assert_eq!(fast.weight[8], 10.0);
+        assert!((fast.wrist_deg[8] - 0.9).abs() < 1e-5);
+        assert_eq!(
+            fast.counts[8 * ELECTRODES + 3],
+            s.counts[10 * ELECTRODES + 3]
+        );
+        // Between samples, interpolated.
+        assert!((fast.weight[1] - 1.25).abs() < 1e-6);
+        let slow = s.time_warped(0.8);
+        assert_eq!(slow.len(), 126);
+        assert_eq!(slow.weight[125], 100.0);
+        assert_eq!(slow.id, "t@x0.80");
     }
 
     #[test]
