@@ -223,6 +223,7 @@ impl PwpTrainConfig {
             ("loss.p1_weight", l.p1_weight),
             ("loss.p2_weight", l.p2_weight),
             ("loss.o_min_samples", l.o_min_samples),
+            ("loss.track_weight", l.track_weight),
             ("loss.target_floor_g", l.target_floor_g),
         ] {
             limits::real(key, v.into(), (0.0, Closed), (1e6, Closed))?;

@@ -12,6 +12,11 @@
 //!   `w(s_last + h + o_e_last)`; mean over prefixes of the squared error.
 //! - `L_p2`: within a prefix, the end offset of each window equals the start offset of the next,
 //!   mean of the squared differences; mean over prefixes.
+//! - `L_track` (not in the paper; weight 0 reproduces it): within a prefix, the running sum
+//!   after *every* window must equal the measured weight at that window's end,
+//!   `w(s_j + h + o_e_j)`; mean over the prefix's windows of the squared error, mean over
+//!   prefixes. `L_aux` asks this of the last window only, so a prefix of 100 windows teaches
+//!   the running estimate (what the controller stops on) at one moment; `L_track` at 100.
 
 use super::series::PourSeries;
 use crate::pwp::WINDOW_SAMPLES;
@@ -29,6 +34,8 @@ pub struct LossConfig {
     pub p2_weight: f32,
     /// `O_min` of the hinge, samples (paper: 15 = 0.15 s).
     pub o_min_samples: f32,
+    /// Weight of `L_track` (paper: none, 0).
+    pub track_weight: f32,
     /// Targets below this count as no flow, grams (authors: 0.3).
     pub target_floor_g: f32,
 }
@@ -40,6 +47,7 @@ impl Default for LossConfig {
             p1_weight: 1.0,
             p2_weight: 0.1,
             o_min_samples: 15.0,
+            track_weight: 0.0,
             target_floor_g: 0.3,
         }
     }
@@ -81,6 +89,8 @@ pub struct LossSums {
     pub aux_sq: f64,
     /// Sum over prefixes of the mean squared offset mismatch.
     pub p2: f64,
+    /// Sum over prefixes of the mean squared running-sum error.
+    pub track_sq: f64,
     /// Prefixes counted.
     pub prefixes: usize,
 }
@@ -96,6 +106,9 @@ pub struct LossTerms {
     pub p1: f64,
     /// `L_p2`.
     pub p2: f64,
+    /// `L_track` (0 in logs written before it existed).
+    #[serde(default)]
+    pub track: f64,
     /// Weighted total.
     pub total: f64,
 }
@@ -108,6 +121,7 @@ impl LossSums {
         self.windows += o.windows;
         self.aux_sq += o.aux_sq;
         self.p2 += o.p2;
+        self.track_sq += o.track_sq;
         self.prefixes += o.prefixes;
     }
 
@@ -118,15 +132,18 @@ impl LossSums {
         let p1 = per(self.p1, self.windows);
         let aux = per(self.aux_sq, self.prefixes);
         let p2 = per(self.p2, self.prefixes);
+        let track = per(self.track_sq, self.prefixes);
         LossTerms {
             weight,
             aux,
             p1,
             p2,
+            track,
             total: weight
                 + cfg.aux_weight as f64 * aux
                 + cfg.p1_weight as f64 * p1
-                + cfg.p2_weight as f64 * p2,
+                + cfg.p2_weight as f64 * p2
+                + cfg.track_weight as f64 * track,
         }
     }
 }
@@ -197,6 +214,9 @@ pub fn batch_loss(
         if pairs > 0 {
             sums.p2 += mismatch / pairs as f64;
         }
+        if cfg.track_weight > 0.0 {
+            track_prefix(out, p, s, cfg, inv_p, &mut sums, dout.as_deref_mut());
+        }
         if let Some(d) = dout.as_deref_mut() {
             let g = cfg.aux_weight * 2.0 * err * inv_p;
             for r in rows {
@@ -215,6 +235,46 @@ pub fn batch_loss(
     }
     sums.prefixes = prefixes.len();
     sums
+}
+
+/// `L_track` of one prefix into `sums`, and its gradient into `dout` (see the module docs).
+fn track_prefix(
+    out: &[f32],
+    p: &PrefixRef,
+    s: &PourSeries,
+    cfg: &LossConfig,
+    inv_p: f32,
+    sums: &mut LossSums,
+    dout: Option<&mut [f32]>,
+) {
+    let h = WINDOW_SAMPLES as f32;
+    let m = p.windows;
+    let mut running = 0.0f32;
+    let mut sq = 0.0f64;
+    // Each window's error after its own grams, and the slope of the weight at its end.
+    let mut errors = Vec::with_capacity(m);
+    for j in 0..m {
+        let r = p.first_row + j;
+        running += out[r * 3];
+        let start = p.first_start + j * WINDOW_SAMPLES;
+        let (w_end, slope) = s.weight_at(start as f32 + h + out[r * 3 + 2]);
+        let err = running - w_end;
+        sq += (err as f64).powi(2);
+        errors.push((err, slope));
+    }
+    sums.track_sq += sq / m as f64;
+    if let Some(d) = dout {
+        let k = cfg.track_weight * 2.0 * inv_p / m as f32;
+        // d/d dw_i sums the errors of every window from i on: a reverse running sum.
+        let mut later = 0.0f32;
+        for j in (0..m).rev() {
+            let r = p.first_row + j;
+            let (err, slope) = errors[j];
+            later += err;
+            d[r * 3] += k * later;
+            d[r * 3 + 2] -= k * err * slope;
+        }
+    }
 }
 
 #[cfg(test)]
@@ -245,7 +305,10 @@ mod tests {
     #[test]
     fn gradient_matches_finite_differences() {
         let series = ramp_series();
-        let cfg = LossConfig::default();
+        let cfg = LossConfig {
+            track_weight: 0.5,
+            ..LossConfig::default()
+        };
         let main = vec![
             WindowRef {
                 trial: 0,

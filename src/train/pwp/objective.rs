@@ -81,13 +81,14 @@ impl Batch {
         self.prefixes.clear();
     }
 
-    /// Encodes the window of `s` at `start` with its context; `augment` draws changes to it.
+    /// Encodes the window of `s` at `start` with its context, changed by `augment` (a drawn
+    /// perturbation and the noise's stream).
     fn push_window(
         &mut self,
         s: &PourSeries,
         start: usize,
         enc: &InputEncoder,
-        augment: Option<(&Augment, &mut Rng)>,
+        augment: Option<(&Perturbation, &mut Rng)>,
     ) {
         let n = self.x.len();
         self.x.resize(n + enc.width(), 0.0);
@@ -102,8 +103,7 @@ impl Batch {
             &mut self.ctx,
         );
         match augment {
-            Some((a, rng)) if a.changes_windows() => {
-                let p = Perturbation::draw(a, rng);
+            Some((p, rng)) => {
                 self.raw.clear();
                 self.raw.extend_from_slice(s.window(start));
                 p.apply(&mut self.raw, &rest, rng, true);
@@ -123,6 +123,8 @@ impl Batch {
         self.rows.push(s.substance);
     }
 
+    /// A prefix of `s`'s windows, all changed by one draw of `augment` (one pour: one
+    /// board's gains and offsets, one fill's angle), each with its own noise.
     fn push_prefix(
         &mut self,
         trial: usize,
@@ -130,7 +132,7 @@ impl Batch {
         first_start: usize,
         windows: usize,
         enc: &InputEncoder,
-        mut augment: Option<(&Augment, &mut Rng)>,
+        augment: Option<(&Augment, &mut Rng)>,
     ) {
         self.prefixes.push(PrefixRef {
             trial,
@@ -138,9 +140,29 @@ impl Batch {
             windows,
             first_row: self.rows.len(),
         });
+        let mut augment = augment
+            .filter(|(a, _)| a.changes_windows())
+            .map(|(a, rng)| (Perturbation::draw(a, rng), rng));
         for k in 0..windows {
-            let aug = augment.as_mut().map(|(a, rng)| (*a, &mut **rng));
+            let aug = augment.as_mut().map(|(p, rng)| (&*p, &mut **rng));
             self.push_window(s, first_start + k * WINDOW_SAMPLES, enc, aug);
+        }
+    }
+
+    /// A window of `s` with its own draw of `augment`.
+    fn push_drawn_window(
+        &mut self,
+        s: &PourSeries,
+        start: usize,
+        enc: &InputEncoder,
+        augment: Option<(&Augment, &mut Rng)>,
+    ) {
+        match augment.filter(|(a, _)| a.changes_windows()) {
+            Some((a, rng)) => {
+                let p = Perturbation::draw(a, rng);
+                self.push_window(s, start, enc, Some((&p, rng)));
+            }
+            None => self.push_window(s, start, enc, None),
         }
     }
 
@@ -210,7 +232,7 @@ impl Objective for PwpObjective<'_> {
             self.batch.main.push(*w);
             let aug = Some((&self.cfg.augment, &mut self.augment_rng));
             self.batch
-                .push_window(&series[w.trial], w.start, &encoders[w.trial], aug);
+                .push_drawn_window(&series[w.trial], w.start, &encoders[w.trial], aug);
         }
         for _ in 0..self.cfg.aux_prefixes {
             let t = self.train_idx[self.prefix_rng.below(self.train_idx.len())];
@@ -248,6 +270,7 @@ impl Objective for PwpObjective<'_> {
         acc.aux += (t.aux - acc.aux) * w;
         acc.p1 += (t.p1 - acc.p1) * w;
         acc.p2 += (t.p2 - acc.p2) * w;
+        acc.track += (t.track - acc.track) * w;
         acc.total += (t.total - acc.total) * w;
     }
 
@@ -371,4 +394,82 @@ fn evaluate(
         }
     }
     sums.terms(cfg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pwp::{InputContext, InputReference, Normalization, ScalarNorm};
+
+    fn pour(samples: usize) -> PourSeries {
+        PourSeries {
+            id: "p".into(),
+            substance: 0,
+            counts: (0..samples * ELECTRODES)
+                .map(|i| 600.0 + (i % 7) as f32)
+                .collect(),
+            weight: vec![0.0; samples],
+            wrist_deg: (0..samples).map(|i| 0.09 * i as f32).collect(),
+        }
+    }
+
+    fn encoder() -> InputEncoder {
+        let norm = Normalization {
+            mean: vec![0.0; ELECTRODES],
+            std: vec![1.0; ELECTRODES],
+        };
+        let context = InputContext {
+            wrist_deg: Some(ScalarNorm {
+                mean: 0.0,
+                std: 1.0,
+            }),
+            history: None,
+        };
+        let mut enc = InputEncoder::from_parts(
+            &norm,
+            &InputReference::Rest { levels: None },
+            &context,
+            WINDOW_SAMPLES * ELECTRODES,
+        );
+        enc.set_rest_level(&[600.0; ELECTRODES]);
+        enc
+    }
+
+    #[test]
+    fn a_prefix_is_one_pour_one_draw_and_main_windows_draw_each() {
+        let s = pour(400);
+        let enc = encoder();
+        let augment = Augment {
+            gain_std: 0.1,
+            wrist_jitter_deg: 5.0,
+            ..Augment::default()
+        };
+        let mut rng = Rng::seed_from_u64(1);
+        let mut batch = Batch::default();
+        batch.push_prefix(0, &s, 0, 20, &enc, Some((&augment, &mut rng)));
+        let width = enc.width();
+        // The wrist input less the true angle at each window's last sample: the drawn offset.
+        let offset = |b: &Batch, row: usize, start: usize| {
+            b.x[row * width + width - 1] - s.wrist_deg[start + WINDOW_SAMPLES - 1]
+        };
+        let first = offset(&batch, 0, 0);
+        assert!(first.abs() > 1e-3, "an offset was drawn");
+        for k in 1..20 {
+            assert!((offset(&batch, k, k * WINDOW_SAMPLES) - first).abs() < 1e-4);
+        }
+        let mut main = Batch::default();
+        for k in 0..5 {
+            main.push_drawn_window(&s, 100, &enc, Some((&augment, &mut rng)));
+            assert_eq!(main.len(), k + 1);
+        }
+        let drawn: Vec<f32> = (0..5).map(|r| offset(&main, r, 100)).collect();
+        assert!(
+            drawn.windows(2).all(|w| (w[0] - w[1]).abs() > 1e-4),
+            "{drawn:?}"
+        );
+        // Without augmentation the window is read as recorded.
+        let mut plain = Batch::default();
+        plain.push_drawn_window(&s, 100, &enc, None);
+        assert!(offset(&plain, 0, 100).abs() < 1e-4);
+    }
 }
