@@ -2,6 +2,10 @@
 //!
 //! - `pwp_forward_batch1`: `PwpPredictor::predict` on one window (paper architecture, 5
 //!   substances): normalization, the residual MLP, the unit conversion.
+//! - `pwp_context_forward_batch1`: the same network reading what the shipped real-data PWP
+//!   reads beyond its window (the wrist angle and 16 blocks of 0.2 s of history, 161 more
+//!   inputs), with the history's block means rebuilt from a ring of past samples each call,
+//!   as the control loop's rule does every frame: the context's cost in the tick.
 //! - `classifier_forward_batch1`: the material classifier's shape (2000 inputs, 4 blocks of 256,
 //!   81 classes), `ResidualMlp::forward` at batch 1.
 //! - `weights_stream_baseline`: one read of every f32 of the PWP's parameter buffer (~2 MB),
@@ -17,7 +21,8 @@ use std::time::Duration;
 use criterion::{criterion_group, criterion_main, Criterion};
 use robocap::nn::{MlpSpec, MlpWorkspace, ResidualMlp};
 use robocap::pwp::{
-    paper_architecture, Normalization, PwpCard, PwpModel, PwpPredictor, TrainingInfo,
+    paper_architecture, HistorySpec, InputContext, InputReference, Normalization, PastSamples,
+    PwpCard, PwpModel, PwpPredictor, ScalarNorm, TrainingInfo, WindowContext,
 };
 use robocap::rng::Rng;
 
@@ -25,9 +30,15 @@ const SUBSTANCES: usize = 5;
 const ELECTRODES: usize = 10;
 
 fn pwp_model() -> PwpModel {
-    let spec = paper_architecture(SUBSTANCES, ELECTRODES);
+    pwp_model_reading(InputContext::default())
+}
+
+/// The paper's PWP, rest-referenced without levels, reading `context` beyond its window.
+fn pwp_model_reading(context: InputContext) -> PwpModel {
+    let mut spec = paper_architecture(SUBSTANCES, ELECTRODES);
+    spec.inputs += context.extra_inputs();
     let mlp = ResidualMlp::init(spec, &mut Rng::seed_from_u64(1));
-    let card = PwpCard::new(
+    let mut card = PwpCard::new(
         spec,
         (0..SUBSTANCES).map(|i| format!("substance{i}")).collect(),
         Normalization {
@@ -36,6 +47,10 @@ fn pwp_model() -> PwpModel {
         },
         TrainingInfo::untrained("synthetic (benches/forward.rs)", 1),
     );
+    if !context.is_empty() {
+        card.kind.input_reference = InputReference::Rest { levels: None };
+        card.kind.context = context;
+    }
     card.validate().expect("bench card");
     PwpModel { mlp, card }
 }
@@ -62,6 +77,34 @@ fn forward(c: &mut Criterion) {
         .collect();
     c.bench_function("pwp_forward_batch1", |b| {
         b.iter(|| predictor.predict(black_box(&window), black_box(2)))
+    });
+
+    let history = HistorySpec {
+        blocks: 16,
+        block_samples: 20,
+    };
+    let mut with_context = PwpPredictor::new(
+        pwp_model_reading(InputContext {
+            wrist_deg: Some(ScalarNorm {
+                mean: 60.0,
+                std: 40.0,
+            }),
+            history: Some(history),
+        }),
+        1,
+    );
+    with_context.set_rest_level(&[700.0; ELECTRODES]);
+    let mut past = PastSamples::new(history.samples() + 10);
+    for k in 0..history.samples() + 10 {
+        past.push(&window[(k % 10) * ELECTRODES..(k % 10 + 1) * ELECTRODES]);
+    }
+    let mut ctx = WindowContext::at_rest(&[700.0; ELECTRODES]);
+    c.bench_function("pwp_context_forward_batch1", |b| {
+        b.iter(|| {
+            with_context.fill_history(&mut ctx, black_box(&past), 10);
+            ctx.wrist_deg = black_box(80.0);
+            with_context.predict_with(black_box(&window), &ctx, black_box(2))
+        })
     });
 
     let spec = MlpSpec {

@@ -568,7 +568,8 @@ fn a_rest_referenced_pwp_reads_every_window_against_the_window_before_the_tilt()
         }),
     };
     card.kind.normalization.mean = vec![0.0; 10];
-    card.architecture.inputs += 10;
+    card.kind.context = Default::default();
+    card.architecture.inputs = 100 + 10;
     card.validate().unwrap();
     let mlp =
         robocap::nn::ResidualMlp::init(card.architecture, &mut robocap::rng::Rng::seed_from_u64(3));
@@ -634,7 +635,7 @@ fn a_pwp_with_wrist_and_history_reads_live_what_it_reads_offline() {
             block_samples: 10,
         }),
     };
-    card.architecture.inputs += 1 + 5 * 10;
+    card.architecture.inputs = 100 + 1 + 5 * 10;
     card.validate().unwrap();
     let mlp =
         robocap::nn::ResidualMlp::init(card.architecture, &mut robocap::rng::Rng::seed_from_u64(4));

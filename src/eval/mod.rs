@@ -13,6 +13,7 @@
 //! - [`pour_eval`]: the paper's closed-loop pour experiment in virtual time (`robocap eval-pour`).
 
 pub mod classify;
+pub mod clock;
 pub mod crossval;
 pub mod figure;
 pub mod fit;

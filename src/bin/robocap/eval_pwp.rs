@@ -120,7 +120,8 @@ pub fn run(args: EvalPwpArgs) -> Result<()> {
         );
     }
 
-    write_outputs(&args, &ev, &dataset, &labels)?;
+    let clock = robocap::eval::clock::clock_baseline(&dataset);
+    write_outputs(&args, &ev, &dataset, &labels, &clock)?;
 
     let summary = ev.summary(args.allow_in_sample);
     if summary
@@ -139,6 +140,7 @@ pub fn run(args: EvalPwpArgs) -> Result<()> {
         args.stride
     );
     print!("{}", pwp_summary_table(&summary));
+    print!("{}", robocap::eval::clock::clock_lines(&clock));
     println!("wrote {}", args.out.join("metrics.json").display());
     Ok(())
 }
@@ -148,11 +150,14 @@ fn write_outputs(
     ev: &PwpEvaluation,
     dataset: &robocap::dataset::Dataset,
     labels: &[String],
+    clock: &[robocap::eval::clock::ClockBaseline],
 ) -> Result<()> {
     create_dir(&args.out)?;
     let dataset_label = args.dataset.display().to_string();
     let report = ev.report(labels, &dataset_label, args.allow_in_sample);
     let path = args.out.join("metrics.json");
+    let mut report = serde_json::to_value(&report).context("serializing metrics")?;
+    report["clock_baseline"] = serde_json::to_value(clock).context("serializing metrics")?;
     let text = serde_json::to_string_pretty(&report).context("serializing metrics")?;
     robocap::output::write_atomic(&path, text + "\n")
         .with_context(|| format!("writing {}", path.display()))?;
