@@ -16,6 +16,7 @@
 //! Each pour is written as a trial of a `robocap-dataset/1` pour dataset with id
 //! `owe-<substance>-s<stop>-r<repeat>`; its `meta.json` has `final_g` (the scale's settled
 //! reading, what a lab has), `extra.estimate_at_stop_g` (the `x` of the fit),
+//! `extra.flow_at_stop_g_s` (the controller's flow then, the `r` of a flow-aware fit),
 //! `extra.true_g` (the simulator's truth) and `extra.owe_collect` (stop, repeat, seed).
 //!
 //! A collection never stops at one pour: a pour that aborts is kept like any other (its
@@ -131,12 +132,17 @@ impl OwePour {
         self.run.outcome.estimate_at_stop_g
     }
 
+    /// The flow the controller saw when rotate-back began, g/s (the `r` of a flow-aware fit).
+    pub fn flow_at_stop_g_s(&self) -> Option<f64> {
+        self.run.outcome.flow_at_stop_g_s
+    }
+
     /// Whether the pour ended normally (rotate-back on the estimate, settled).
     pub fn is_done(&self) -> bool {
         self.run.outcome.phase == Phase::Done
     }
 
-    /// One line for a log: id, outcome, x, final, overpour, truth.
+    /// One line for a log: id, outcome, x, the flow at the stop, final, overpour, truth.
     pub fn summary(&self) -> String {
         let g = |v: Option<f64>| v.map_or("-".to_owned(), |v| format!("{v:.1}"));
         let over = match (self.final_g, self.estimate_at_stop_g()) {
@@ -149,10 +155,11 @@ impl OwePour {
             .fault
             .map_or(String::new(), |f| format!(" ({f})"));
         format!(
-            "{:<22} {:<8} x {:>6} g  final {:>6} g  overpour {:>6} g  true {:>6.1} g  {:>5.1} s{fault}",
+            "{:<22} {:<8} x {:>6} g  flow {:>6} g/s  final {:>6} g  overpour {:>6} g  true {:>6.1} g  {:>5.1} s{fault}",
             self.id,
             self.run.outcome.phase.name(),
             g(self.estimate_at_stop_g()),
+            g(self.flow_at_stop_g_s()),
             g(self.final_g),
             over,
             self.run.true_g,

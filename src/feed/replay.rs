@@ -74,6 +74,13 @@ pub struct StopReplay {
     pub stop_s: Option<f64>,
     /// The estimate when rotate-back began, g.
     pub estimate_at_stop_g: Option<f64>,
+    /// The flow the controller saw when rotate-back began, g/s: the decision's own
+    /// ([`Reason::StopWeight`]'s `flow_g_s`, the stop query's), or for a stop at a limit the
+    /// controller's [`robocap_controller::Outcome::flow_at_stop_g_s`] of the same tick.
+    pub flow_at_stop_g_s: Option<f64>,
+    /// The stop weight the estimate reached ([`Reason::StopWeight`]'s: the plan's, or a
+    /// flow-aware rule's at that flow), g; `None` for a stop at a limit.
+    pub stop_weight_at_stop_g: Option<f64>,
     /// `(t_s, estimate_g)` of every tick in Forward, the stop tick included.
     pub trace: Vec<(f64, f64)>,
     /// Ticks run.
@@ -110,6 +117,8 @@ impl<'a> ReplayFeed<'a> {
                 stop_sample: None,
                 stop_s: None,
                 estimate_at_stop_g: None,
+                flow_at_stop_g_s: None,
+                stop_weight_at_stop_g: None,
                 trace: Vec::with_capacity(trial.capacitance.len()),
                 ticks: 0,
             },
@@ -157,7 +166,7 @@ impl Feed for ReplayFeed<'_> {
         })
     }
 
-    fn apply(&mut self, _controller: &Controller, out: &TickOutputs) -> ControlFlow<()> {
+    fn apply(&mut self, controller: &Controller, out: &TickOutputs) -> ControlFlow<()> {
         self.replay.ticks += 1;
         let (i, t) = (self.row - 1, self.t_s());
         if let Some(ArmCommand::Wrist { issued_ns, .. }) = out.command {
@@ -187,6 +196,17 @@ impl Feed for ReplayFeed<'_> {
                 self.replay.stop_sample = Some(i);
                 self.replay.stop_s = Some(t);
                 self.replay.estimate_at_stop_g = Some(out.record.estimate_g);
+                (
+                    self.replay.flow_at_stop_g_s,
+                    self.replay.stop_weight_at_stop_g,
+                ) = match tr.reason {
+                    Reason::StopWeight {
+                        flow_g_s,
+                        stop_weight_g,
+                        ..
+                    } => (Some(flow_g_s), Some(stop_weight_g)),
+                    _ => (controller.outcome().flow_at_stop_g_s, None),
+                };
             }
             return ControlFlow::Break(());
         }

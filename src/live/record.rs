@@ -131,6 +131,7 @@ impl PourLog {
         }
         extra.insert("stop_weight_g".into(), json!(o.plan.stop_weight_g));
         extra.insert("estimate_at_stop_g".into(), json!(o.estimate_at_stop_g));
+        extra.insert("flow_at_stop_g_s".into(), json!(o.flow_at_stop_g_s));
         extra.insert("final_estimate_g".into(), json!(o.final_estimate_g));
         if let Some(g) = facts.true_g {
             extra.insert("true_g".into(), json!(g));

@@ -161,6 +161,9 @@ pub struct PourReport {
     pub transitions: Vec<String>,
     /// The PWP's estimate when rotate-back began, g; `None` if it never began.
     pub estimate_at_stop_g: Option<f64>,
+    /// The flow the controller saw when rotate-back began (its estimate's rise over the last
+    /// 0.2 s), g/s; `None` if it never began.
+    pub flow_at_stop_g_s: Option<f64>,
     /// The scale's settled reading, g.
     pub measured_g: Option<f64>,
     /// On the simulator: the true grams poured.
@@ -590,6 +593,7 @@ pub fn run_pour_with(
             .map(|t| t.to_string())
             .collect(),
         estimate_at_stop_g: outcome.estimate_at_stop_g,
+        flow_at_stop_g_s: outcome.flow_at_stop_g_s,
         measured_g,
         true_g,
         latency: summary,
@@ -671,6 +675,7 @@ fn write_partial(
             extrapolated: false,
         },
         estimate_at_stop_g: None,
+        flow_at_stop_g_s: None,
         stop_s: None,
         final_estimate_g: last.map_or(0.0, |r| r.estimate_g),
         arm_error: 0,

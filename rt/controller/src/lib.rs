@@ -17,6 +17,7 @@
 //! |---|---|
 //! | [`tick`] | the controller: frames in, PWP estimate, faults, state machine, wrist command out |
 //! | [`frames`] | each jaw's samples sequenced by stamp, judged, joined slot by slot; the window |
+//! | [`flow`] | the estimate's rise over the last 0.2 s: the flow a stop rule sees |
 //! | [`phase`] | ready -> forward -> back -> settling -> done, or aborting -> aborted |
 //! | [`fault`] | what ends a pour early, and whether the arm must stop where it stands |
 //! | [`stop`] | the stop-rule trait and what it reads and answers |
@@ -34,6 +35,7 @@
 pub mod config;
 pub mod fault;
 pub mod feed;
+pub mod flow;
 pub mod frames;
 pub mod messages;
 pub mod phase;
@@ -44,6 +46,7 @@ pub mod tick;
 pub use config::{ConfigError, ControlConfig};
 pub use fault::Fault;
 pub use feed::{run, step, Feed};
+pub use flow::{EstimateFlow, FLOW_WINDOW_FRAMES};
 pub use messages::{AckStatus, ArmCommand, ArmEvent, ArmState, CommandKind, JawSample, Refusal};
 pub use phase::{Phase, Reason, Transition};
 pub use plan::StopPlan;

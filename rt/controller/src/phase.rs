@@ -73,10 +73,12 @@ pub enum Reason {
     StopWeight {
         /// The estimate decided on, g (extrapolation included).
         estimate_g: f64,
-        /// The plan's stop weight, g.
+        /// The stop weight reached, g: the plan's, or a flow-aware rule's at `flow_g_s`.
         stop_weight_g: f64,
         /// How much of the estimate was extrapolated, g.
         extrapolated_g: f64,
+        /// The flow the controller saw at the decision, g/s ([`crate::StopQuery::flow_g_s`]).
+        flow_g_s: f64,
     },
     /// The behaviour-cloning policy's probability of "rotate back" exceeded its threshold.
     PolicyBack {
@@ -117,10 +119,12 @@ impl fmt::Display for Reason {
                 estimate_g,
                 stop_weight_g,
                 extrapolated_g,
+                flow_g_s,
             } => {
                 write!(
                     f,
-                    "estimate {estimate_g:.1} g reached the stop weight {stop_weight_g:.1} g"
+                    "estimate {estimate_g:.1} g reached the stop weight {stop_weight_g:.1} g \
+                     at a flow of {flow_g_s:.1} g/s"
                 )?;
                 if *extrapolated_g > 0.0 {
                     write!(

@@ -11,7 +11,8 @@
 //!    Aborting), with the 0.1 s window ending at that frame and the wrist's tilt: a PWP's
 //!    output in the [`Reading`] goes into the estimate (in Forward) and into the records;
 //! 4. [`StopRule::decide`] once per tick in Forward when nothing faulted, with the estimate,
-//!    the grams extrapolated over a stalled delivery and the plan: rotate back now or not.
+//!    the grams extrapolated over a stalled delivery, the flow the estimate shows (its rise
+//!    over the last 0.2 s) and the plan: rotate back now or not.
 //!
 //! The largest tilt, the time limit and every fault stay the tick's: a rule cannot keep the
 //! wrist tilting past them. Every method runs on the control thread, so none may allocate,
@@ -66,6 +67,10 @@ pub struct StopQuery {
     /// Grams the current flow pours over a stalled delivery's lag (0 normally): what the
     /// frames not yet delivered most likely hold.
     pub extrapolated_g: f64,
+    /// The flow the controller sees, g/s: the estimate's rise over the last
+    /// [`crate::FLOW_WINDOW_FRAMES`] frames (0.2 s) divided by their time; over the frames
+    /// there are early in the pour, 0 before two ([`crate::EstimateFlow`]).
+    pub flow_g_s: f64,
 }
 
 impl StopQuery {
@@ -73,13 +78,21 @@ impl StopQuery {
     /// most likely holds, reaches the stop weight ([`Reason::StopWeight`]). The paper's
     /// overpour rule is exactly this; other rules may use it as their fallback.
     pub fn stop_weight_decision(&self) -> Decision {
+        self.decision_at(self.plan.stop_weight_g)
+    }
+
+    /// Rotate back once the estimate, plus what a stalled delivery most likely holds, reaches
+    /// `stop_weight_g` ([`Reason::StopWeight`] with it and the query's flow): the plan's own
+    /// ([`StopQuery::stop_weight_decision`]) or one a rule chose for the flow it sees.
+    pub fn decision_at(&self, stop_weight_g: f64) -> Decision {
         let estimate_g = self.estimate_g + self.extrapolated_g;
-        if estimate_g >= self.plan.stop_weight_g {
+        if estimate_g >= stop_weight_g {
             Decision::RotateBack {
                 reason: Reason::StopWeight {
                     estimate_g,
-                    stop_weight_g: self.plan.stop_weight_g,
+                    stop_weight_g,
                     extrapolated_g: self.extrapolated_g,
+                    flow_g_s: self.flow_g_s,
                 },
                 estimate_g,
             }

@@ -16,7 +16,9 @@
 //!    [`MAX_FRAMES_PER_TICK`], so that a backlog after a stall is caught up over a few ticks
 //!    at a bounded cost) slide the 0.1 s window and, while the wrist moves, hand it to the
 //!    [`StopRule`] (`Controller::take_frame`); a PWP's grams, scaled by sample / window
-//!    (0.01 s / 0.1 s, [`accumulate`]), grow the estimate in Forward.
+//!    (0.01 s / 0.1 s, [`accumulate`]), grow the estimate in Forward, and the estimate after
+//!    each forward frame goes into a fixed ring whose rise over the last 0.2 s is the flow
+//!    the rule sees ([`EstimateFlow`], [`StopQuery::flow_g_s`]).
 //! 3. **Lag.** While a delivery is stalled, the grams the current flow pours over the lag
 //!    ([`JawStreams::lag_ns`]) are what the stop decision adds.
 //! 4. **Faults** (`Controller::detect_fault`), by what they demand:
@@ -39,6 +41,7 @@
 
 use crate::config::{ConfigError, ControlConfig};
 use crate::fault::Fault;
+use crate::flow::EstimateFlow;
 use crate::frames::{
     AlignedFrame, ElectrodeHealth, Implausible, JawCounts, JawStreams, Plausibility, SampleWindow,
 };
@@ -222,6 +225,9 @@ pub struct Outcome {
     pub plan: StopPlan,
     /// The estimate when rotate-back began, g.
     pub estimate_at_stop_g: Option<f64>,
+    /// The flow the controller saw when rotate-back began, g/s (the [`StopQuery::flow_g_s`]
+    /// of that tick, whatever ended the forward pour).
+    pub flow_at_stop_g_s: Option<f64>,
     /// Seconds since the first tick when rotate-back began.
     pub stop_s: Option<f64>,
     /// The estimate at the end, g.
@@ -270,13 +276,16 @@ pub struct Controller {
     velocity_rad_s: f32,
     last_tick_ns: u64,
     /// The flow of the newest window, g/s (for the stop decision across a stall).
-    flow_g_s: f64,
+    window_flow_g_s: f64,
+    /// The estimate after each of the last frames in Forward: the flow a rule sees.
+    flow: EstimateFlow,
     lagging_ticks: u64,
     max_lag_ns: u64,
     late_fault: Option<Fault>,
     max_gap_frames: u64,
     estimate_g: f64,
     estimate_at_stop_g: Option<f64>,
+    flow_at_stop_g_s: Option<f64>,
     stop_s: Option<f64>,
     fault: Option<Fault>,
     log: heapless::Vec<Transition, LOG_CAP>,
@@ -318,13 +327,15 @@ impl Controller {
             reckoned_rad: 0.0,
             velocity_rad_s: 0.0,
             last_tick_ns: 0,
-            flow_g_s: 0.0,
+            window_flow_g_s: 0.0,
+            flow: EstimateFlow::new(),
             lagging_ticks: 0,
             max_lag_ns: 0,
             late_fault: None,
             max_gap_frames,
             estimate_g: 0.0,
             estimate_at_stop_g: None,
+            flow_at_stop_g_s: None,
             stop_s: None,
             fault: None,
             log: heapless::Vec::new(),
@@ -359,6 +370,7 @@ impl Controller {
             fault: self.fault,
             plan: self.plan,
             estimate_at_stop_g: self.estimate_at_stop_g,
+            flow_at_stop_g_s: self.flow_at_stop_g_s,
             stop_s: self.stop_s,
             final_estimate_g: self.estimate_g,
             arm_error: self.arm.error,
@@ -416,7 +428,7 @@ impl Controller {
             self.max_lag_ns = self.max_lag_ns.max(lag_ns);
         }
         let extrapolated_g = if self.phase == Phase::Forward {
-            self.flow_g_s * lag_ns as f64 * 1e-9
+            self.window_flow_g_s * lag_ns as f64 * 1e-9
         } else {
             0.0
         };
@@ -486,10 +498,13 @@ impl Controller {
                     self.estimate_g =
                         accumulate(self.estimate_g, out.dw_g, STRIDE_SAMPLES, WINDOW_SAMPLES);
                     let window_s = (WINDOW_SAMPLES as u64 * SAMPLE_PERIOD_NS) as f64 * 1e-9;
-                    self.flow_g_s = f64::from(out.dw_g).max(0.0) / window_s;
+                    self.window_flow_g_s = f64::from(out.dw_g).max(0.0) / window_s;
                 }
                 pwp = Some(out);
             }
+        }
+        if self.phase == Phase::Forward {
+            self.flow.push(self.estimate_g);
         }
         let record = FrameRecord {
             slot: frame.slot,
@@ -679,6 +694,7 @@ impl Controller {
     ) -> (Option<Transition>, Option<ArmCommand>) {
         let in_phase_s = now.saturating_sub(self.phase_since_ns) as f64 * 1e-9;
         let tilt_deg = self.tilt_deg();
+        let flow_g_s = self.flow.g_s();
         // Rotating back is already what a sensor fault asks for: only an arm fault changes it.
         let fault = fault.filter(|f| self.phase != Phase::Aborting || f.stops_the_arm());
         let (next, reason) = match (self.phase, fault) {
@@ -720,6 +736,7 @@ impl Controller {
                     plan: self.plan,
                     estimate_g: self.estimate_g,
                     extrapolated_g,
+                    flow_g_s,
                 });
                 if let Decision::RotateBack { reason, estimate_g } = decision {
                     // What the rule decided on (with an extrapolation over a stalled delivery,
@@ -768,10 +785,12 @@ impl Controller {
             }
             if from == Phase::Forward {
                 self.estimate_at_stop_g = Some(self.estimate_g);
+                self.flow_at_stop_g_s = Some(flow_g_s);
                 self.stop_s = Some(t_s);
             }
             if next == Phase::Forward {
                 self.estimate_g = 0.0;
+                self.flow.clear();
                 self.streams.forget_holes();
                 self.moving_since_ns = Some(now);
                 // The cup still stands: the last window is the pour's resting level, what a

@@ -22,7 +22,8 @@ arm) without any overpour correction: the controller rotates back as soon as its
 reaches the stop value, at every stop value of --stops, --repeats times each. Every pour is
 written as a trial of a robocap-dataset/1 pour dataset, id owe-<substance>-s<stop>-r<repeat>,
 whose meta.json has final_g (the scale's settled reading), estimate_at_stop_g (the estimate at
-rotate-back) and true_g (the simulator's truth).
+rotate-back), flow_at_stop_g_s (the controller's flow then: its estimate's rise over the last
+0.2 s, for a flow-aware fit) and true_g (the simulator's truth).
 
 The overpour, final_g - estimate_at_stop_g, is what `robocap-train owe` fits per substance:
 the grams that still arrive after rotate-back begins, for this container, rotate-back speed,
@@ -333,8 +334,11 @@ fn run_live(a: &CollectOweArgs, config: &std::path::Path) -> Result<()> {
             }
         };
         let g = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.1} g"));
+        let flow = r
+            .flow_at_stop_g_s
+            .map_or("-".into(), |v| format!("{v:.1} g/s"));
         println!(
-            "{id}: {} | rotate-back at {} | scale {}{}",
+            "{id}: {} | rotate-back at {} ({flow}) | scale {}{}",
             r.outcome,
             g(r.estimate_at_stop_g),
             g(r.measured_g),
