@@ -1,27 +1,36 @@
 //! Overpoured Weight Estimation: how much still reaches the receiver after rotate-back begins,
 //! and the stop weight that makes the total land on the target.
 //!
-//! Per substance, `overpour_g(x) = c0 + c1 x + c2 x^2`, `x` being the controller's estimate of
-//! grams poured at the moment it began rotating back (not the scale's reading: the polynomial
-//! absorbs whatever the estimate lags or leads the flow). The stop weight solves
-//! `x + overpour_g(x) = target`, less an optional `extra_margin_g` (the authors' controller
-//! subtracted one per substance).
+//! Per substance, `overpour_g(x, r) = c0 + c1 x + c2 x^2 + c3 r`, `x` being the controller's
+//! estimate of grams poured at the moment it began rotating back (not the scale's reading: the
+//! polynomial absorbs whatever the estimate lags or leads the flow) and `r` the flow the
+//! controller saw then, g/s ([`robocap_controller::StopQuery::flow_g_s`]: the estimate's rise
+//! over the last 0.2 s). The paper's OWE is `c3 = 0`. The stop weight solves
+//! `x + overpour_g(x, r) = target`, less an optional `extra_margin_g` (the authors' controller
+//! subtracted one per substance): once per pour at the fit's mean flow `flow_ref_g_s` for the
+//! plan ([`OweCalibration::plan`]: what users are shown and what is checked against the fitted
+//! range), and, when `c3 != 0`, on every tick at the flow of the moment
+//! ([`OweCalibration::stop_weight_at`], the overpour rule's decision).
 //!
 //! One calibration file per substance, `calibration/owe-<substance>.toml`:
 //!
 //! ```toml
-//! format = "robocap-owe/1"
+//! format = "robocap-owe/1"    # "robocap-owe/2" when c3 is present
 //! substance = "water"
 //! c0 = 5.1841583
 //! c1 = 0.49093983
 //! c2 = -0.00267289
+//! c3 = 0.12                   # optional, default 0 (robocap-owe/2 only): g per g/s
 //! extra_margin_g = 3.1        # optional, default 0
 //! fit_range_g = [30.0, 100.0] # estimates the fit saw; targets outside are warned about
+//! flow_ref_g_s = 61.5         # robocap-owe/2: the fit's mean flow (needed when c3 != 0)
+//! flow_range_g_s = [40.0, 80.0] # optional: the flows the fit saw
 //! source = "..."              # where the numbers came from
 //! ```
 //!
-//! Any further keys (fit statistics, the pours it was fitted on) are kept when read and written
-//! back unchanged.
+//! A calibration with `c3 = 0` is written as `robocap-owe/1`, exactly as before; one with a
+//! flow term as `robocap-owe/2`. Any further keys (fit statistics, the pours it was fitted on)
+//! are kept when read and written back unchanged.
 
 use robocap_controller::StopPlan;
 use serde::{Deserialize, Serialize};
@@ -38,8 +47,10 @@ const MIN_NEAR_G: f64 = 5.0;
 /// ahead of the flow); beyond, the polynomial is not trusted.
 const MAX_STOP_OVER_TARGET: f64 = 2.0;
 
-/// Format tag of an OWE calibration file.
+/// Format tag of an OWE calibration file without a flow term (`c3 = 0`).
 pub const FORMAT: &str = "robocap-owe/1";
+/// Format tag of an OWE calibration file with a flow term (`c3`, `flow_ref_g_s`).
+pub const FORMAT_FLOW: &str = "robocap-owe/2";
 
 /// Why a calibration could not be read or used.
 #[derive(Debug, thiserror::Error)]
@@ -104,10 +115,11 @@ pub enum OweError {
     },
     #[error(
         "the overpour polynomial of `{substance}` has no stop weight for a {target_g} g target \
-         between 0 and twice the target (c0 = {c0}, c1 = {c1}, c2 = {c2})"
+         between 0 and twice the target (c0 = {c0}, c1 = {c1}, c2 = {c2}{})",
+        flow_note(*.c3, *.flow_g_s)
     )]
-    /// `x + overpour_g(x) = target` has no root in `[0, 2 target]` (or the target is not a
-    /// positive number of grams).
+    /// `x + overpour_g(x, r) = target` has no root in `[0, 2 target]` at the plan's flow (or
+    /// the target is not a positive number of grams).
     NoStopWeight {
         /// The substance whose calibration was asked.
         substance: String,
@@ -119,82 +131,59 @@ pub enum OweError {
         c1: f64,
         /// Its quadratic coefficient, per gram.
         c2: f64,
+        /// Its flow coefficient, grams per g/s (0 without a flow term).
+        c3: f64,
+        /// The flow the plan was made at, g/s ([`OweCalibration::flow_ref_g_s`], 0 without).
+        flow_g_s: f64,
     },
+}
+
+fn flow_note(c3: f64, flow_g_s: f64) -> String {
+    if c3 == 0.0 {
+        String::new()
+    } else {
+        format!(", c3 = {c3} at a flow of {flow_g_s} g/s")
+    }
 }
 
 /// Largest grams an OWE file may give (`c0`, `extra_margin_g`, `fit_range_g`).
 pub const MAX_GRAMS: f64 = 10_000.0;
-/// Largest magnitude of `c1` and `c2`.
+/// Largest magnitude of `c1` and `c2`, and of `c3` (grams per g/s).
 pub const MAX_COEFFICIENT: f64 = 1_000.0;
+/// Largest flow an OWE file may give (`flow_ref_g_s`, `flow_range_g_s`), g/s.
+pub const MAX_FLOW_G_S: f64 = 10_000.0;
 
-/// One substance's overpour polynomial, as stored in `calibration/owe-<substance>.toml`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct OweCalibration {
-    /// Format tag, [`FORMAT`] (checked at load).
-    pub format: String,
-    /// The substance this polynomial is for; must match the file name's.
-    pub substance: String,
-    /// Constant term of `overpour_g(x)`, grams (bounded by [`MAX_GRAMS`]).
-    pub c0: f64,
-    /// Linear coefficient, grams of overpour per gram of estimate (bounded by
-    /// [`MAX_COEFFICIENT`]).
-    pub c1: f64,
-    /// Quadratic coefficient, per gram (bounded by [`MAX_COEFFICIENT`]).
-    pub c2: f64,
-    /// Grams subtracted from the solved stop weight (the authors' per-substance safety margin),
-    /// 0 when absent.
-    #[serde(default)]
-    pub extra_margin_g: f64,
-    /// Range of estimates `x` the fit saw, grams.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub fit_range_g: Option<[f64; 2]>,
-    /// Where the numbers came from.
-    #[serde(default)]
-    pub source: String,
-    /// Keys this version does not know, kept as they were.
-    #[serde(flatten)]
-    pub extra: toml::Table,
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
-impl OweCalibration {
-    /// A calibration from coefficients.
-    pub fn new(substance: impl Into<String>, c: [f64; 3]) -> OweCalibration {
-        OweCalibration {
-            format: FORMAT.into(),
-            substance: substance.into(),
-            c0: c[0],
-            c1: c[1],
-            c2: c[2],
-            extra_margin_g: 0.0,
-            fit_range_g: None,
-            source: String::new(),
-            extra: toml::Table::new(),
-        }
+/// The numbers of a calibration that the stop decision needs, `Copy` and allocation-free for
+/// the control thread ([`OweCalibration::coefficients`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OweCoefficients {
+    /// `[c0, c1, c2, c3]` of `overpour_g(x, r) = c0 + c1 x + c2 x^2 + c3 r`.
+    pub c: [f64; 4],
+    /// Grams subtracted from the solved stop weight.
+    pub extra_margin_g: f64,
+}
+
+impl OweCoefficients {
+    /// Grams expected to follow a rotate-back begun at estimate `x_g` and flow `flow_g_s`.
+    pub fn overpour_g(&self, x_g: f64, flow_g_s: f64) -> f64 {
+        let [c0, c1, c2, c3] = self.c;
+        c0 + c1 * x_g + c2 * x_g * x_g + c3 * flow_g_s
     }
 
-    /// Grams expected to follow a rotate-back begun at estimate `x_g`.
-    pub fn overpour_g(&self, x_g: f64) -> f64 {
-        self.c0 + self.c1 * x_g + self.c2 * x_g * x_g
-    }
-
-    /// The stop weight for `target_g`: the root of `x + overpour(x) = target` in
-    /// `[0, 2 target]` (the one nearest the linear solution when both are), less the margin,
-    /// floored at 0. The overpour is negative where the estimate runs ahead of the flow (the
-    /// stop weight then lies above the target). Fails when no root lies in range, which a sane
-    /// polynomial never does for targets it was fitted for.
-    pub fn plan(&self, target_g: f64) -> Result<StopPlan, OweError> {
-        let no_root = || OweError::NoStopWeight {
-            substance: self.substance.clone(),
-            target_g,
-            c0: self.c0,
-            c1: self.c1,
-            c2: self.c2,
-        };
-        if !(target_g.is_finite() && target_g > 0.0) {
-            return Err(no_root());
+    /// The root `x` of `x + overpour_g(x, flow_g_s) = target_g` in `[0, 2 target]` (the one
+    /// nearest the linear solution when both are), before the margin; `None` when none lies
+    /// there. Allocates nothing.
+    pub fn root_g(&self, target_g: f64, flow_g_s: f64) -> Option<f64> {
+        if !(target_g.is_finite() && target_g > 0.0 && flow_g_s.is_finite()) {
+            return None;
         }
-        // c2 x^2 + (1 + c1) x + (c0 - target) = 0
-        let (a, b, c) = (self.c2, 1.0 + self.c1, self.c0 - target_g);
+        let [c0, c1, c2, c3] = self.c;
+        // c2 x^2 + (1 + c1) x + (c0 + c3 r - target) = 0
+        let (a, b, c) = (c2, 1.0 + c1, c0 + c3 * flow_g_s - target_g);
         let linear = if b != 0.0 { -c / b } else { f64::NAN };
         let upper = MAX_STOP_OVER_TARGET * target_g;
         let in_range = |x: f64| x.is_finite() && (-1e-9..=upper + 1e-9).contains(&x);
@@ -220,8 +209,160 @@ impl OweCalibration {
                 })
             }
         };
-        let x = root.ok_or_else(no_root)?.clamp(0.0, upper);
-        let stop = (x - self.extra_margin_g).max(0.0);
+        root.map(|x| x.clamp(0.0, upper))
+    }
+
+    /// The stop weight for `target_g` at flow `flow_g_s`: [`OweCoefficients::root_g`] less
+    /// the margin, floored at 0. Allocates nothing.
+    pub fn stop_weight_g(&self, target_g: f64, flow_g_s: f64) -> Option<f64> {
+        self.root_g(target_g, flow_g_s)
+            .map(|x| (x - self.extra_margin_g).max(0.0))
+    }
+}
+
+/// One substance's overpour polynomial, as stored in `calibration/owe-<substance>.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OweCalibration {
+    /// Format tag, [`FORMAT`] (checked at load).
+    pub format: String,
+    /// The substance this polynomial is for; must match the file name's.
+    pub substance: String,
+    /// Constant term of `overpour_g(x)`, grams (bounded by [`MAX_GRAMS`]).
+    pub c0: f64,
+    /// Linear coefficient, grams of overpour per gram of estimate (bounded by
+    /// [`MAX_COEFFICIENT`]).
+    pub c1: f64,
+    /// Quadratic coefficient, per gram (bounded by [`MAX_COEFFICIENT`]).
+    pub c2: f64,
+    /// Flow coefficient, grams of overpour per g/s of flow at rotate-back (bounded by
+    /// [`MAX_COEFFICIENT`]); 0 when absent, as in every `robocap-owe/1` file.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub c3: f64,
+    /// Grams subtracted from the solved stop weight (the authors' per-substance safety margin),
+    /// 0 when absent.
+    #[serde(default)]
+    pub extra_margin_g: f64,
+    /// Range of estimates `x` the fit saw, grams.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fit_range_g: Option<[f64; 2]>,
+    /// The mean flow of the fit's pours, g/s: the plan's stop weight (shown to users, checked
+    /// against `fit_range_g`) is the one at this flow. Needed when `c3 != 0`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub flow_ref_g_s: Option<f64>,
+    /// Range of flows the fit saw, g/s; the rule reads the flow within it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub flow_range_g_s: Option<[f64; 2]>,
+    /// Where the numbers came from.
+    #[serde(default)]
+    pub source: String,
+    /// Keys this version does not know, kept as they were.
+    #[serde(flatten)]
+    pub extra: toml::Table,
+}
+
+impl OweCalibration {
+    /// A calibration from coefficients.
+    pub fn new(substance: impl Into<String>, c: [f64; 3]) -> OweCalibration {
+        OweCalibration {
+            format: FORMAT.into(),
+            substance: substance.into(),
+            c0: c[0],
+            c1: c[1],
+            c2: c[2],
+            c3: 0.0,
+            extra_margin_g: 0.0,
+            fit_range_g: None,
+            flow_ref_g_s: None,
+            flow_range_g_s: None,
+            source: String::new(),
+            extra: toml::Table::new(),
+        }
+    }
+
+    /// The same calibration with a flow term: `c3` grams per g/s, its plan made at
+    /// `flow_ref_g_s`, the fit's flows `flow_range_g_s`; the format becomes [`FORMAT_FLOW`]
+    /// unless `c3` is 0.
+    pub fn with_flow(
+        mut self,
+        c3: f64,
+        flow_ref_g_s: f64,
+        flow_range_g_s: Option<[f64; 2]>,
+    ) -> OweCalibration {
+        self.c3 = c3;
+        self.flow_ref_g_s = Some(flow_ref_g_s);
+        self.flow_range_g_s = flow_range_g_s;
+        self.format = self.written_format().into();
+        self
+    }
+
+    /// Whether the overpour depends on the flow (`c3 != 0`): the rule then moves the stop
+    /// weight with the flow it sees.
+    pub fn has_flow(&self) -> bool {
+        self.c3 != 0.0
+    }
+
+    /// The format tag this calibration is written with: [`FORMAT_FLOW`] with a flow term,
+    /// [`FORMAT`] without.
+    pub fn written_format(&self) -> &'static str {
+        if self.has_flow() {
+            FORMAT_FLOW
+        } else {
+            FORMAT
+        }
+    }
+
+    /// The flow the plan is made at, g/s: `flow_ref_g_s`, 0 without.
+    pub fn plan_flow_g_s(&self) -> f64 {
+        self.flow_ref_g_s.unwrap_or(0.0)
+    }
+
+    /// What the stop decision needs, `Copy` for the control thread.
+    pub fn coefficients(&self) -> OweCoefficients {
+        OweCoefficients {
+            c: [self.c0, self.c1, self.c2, self.c3],
+            extra_margin_g: self.extra_margin_g,
+        }
+    }
+
+    /// Grams expected to follow a rotate-back begun at estimate `x_g`, at the plan's flow
+    /// ([`OweCalibration::plan_flow_g_s`]; the flow does not matter when `c3 = 0`).
+    pub fn overpour_g(&self, x_g: f64) -> f64 {
+        self.overpour_at_g(x_g, self.plan_flow_g_s())
+    }
+
+    /// Grams expected to follow a rotate-back begun at estimate `x_g` and flow `flow_g_s`.
+    pub fn overpour_at_g(&self, x_g: f64, flow_g_s: f64) -> f64 {
+        self.coefficients().overpour_g(x_g, flow_g_s)
+    }
+
+    /// The stop weight for `target_g` at flow `flow_g_s` (g/s): the root of
+    /// `x + overpour_g(x, flow) = target` chosen as [`OweCalibration::plan`] chooses it, less
+    /// the margin; `None` when no root lies in `[0, 2 target]`. No range check and no
+    /// allocation: the overpour rule calls it on the control thread.
+    pub fn stop_weight_at(&self, target_g: f64, flow_g_s: f64) -> Option<f64> {
+        self.coefficients().stop_weight_g(target_g, flow_g_s)
+    }
+
+    /// The stop weight for `target_g`: the root of `x + overpour(x) = target` in
+    /// `[0, 2 target]` (the one nearest the linear solution when both are), less the margin,
+    /// floored at 0; with a flow term, at the fit's mean flow `flow_ref_g_s`. The overpour is
+    /// negative where the estimate runs ahead of the flow (the stop weight then lies above the
+    /// target). Fails when no root lies in range, which a sane polynomial never does for
+    /// targets it was fitted for, or when that stop weight lies too far outside `fit_range_g`.
+    pub fn plan(&self, target_g: f64) -> Result<StopPlan, OweError> {
+        let flow_g_s = self.plan_flow_g_s();
+        let no_root = || OweError::NoStopWeight {
+            substance: self.substance.clone(),
+            target_g,
+            c0: self.c0,
+            c1: self.c1,
+            c2: self.c2,
+            c3: self.c3,
+            flow_g_s,
+        };
+        let stop = self
+            .stop_weight_at(target_g, flow_g_s)
+            .ok_or_else(no_root)?;
         let extrapolated = self
             .fit_range_g
             .is_some_and(|[lo, hi]| stop < lo - 1e-9 || stop > hi + 1e-9);
@@ -255,10 +396,13 @@ impl OweCalibration {
             field,
             message,
         };
-        if self.format != FORMAT {
+        if self.format != FORMAT && self.format != FORMAT_FLOW {
             return Err(field(
                 "format",
-                format!("expected \"{FORMAT}\", found \"{}\"", self.format),
+                format!(
+                    "expected \"{FORMAT}\" or \"{FORMAT_FLOW}\", found \"{}\"",
+                    self.format
+                ),
             ));
         }
         // Bounds far past any real fit (the authors' |c0| < 20 g, |c1| < 1, |c2| < 0.01), so
@@ -267,6 +411,7 @@ impl OweCalibration {
             ("c0", self.c0, MAX_GRAMS),
             ("c1", self.c1, MAX_COEFFICIENT),
             ("c2", self.c2, MAX_COEFFICIENT),
+            ("c3", self.c3, MAX_COEFFICIENT),
         ] {
             if !(v.is_finite() && v.abs() <= max) {
                 return Err(field(
@@ -293,6 +438,39 @@ impl OweCalibration {
                 ));
             }
         }
+        let flow = |v: f64| v.is_finite() && (0.0..=MAX_FLOW_G_S).contains(&v);
+        if let Some(r) = self.flow_ref_g_s {
+            if !flow(r) {
+                return Err(field(
+                    "flow_ref_g_s",
+                    format!("{r} is not a flow in g/s within [0, {MAX_FLOW_G_S}]"),
+                ));
+            }
+        }
+        if let Some([lo, hi]) = self.flow_range_g_s {
+            if !(flow(lo) && flow(hi) && lo <= hi) {
+                return Err(field(
+                    "flow_range_g_s",
+                    format!("[{lo}, {hi}] is not a range of g/s within [0, {MAX_FLOW_G_S}]"),
+                ));
+            }
+        }
+        if self.has_flow() {
+            if self.format == FORMAT {
+                return Err(field(
+                    "c3",
+                    format!(
+                        "a flow term needs format \"{FORMAT_FLOW}\", the file says \"{FORMAT}\""
+                    ),
+                ));
+            }
+            if self.flow_ref_g_s.is_none() {
+                return Err(field(
+                    "flow_ref_g_s",
+                    "missing: a flow term (c3) needs the flow its plan is made at".into(),
+                ));
+            }
+        }
         Ok(())
     }
 
@@ -310,9 +488,21 @@ impl OweCalibration {
         Ok(cal)
     }
 
-    /// Writes the calibration as TOML.
+    /// The calibration as its file's TOML, the format tag the one it is written with
+    /// ([`OweCalibration::written_format`]: `robocap-owe/1` without a flow term).
+    pub fn to_toml(&self) -> Result<String, toml::ser::Error> {
+        if self.format == self.written_format() {
+            toml::to_string(self)
+        } else {
+            let mut c = self.clone();
+            c.format = self.written_format().into();
+            toml::to_string(&c)
+        }
+    }
+
+    /// Writes the calibration as TOML (format tag as [`OweCalibration::to_toml`]).
     pub fn save(&self, path: &Path) -> Result<(), OweError> {
-        let text = toml::to_string(self).map_err(|e| OweError::Parse {
+        let text = self.to_toml().map_err(|e| OweError::Parse {
             path: path.to_owned(),
             message: e.to_string(),
         })?;
