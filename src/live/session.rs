@@ -312,10 +312,22 @@ pub fn build_controller_with(
             plan.target_g = job.target_g;
             plan
         }
-        None => owe::load_for(&setup.calibration_dir, &job.substance)
-            .and_then(|c| c.plan(job.target_g))
-            .map_err(refused_by_calibration)?,
+        None => {
+            let cal = owe::load_for(&setup.calibration_dir, &job.substance)
+                .map_err(refused_by_calibration)?;
+            let plan = cal.plan(job.target_g).map_err(refused_by_calibration)?;
+            // A flow-aware calibration moves the stop weight with the flow it sees.
+            let controller = crate::stop::owe_controller_with(
+                setup.control.clone(),
+                plan,
+                &cal,
+                PwpPredictor::new(model, 1),
+                row,
+            )?;
+            return Ok((controller, plan));
+        }
     };
+    // A stop at a given estimate: uncorrected, whatever the flow (an OWE collection).
     let controller = crate::stop::owe_controller(
         setup.control.clone(),
         plan,

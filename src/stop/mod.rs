@@ -2,20 +2,20 @@
 //!
 //! - [`OweRule`]: the paper's rule. The PWP's estimate of grams poured reaches the stop weight
 //!   that the substance's overpour polynomial ([`owe`], `calibration/owe-<substance>.toml`)
-//!   gives for the target.
+//!   gives for the target; with a flow term in the calibration (`robocap-owe/2`), the stop
+//!   weight at the flow the controller sees.
 //! - [`BcRule`]: the behaviour-cloning baseline. The policy's probability of "rotate back" on
 //!   the current window, for the target, exceeds its threshold.
 //!
-//! A new rule (a flow-aware overpour, say) is a new type implementing the trait; the tick
-//! does not change.
+//! A new rule is a new type implementing the trait; the tick does not change.
 
 pub mod bc;
 pub mod owe;
 pub mod owe_rule;
 
 pub use bc::{bc_controller, BcRule};
-pub use owe::{OweCalibration, OweError};
-pub use owe_rule::{owe_controller, OweRule};
+pub use owe::{OweCalibration, OweCoefficients, OweError};
+pub use owe_rule::{owe_controller, owe_controller_with, OweRule};
 
 use robocap_controller::ConfigError;
 

@@ -86,7 +86,8 @@ impl ControllerFactory {
         Ok(cal.plan(target_g)?)
     }
 
-    /// The controller of one pour.
+    /// The controller of one pour (flow-aware when the substance's calibration has a flow
+    /// term).
     pub fn make(&self, case: &PourCase) -> Result<Controller> {
         let name = case.substance.name();
         let row = self
@@ -95,9 +96,11 @@ impl ControllerFactory {
             .substance_row(name)
             .ok_or_else(|| anyhow!("the PWP knows no substance `{name}`"))?;
         let plan = self.plan(case.substance, case.target_g)?;
-        crate::stop::owe_controller(
+        let cal = &self.calibrations[name];
+        crate::stop::owe_controller_with(
             self.control.clone(),
             plan,
+            cal,
             PwpPredictor::new(self.model.clone(), 1),
             row,
         )
