@@ -7,7 +7,7 @@ use robocap::pwp::PwpModel;
 use robocap::rig::VIRTUAL_RIG_MODEL;
 use robocap::sim::Substance;
 use robocap::stop::owe::load_for;
-use robocap::train::owe::{fit_owe, OweFitError};
+use robocap::train::owe::{fit_owe, write_calibration, FlowUnavailable, OweFitError, OweModel};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -87,6 +87,109 @@ fn fit_recovers_a_known_quadratic_and_reports_skips() {
     assert_eq!(t["dataset"].as_str(), Some("synthetic"));
     assert!(t.contains_key("loo_rmse_g") && t.contains_key("rmse_g"));
     assert!(c.source.contains("synthetic"));
+}
+
+/// [`pour`] with the controller's flow at the stop recorded.
+fn pour_at_flow(id: &str, substance: &str, x: f64, r: f64, final_g: f64) -> Trial {
+    let mut t = pour(id, substance, x, Some(final_g), "done");
+    t.meta.extra.insert("flow_at_stop_g_s".into(), json!(r));
+    t
+}
+
+#[test]
+fn an_overpour_that_is_the_flow_chooses_the_flow_model_and_recovers_it() {
+    // overpour = 2 + 0.35 r exactly, r varying on its own between the pours.
+    let trials: Vec<Trial> = (0..12)
+        .map(|i| {
+            let x = 30.0 + 8.0 * f64::from(i);
+            let r = 40.0 + 30.0 * f64::from((i * 5) % 7) / 6.0;
+            pour_at_flow(&format!("p{i}"), "rice", x, r, x + 2.0 + 0.35 * r)
+        })
+        .collect();
+    let refs: Vec<&Trial> = trials.iter().collect();
+    let fit = fit_owe(&refs, "rice", "synthetic").unwrap();
+    assert_eq!(fit.stats.model, OweModel::Flow, "{:?}", fit.stats);
+    let c = &fit.calibration;
+    for (got, want) in [c.c0, c.c1, c.c2, c.c3]
+        .into_iter()
+        .zip([2.0, 0.0, 0.0, 0.35])
+    {
+        assert!((got - want).abs() < 1e-7, "{c:?}");
+    }
+    assert!(fit.stats.flow_loo_rmse_g.unwrap() < 1e-6);
+    assert!(fit.stats.quadratic_loo_rmse_g > 1.0, "{:?}", fit.stats);
+    let rs: Vec<f64> = (0..12)
+        .map(|i| 40.0 + 30.0 * f64::from((i * 5) % 7) / 6.0)
+        .collect();
+    let mean = rs.iter().sum::<f64>() / 12.0;
+    assert!((c.flow_ref_g_s.unwrap() - mean).abs() < 1e-9);
+    assert_eq!(c.flow_range_g_s, Some([40.0, 70.0]));
+    let t = c.extra["fit"].as_table().unwrap();
+    assert_eq!(t["model"].as_str(), Some("flow"));
+    assert!(t.contains_key("quadratic_loo_rmse_g") && t.contains_key("flow_loo_rmse_g"));
+    // Written as robocap-owe/2, and it loads back.
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_calibration(&fit, dir.path(), "a test").unwrap();
+    assert!(std::fs::read_to_string(&path)
+        .unwrap()
+        .contains("format = \"robocap-owe/2\""));
+    let back = load_for(dir.path(), "rice").unwrap();
+    assert_eq!((back.c3, back.flow_ref_g_s), (c.c3, c.flow_ref_g_s));
+}
+
+#[test]
+fn a_quadratic_overpour_with_noise_keeps_the_quadratic() {
+    // overpour = 4 + 0.3 x - 0.002 x^2 +- 1 g, the flow unrelated to it.
+    let trials: Vec<Trial> = (0..16)
+        .map(|i| {
+            let x = 30.0 + 6.0 * f64::from(i);
+            let r = 45.0 + 20.0 * f64::from((i * 3) % 5) / 4.0;
+            let noise = if (i * 7) % 3 == 0 { 1.0 } else { -0.5 };
+            let y = 4.0 + 0.3 * x - 0.002 * x * x + noise;
+            pour_at_flow(&format!("q{i}"), "water", x, r, x + y)
+        })
+        .collect();
+    let refs: Vec<&Trial> = trials.iter().collect();
+    let fit = fit_owe(&refs, "water", "synthetic").unwrap();
+    assert_eq!(fit.stats.model, OweModel::Quadratic, "{:?}", fit.stats);
+    let (quad, flow) = (
+        fit.stats.quadratic_loo_rmse_g,
+        fit.stats.flow_loo_rmse_g.unwrap(),
+    );
+    assert!(flow >= quad, "{quad} {flow}");
+    assert_eq!(fit.calibration.c3, 0.0);
+    assert_eq!(fit.calibration.flow_ref_g_s, None);
+    assert_eq!(fit.calibration.written_format(), "robocap-owe/1");
+    assert_eq!(
+        fit.calibration.extra["fit"]["model"].as_str(),
+        Some("quadratic")
+    );
+
+    // One pour without a recorded flow: no flow model, and the fit says why.
+    let mut old = trials.clone();
+    old[3].meta.extra.remove("flow_at_stop_g_s");
+    let refs: Vec<&Trial> = old.iter().collect();
+    let fit = fit_owe(&refs, "water", "synthetic").unwrap();
+    assert_eq!(fit.stats.model, OweModel::Quadratic);
+    assert_eq!(fit.stats.flow_loo_rmse_g, None);
+    assert_eq!(
+        fit.comparison.flow,
+        Err(FlowUnavailable::MissingFlow {
+            missing: 1,
+            pours: 16
+        })
+    );
+    let why = fit.calibration.extra["fit"]["flow_unavailable"]
+        .as_str()
+        .unwrap();
+    assert!(why.contains("flow_at_stop_g_s"), "{why}");
+    // Five pours with flows are too few for the flow model.
+    let refs: Vec<&Trial> = trials.iter().take(5).collect();
+    let fit = fit_owe(&refs, "water", "synthetic").unwrap();
+    assert_eq!(
+        fit.comparison.flow,
+        Err(FlowUnavailable::TooFewPours { pours: 5 })
+    );
 }
 
 #[test]
@@ -190,6 +293,9 @@ fn collected_pours_form_a_dataset_with_the_fit_inputs() {
         assert_eq!(m.extra["outcome"], "done", "{}", t.id);
         let x = m.extra["estimate_at_stop_g"].as_f64().unwrap();
         let stop = m.extra["stop_weight_g"].as_f64().unwrap();
+        // The controller's flow at the stop is recorded beside the estimate.
+        let r = m.extra["flow_at_stop_g_s"].as_f64().unwrap();
+        assert!(r > 1.0 && r < 500.0, "{}: flow {r}", t.id);
         assert!(x >= stop && x < stop + 3.0, "{}: x {x}, stop {stop}", t.id);
         let final_g = m.final_g.unwrap();
         let true_g = m.extra["true_g"].as_f64().unwrap();
@@ -232,6 +338,11 @@ fn robocap_train_owe_writes_a_loadable_calibration() {
     );
     assert!(
         stdout.contains("loo_rmse") && stdout.contains("water"),
+        "{stdout}"
+    );
+    // Five pours: too few for the flow model, and the tool says so.
+    assert!(
+        stdout.contains("water: no flow model") && stdout.contains("at least 6"),
         "{stdout}"
     );
     let cal = load_for(&out, "water").unwrap();

@@ -23,4 +23,4 @@ pub mod replay;
 pub mod table;
 
 pub use crossval::{choose_model, evaluate_pwp, ModelChoice, PwpEvalConfig, PwpEvaluation};
-pub use fit::{eval_quadratic, fit_quadratic};
+pub use fit::{eval_quadratic, eval_quadratic_flow, fit_quadratic, fit_quadratic_flow};

@@ -19,14 +19,23 @@ air, and what leaves the lip while the container turns upright. For each pour,
 and ordinary least squares fits y = c0 + c1 x + c2 x^2 per substance. The controller then
 rotates back at the stop weight that solves x + y(x) = target. y also absorbs whatever the
 estimate leads or lags the truth, so it may be negative (a PWP that runs ahead of the scale).
+
+The overpour also depends on the flow at rotate-back. Where every pour records the controller's
+flow at the stop (meta.json flow_at_stop_g_s, r in g/s: the estimate's rise over the last
+0.2 s), a second model y = c0 + c1 x + c2 x^2 + c3 r is fitted too, and chosen only when its
+leave-one-out RMS is lower than the quadratic's (and there are at least 6 such pours). Its file
+is robocap-owe/2 (c3, flow_ref_g_s = the pours' mean flow, flow_range_g_s); the controller then
+rotates back once the estimate reaches the stop weight at the flow it sees. Pours recorded
+without the flow leave the quadratic only, and the output says so.
 Pours whose meta.json outcome is not \"done\", that lack either number, or whose rotate-back
 began short of their stop_weight_g (the largest tilt or the time limit ended the pour) are
 skipped and listed. The pour recorder (robocap collect-owe, the live controller) writes all
 these keys.
 
 It writes OUT-DIR/owe-<substance>.toml (the pour controller's calibration, with a [fit] table of
-statistics) and OUT-DIR/owe-<substance>.png (overpour against x, with the fitted curve). It
-prints n, the coefficients, the RMS residual and the leave-one-out RMS residual: the latter
+statistics: both models' leave-one-out RMS and which was chosen) and OUT-DIR/owe-<substance>.png
+(overpour against x, with the fitted curve at the mean flow). It prints n, the model chosen, the
+coefficients, the RMS residual and the leave-one-out RMS residual of each model: the latter
 (each pour predicted by the fit to the others) is the honest error a new pour will see.
 
 Refit whenever what happens after rotate-back changes: another rig, container, fill, scale or
@@ -90,25 +99,59 @@ pub fn run(args: OweArgs) -> Result<()> {
     }
 
     println!(
-        "{:<10} {:>4} {:>5} {:>10} {:>10} {:>11} {:>8} {:>8} {:>8}  x range (g)",
-        "substance", "n", "skip", "c0", "c1", "c2", "rmse_g", "loo_rmse", "max|r|"
+        "{:<10} {:>4} {:>5} {:>9} {:>10} {:>10} {:>11} {:>9} {:>8} {:>8} {:>8} {:>9} {:>8}  x range (g)",
+        "substance",
+        "n",
+        "skip",
+        "model",
+        "c0",
+        "c1",
+        "c2",
+        "c3",
+        "rmse_g",
+        "loo_rmse",
+        "max|r|",
+        "loo_quad",
+        "loo_flow"
     );
     for f in &fits {
         let (c, s) = (&f.calibration, &f.stats);
         println!(
-            "{:<10} {:>4} {:>5} {:>10.4} {:>10.6} {:>11.8} {:>8.2} {:>8.2} {:>8.2}  {:.1}..{:.1}",
+            "{:<10} {:>4} {:>5} {:>9} {:>10.4} {:>10.6} {:>11.8} {:>9.5} {:>8.2} {:>8.2} {:>8.2} {:>9.2} {:>8}  {:.1}..{:.1}",
             c.substance,
             s.n,
             f.skipped.len(),
+            s.model.name(),
             c.c0,
             c.c1,
             c.c2,
+            c.c3,
             s.rmse_g,
             s.loo_rmse_g,
             s.max_abs_residual_g,
+            s.quadratic_loo_rmse_g,
+            s.flow_loo_rmse_g
+                .map_or_else(|| "-".to_owned(), |v| format!("{v:.2}")),
             s.x_min_g,
             s.x_max_g
         );
+    }
+    for f in &fits {
+        let (c, s) = (&f.calibration, &f.stats);
+        match &f.comparison.flow {
+            Err(why) => println!("{}: no flow model: {why}", c.substance),
+            Ok(flow) => println!(
+                "{}: flow model fitted on flows {:.1}..{:.1} g/s (mean {:.1}); chosen: {} \
+                 (leave-one-out rmse {:.2} g quadratic, {:.2} g flow)",
+                c.substance,
+                flow.flow_range_g_s[0],
+                flow.flow_range_g_s[1],
+                flow.flow_ref_g_s,
+                s.model.name(),
+                s.quadratic_loo_rmse_g,
+                flow.fit.loo_rmse_g(),
+            ),
+        }
     }
     for f in &fits {
         for k in &f.skipped {
@@ -119,10 +162,20 @@ pub fn run(args: OweArgs) -> Result<()> {
         }
     }
     for f in &fits {
+        let model = match f.stats.model {
+            robocap::train::owe::OweModel::Quadratic => {
+                "overpour_g = final_g - x = c0 + c1 x + c2 x^2, x = the PWP estimate at rotate-back."
+            }
+            robocap::train::owe::OweModel::Flow => {
+                "overpour_g = final_g - x = c0 + c1 x + c2 x^2 + c3 r, x = the PWP estimate at \
+                 rotate-back, r = the controller's flow then (g/s)."
+            }
+        };
         let comment = format!(
             "Overpour polynomial of {} fitted by `robocap-train owe` on {label}{}.\n\
-             overpour_g = final_g - x = c0 + c1 x + c2 x^2, x = the PWP estimate at rotate-back.\n\
-             n = {}, rmse {:.2} g, leave-one-out rmse {:.2} g; plot: owe-{}.png.",
+             {model}\n\
+             n = {}, rmse {:.2} g, leave-one-out rmse {:.2} g ({} model; quadratic {:.2} g, \
+             flow {}); plot: owe-{}.png.",
             f.calibration.substance,
             made_by
                 .as_ref()
@@ -130,6 +183,11 @@ pub fn run(args: OweArgs) -> Result<()> {
             f.stats.n,
             f.stats.rmse_g,
             f.stats.loo_rmse_g,
+            f.stats.model.name(),
+            f.stats.quadratic_loo_rmse_g,
+            f.stats
+                .flow_loo_rmse_g
+                .map_or_else(|| "not fitted".to_owned(), |v| format!("{v:.2} g")),
             f.calibration.substance
         );
         let path = write_calibration(f, &args.out_dir, &comment)?;
@@ -169,7 +227,18 @@ fn plot(fit: &OweFit, path: &Path, dataset: &str) -> Result<()> {
     )
     .series(Series::points("pours", points))
     .series(Series::line(
-        format!("{:.3} + {:.4} x + {:.6} x^2", cal.c0, cal.c1, cal.c2),
+        if cal.has_flow() {
+            format!(
+                "{:.3} + {:.4} x + {:.6} x^2 + {:.4} r at r = {:.1} g/s",
+                cal.c0,
+                cal.c1,
+                cal.c2,
+                cal.c3,
+                cal.plan_flow_g_s()
+            )
+        } else {
+            format!("{:.3} + {:.4} x + {:.6} x^2", cal.c0, cal.c1, cal.c2)
+        },
         curve,
     ))
     .hline(0.0, "0")
