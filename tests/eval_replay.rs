@@ -6,12 +6,13 @@
 use robocap::dataset::{Dataset, Trial};
 use robocap::eval::choose_model;
 use robocap::eval::replay::{
-    evaluate_replay, replay_control_config, ReplayCalibration, ReplayConfig, CSV_HEADER,
+    evaluate_replay, replay_control_config, ReplayCalibration, ReplayConfig, ReplayRow, CSV_HEADER,
 };
 use robocap::feed::replay::{replay_stop, StopKind, TiltProfile, WristAngle};
 use robocap::predict::{batch_predictor, predict_trial};
 use robocap::pwp::{PwpCard, PwpModel, PwpPredictor};
 use robocap::stop::{owe, owe_controller};
+use robocap::train::owe::{compare_models, FitPoint, OweModel};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
@@ -108,6 +109,15 @@ fn a_short_run_through_the_binary_writes_the_table_the_csv_the_json_and_a_plot()
     let lines: Vec<&str> = csv.lines().collect();
     assert_eq!(lines[0], CSV_HEADER);
     assert_eq!(lines.len(), 3, "{csv}");
+    // Every row has a cell per column (no quoted commas in these rows), the calibration's
+    // model among them.
+    let columns: Vec<&str> = CSV_HEADER.split(',').collect();
+    let model = columns.iter().position(|c| *c == "owe_model").unwrap();
+    for line in &lines[1..] {
+        let cells: Vec<&str> = line.split(',').collect();
+        assert_eq!(cells.len(), columns.len(), "{line}");
+        assert_eq!(cells[model], "quadratic", "{line}");
+    }
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.path().join("summary.json")).unwrap())
             .unwrap();
@@ -229,11 +239,14 @@ fn measured_plus_modelled_is_the_final_weight_and_an_unreachable_target_is_named
 #[test]
 fn a_leave_one_pour_out_calibration_never_stops_a_pour_with_a_fit_that_saw_it() {
     let Some(root) = real_data() else { return };
+    // Every water pour (with seven others the flow model can be tried), three of rice (too
+    // few for it).
     let ids = [
-        "water-00", "water-03", "water-05", "water-06", "rice-01", "rice-04", "rice-07",
+        "water-00", "water-01", "water-02", "water-03", "water-04", "water-05", "water-06",
+        "water-07", "rice-01", "rice-04", "rice-07",
     ];
     let data = subset(&root, &ids);
-    let stops = vec![40.0, 60.0, 80.0, 100.0];
+    let stops = vec![40.0, 55.0, 70.0, 85.0, 100.0, 115.0];
     let bar = indicatif::ProgressBar::hidden();
     // The uncorrected replays by hand: a calibration of zeros stops at the target itself.
     let zeros = tempfile::tempdir().unwrap();
@@ -268,27 +281,35 @@ fn a_leave_one_pour_out_calibration_never_stops_a_pour_with_a_fit_that_saw_it() 
     )
     .unwrap();
     assert_eq!(loo.rows.len(), ids.len());
+    // (pour, x, what followed, the controller's flow at the stop) of a row.
+    let point = |r: &ReplayRow| FitPoint {
+        pour: ids.iter().position(|id| *id == r.id).unwrap(),
+        x_g: r.estimate_at_stop_g.unwrap(),
+        overpour_g: r.outcome.as_ref().unwrap().final_g - r.estimate_at_stop_g.unwrap(),
+        flow_g_s: r.flow_at_stop_g_s,
+    };
+    let mut flow_tried = 0;
     for row in &loo.rows {
-        // The fit of the other pours of the substance, made here from the uncorrected rows.
-        let (xs, ys): (Vec<f64>, Vec<f64>) = uncorrected
+        // The fit of the other pours of the substance, made here from the uncorrected rows,
+        // the model chosen among those pours alone.
+        let others: Vec<FitPoint> = uncorrected
             .rows
             .iter()
             .filter(|r| r.substance == row.substance && r.id != row.id)
             .filter(|r| matches!(r.stop, StopKind::StopWeight))
-            .map(|r| {
-                let x = r.estimate_at_stop_g.unwrap();
-                (x, r.outcome.as_ref().unwrap().final_g - x)
-            })
-            .unzip();
-        assert!(xs.len() >= 6, "{}: {} points", row.id, xs.len());
-        let mut cal = owe::OweCalibration::new(
-            row.substance.clone(),
-            robocap::eval::fit_quadratic(&xs, &ys),
-        );
-        cal.fit_range_g = Some([
-            xs.iter().copied().fold(f64::INFINITY, f64::min),
-            xs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-        ]);
+            .map(point)
+            .collect();
+        assert!(others.len() >= 6, "{}: {} points", row.id, others.len());
+        assert!(others.iter().all(|p| p.flow_g_s.is_some()));
+        let cmp = compare_models(&others);
+        if row.substance == "water" {
+            // Seven other pours, each with its flow: the flow model is fitted and compared.
+            assert!(cmp.flow.is_ok(), "{}: {:?}", row.id, cmp.flow);
+            flow_tried += 1;
+        } else {
+            assert!(cmp.flow.is_err(), "two other rice pours are too few");
+        }
+        let cal = cmp.calibration(&row.substance, &others);
         let plan = cal.plan(90.0).unwrap();
         let got = row.stop_weight_g.expect("a plan");
         assert!(
@@ -296,25 +317,110 @@ fn a_leave_one_pour_out_calibration_never_stops_a_pour_with_a_fit_that_saw_it() 
             "{}: {got} vs {plan:?}",
             row.id
         );
+        assert_eq!(row.owe_model, Some(cmp.chosen), "{}", row.id);
         // With the pour's own points in the fit, the stop weight would differ: it is left out.
-        let (xa, ya): (Vec<f64>, Vec<f64>) = uncorrected
+        let all: Vec<FitPoint> = uncorrected
             .rows
             .iter()
             .filter(|r| r.substance == row.substance && matches!(r.stop, StopKind::StopWeight))
-            .map(|r| {
-                let x = r.estimate_at_stop_g.unwrap();
-                (x, r.outcome.as_ref().unwrap().final_g - x)
-            })
-            .unzip();
-        let all = owe::OweCalibration::new(
-            row.substance.clone(),
-            robocap::eval::fit_quadratic(&xa, &ya),
-        );
+            .map(point)
+            .collect();
+        let with_it = compare_models(&all).calibration(&row.substance, &all);
         assert!(
-            (all.plan(90.0).unwrap().stop_weight_g - got).abs() > 1e-6,
+            (with_it.plan(90.0).unwrap().stop_weight_g - got).abs() > 1e-6,
             "{}",
             row.id
         );
         assert!(row.counted && row.error_g.is_some(), "{row:?}");
+        // The flow the row reports is the decision's own.
+        if row.stop == StopKind::StopWeight {
+            assert!(row.flow_at_stop_g_s.is_some() && row.stop_weight_at_stop_g.is_some());
+            if row.owe_model == Some(OweModel::Quadratic) {
+                assert_eq!(row.stop_weight_at_stop_g, row.stop_weight_g);
+            }
+        }
     }
+    assert_eq!(flow_tried, 8);
+}
+
+#[test]
+fn write_calibration_writes_one_loadable_modelled_file_per_substance() {
+    let Some(root) = real_data() else { return };
+    let out = tempfile::tempdir().unwrap();
+    let cal = out.path().join("cal");
+    let run = Command::new(env!("CARGO_BIN_EXE_robocap"))
+        .current_dir(manifest())
+        .args(["eval-replay", "--dataset"])
+        .arg(&root)
+        .args([
+            "--model",
+            "models/pwp-cv",
+            "--calibration",
+            "loo",
+            "--owe-stops",
+            "40,70,100",
+            "--targets",
+            "90",
+            "--no-plots",
+            "--threads",
+            "2",
+            "--out",
+        ])
+        .arg(out.path().join("replay"))
+        .arg("--write-calibration")
+        .arg(&cal)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let mut files: Vec<String> = std::fs::read_dir(&cal)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    files.sort();
+    assert_eq!(
+        files,
+        [
+            "owe-lentils.toml",
+            "owe-oil.toml",
+            "owe-rice.toml",
+            "owe-vinegar.toml",
+            "owe-water.toml"
+        ]
+    );
+    for s in ["lentils", "oil", "rice", "vinegar", "water"] {
+        let c = owe::load_for(&cal, s).unwrap();
+        assert!(
+            c.source.contains("MODELLED")
+                && c.source.contains("not measured on a rig")
+                && c.source.contains("models/pwp-cv/fold-0.safetensors")
+                && c.source.contains("sha256")
+                && c.source.contains("back_deg_s = 30")
+                && c.source.contains("d = 0.2 s"),
+            "{s}: {}",
+            c.source
+        );
+        let fit = c.extra["fit"].as_table().unwrap();
+        assert_eq!(fit["pours"].as_integer(), Some(8), "{s}");
+        assert!(fit.contains_key("quadratic_loo_rmse_g") && fit.contains_key("model"));
+        assert_eq!(c.has_flow(), fit["model"].as_str() == Some("flow"), "{s}");
+        assert!(c.plan(90.0).is_ok(), "{s}");
+    }
+    // Without a leave-one-pour-out calibration there is nothing to fit.
+    let run = Command::new(env!("CARGO_BIN_EXE_robocap"))
+        .current_dir(manifest())
+        .args(["eval-replay", "--dataset"])
+        .arg(&root)
+        .args(["--limit", "1", "--out"])
+        .arg(out.path().join("files"))
+        .arg("--write-calibration")
+        .arg(out.path().join("none"))
+        .output()
+        .unwrap();
+    assert!(!run.status.success());
+    assert!(String::from_utf8_lossy(&run.stderr).contains("--calibration loo"));
 }

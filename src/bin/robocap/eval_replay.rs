@@ -35,7 +35,8 @@ A target the recording cannot reach (its total below target + --headroom) is rep
 one; the authors' recordings have none, and tilt at 9 deg/s from 0.15 s to 123.5 deg.
 
 Writes <OUT>/replay.csv (one row per pour and target, with the measured/modelled split),
-<OUT>/summary.json and <OUT>/plots/<substance>.png (each pour at --plot-target).
+<OUT>/summary.json and <OUT>/plots/<substance>.png (each pour at --plot-target); with
+--calibration loo also <OUT>/owe_points.csv (every uncorrected replay's x, overpour and flow).
 See docs/replay.md.
 
 With --calibration loo the stop plans are fitted for this controller on the recordings
@@ -43,11 +44,22 @@ themselves, as the paper's OWE protocol does on a rig: every pour is first repla
 correction, rotating back when the estimate reaches each --owe-stops value; each such replay
 gives x = the estimate at the stop and y = final - x (measured + modelled, as above); a pour is
 then judged at each target with the polynomial y = c0 + c1 x + c2 x^2 fitted by least squares
-to the points of the other pours of its substance only.
+to the points of the other pours of its substance only, or with y = c0 + c1 x + c2 x^2 + c3 r
+(r = the controller's flow at the stop, the estimate's rise over the last 0.2 s) where that
+model's leave-one-pour-out RMS within those other pours is lower; the flow-aware rule then
+rotates back at the stop weight for the flow it sees. replay.csv's owe_model column says which
+model stopped each pour.
+
+--write-calibration DIR (with --calibration loo) also fits every substance on all its pours
+(the model chosen the same way) and writes DIR/owe-<substance>.toml: a calibration MODELLED
+from replaying the recordings through this controller (the measured scale up to the decision,
+the flow model above after it), for this PWP, back_deg_s and fall delay; not measured on a rig.
 
 Examples:
   robocap eval-replay --dataset ../shared/data/robocap-pours-2023 --model models/pwp-cv
-  robocap eval-replay --dataset ../shared/data/robocap-pours-2023 --model models/pwp-cv --calibration loo";
+  robocap eval-replay --dataset ../shared/data/robocap-pours-2023 --model models/pwp-cv --calibration loo
+  robocap eval-replay --dataset ../shared/data/robocap-pours-2023 --model models/pwp-cv --calibration loo \
+      --write-calibration /tmp/cal-replay";
 
 #[derive(Debug, Args)]
 pub struct EvalReplayArgs {
@@ -101,6 +113,11 @@ pub struct EvalReplayArgs {
     /// Worker threads (default: the number of cores).
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
+    /// With `--calibration loo`: also fit every substance on all its pours' uncorrected
+    /// replays and write DIR/owe-<substance>.toml (modelled from the recordings, not measured
+    /// on a rig).
+    #[arg(long, value_name = "DIR")]
+    pub write_calibration: Option<PathBuf>,
 }
 
 pub fn run(args: EvalReplayArgs) -> Result<()> {
@@ -128,8 +145,12 @@ pub fn run(args: EvalReplayArgs) -> Result<()> {
         None if cfg.targets_g.contains(&100.0) => 100.0,
         None => cfg.targets_g[0],
     };
+    let loo = args.calibration.as_os_str() == "loo";
+    if args.write_calibration.is_some() && !loo {
+        bail!("--write-calibration fits on the uncorrected replays: it needs --calibration loo");
+    }
     let bar = progress_bar(0, "eval-replay");
-    let calibration = if args.calibration.as_os_str() == "loo" {
+    let calibration = if loo {
         ReplayCalibration::LeaveOnePourOut {
             stops_g: args.owe_stops.0.clone(),
         }
@@ -146,6 +167,14 @@ pub fn run(args: EvalReplayArgs) -> Result<()> {
     let csv = args.out.join("replay.csv");
     robocap::output::write_atomic(&csv, results_csv(&ev.rows))
         .with_context(|| format!("writing {}", csv.display()))?;
+    if loo {
+        let points = args.out.join("owe_points.csv");
+        robocap::output::write_atomic(
+            &points,
+            robocap::eval::replay::owe_points_csv(&ev, &dataset),
+        )
+        .with_context(|| format!("writing {}", points.display()))?;
+    }
     let dataset_label = args.dataset.display().to_string();
     let calibration_label = calibration.describe();
     let summary = ev.summary(&cfg, &dataset_label, &labels, &calibration_label);
@@ -193,5 +222,163 @@ pub fn run(args: EvalReplayArgs) -> Result<()> {
         );
     }
     println!("wrote {} and {}", csv.display(), json.display());
+    if loo {
+        print_loo_choices(&ev);
+    }
+    if let Some(dir) = &args.write_calibration {
+        write_calibrations(&ev, dir, &args, &labels, &cfg)?;
+    }
+    Ok(())
+}
+
+/// Which model each judged pour's calibration used, per substance.
+fn print_loo_choices(ev: &robocap::eval::replay::ReplayEvaluation) {
+    use robocap::train::owe::OweModel;
+    let mut per: std::collections::BTreeMap<&str, (Vec<&str>, usize)> = Default::default();
+    for r in &ev.rows {
+        let e = per.entry(r.substance.as_str()).or_default();
+        if !e.0.contains(&r.id.as_str()) {
+            e.0.push(r.id.as_str());
+            if r.owe_model == Some(OweModel::Flow) {
+                e.1 += 1;
+            }
+        }
+    }
+    for (s, (ids, flow)) in per {
+        println!(
+            "{s}: {flow} of {} pours stopped by a quadratic + flow calibration (chosen by \
+             leave-one-pour-out within the other pours), {} by the quadratic",
+            ids.len(),
+            ids.len() - flow
+        );
+    }
+}
+
+/// The sha256 of a file, hex; `None` when it cannot be read.
+fn sha256_of(path: &std::path::Path) -> Option<String> {
+    use sha2::{Digest, Sha256};
+    let bytes = std::fs::read(path).ok()?;
+    Some(format!("{:x}", Sha256::digest(&bytes)))
+}
+
+/// `--write-calibration`: every substance fitted on all its pours' uncorrected replays.
+fn write_calibrations(
+    ev: &robocap::eval::replay::ReplayEvaluation,
+    dir: &std::path::Path,
+    args: &EvalReplayArgs,
+    labels: &[String],
+    cfg: &ReplayConfig,
+) -> Result<()> {
+    let fits = ev.full_calibrations();
+    if fits.is_empty() {
+        bail!("--write-calibration: no substance has enough uncorrected replays to fit");
+    }
+    let pwp: Vec<String> = labels
+        .iter()
+        .map(|l| match sha256_of(std::path::Path::new(l)) {
+            Some(h) => format!("{l} (sha256 {h})"),
+            None => l.clone(),
+        })
+        .collect();
+    let pours_total = {
+        let mut ids: Vec<&str> = ev.rows.iter().map(|r| r.id.as_str()).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        ids.len()
+    };
+    let stops = args
+        .owe_stops
+        .0
+        .iter()
+        .map(|g| format!("{g}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    let g3 = |v: f64| toml::Value::Float((v * 1000.0).round() / 1000.0);
+    for (mut cal, cmp, n) in fits {
+        let substance = cal.substance.clone();
+        let pours = cmp.pours;
+        cal.source = format!(
+            "MODELLED, not measured on a rig: fitted by `robocap eval-replay --calibration loo` \
+             from replaying {pours} of the {pours_total} recorded pours of {} ({substance}) through \
+             this controller, each uncorrected at stops {stops} g; overpour = the measured scale \
+             up to the decision (W(t_stop + d) - tare) plus the flow model of docs/replay.md \
+             after it (the outflow falling linearly over the rotate-back), less x. PWP: {}, each \
+             pour replayed with the model that did not train on it; back_deg_s = {} deg/s, fall \
+             delay d = {} s.",
+            args.dataset.display(),
+            pwp.join(", "),
+            cfg.control.back_deg_s,
+            cfg.fall_delay_s,
+        );
+        let (res, loo) = cmp.chosen_residuals();
+        let rms = |v: &[f64]| (v.iter().map(|r| r * r).sum::<f64>() / v.len().max(1) as f64).sqrt();
+        let mut t = toml::Table::new();
+        t.insert(
+            "dataset".into(),
+            toml::Value::String(args.dataset.display().to_string()),
+        );
+        t.insert("pours".into(), toml::Value::Integer(pours as i64));
+        t.insert("points".into(), toml::Value::Integer(n as i64));
+        t.insert(
+            "model".into(),
+            toml::Value::String(cmp.chosen.name().into()),
+        );
+        t.insert("rmse_g".into(), g3(rms(res)));
+        t.insert("loo_rmse_g".into(), g3(rms(loo)));
+        t.insert(
+            "quadratic_loo_rmse_g".into(),
+            g3(cmp.quadratic.loo_rmse_g()),
+        );
+        match &cmp.flow {
+            Ok(f) => {
+                t.insert("flow_loo_rmse_g".into(), g3(f.fit.loo_rmse_g()));
+                t.insert("flow_ref_g_s".into(), g3(f.flow_ref_g_s));
+                t.insert(
+                    "flow_range_g_s".into(),
+                    toml::Value::Array(vec![g3(f.flow_range_g_s[0]), g3(f.flow_range_g_s[1])]),
+                );
+            }
+            Err(why) => {
+                t.insert(
+                    "flow_unavailable".into(),
+                    toml::Value::String(why.to_string()),
+                );
+            }
+        }
+        t.insert(
+            "loo".into(),
+            toml::Value::String("leave-one-pour-out".into()),
+        );
+        t.insert(
+            "pwp".into(),
+            toml::Value::Array(labels.iter().cloned().map(toml::Value::String).collect()),
+        );
+        t.insert(
+            "back_deg_s".into(),
+            toml::Value::Float(cfg.control.back_deg_s),
+        );
+        t.insert("fall_delay_s".into(), toml::Value::Float(cfg.fall_delay_s));
+        t.insert(
+            "fitted_by".into(),
+            toml::Value::String(format!("robocap eval-replay {}", env!("CARGO_PKG_VERSION"))),
+        );
+        cal.extra.insert("fit".into(), toml::Value::Table(t));
+        let comment =
+            format!(
+            "Overpour calibration of {substance} MODELLED from replaying recorded pours through \
+             this controller\n(robocap eval-replay --calibration loo --write-calibration): not \
+             measured on a rig.\nModel: {} (leave-one-pour-out rmse {:.2} g quadratic, {}).",
+            cmp.chosen.name(),
+            cmp.quadratic.loo_rmse_g(),
+            cmp.flow_loo_rmse_g()
+                .map_or_else(|| "flow model not fitted".to_owned(), |v| format!("{v:.2} g flow")),
+        );
+        let path = robocap::train::owe::write_calibration_file(&cal, dir, &comment)?;
+        println!(
+            "wrote {} ({} model, {n} points of {pours} pours)",
+            path.display(),
+            cmp.chosen.name()
+        );
+    }
     Ok(())
 }

@@ -41,7 +41,8 @@
 //!   or the leave-one-pour-out fit on uncorrected replays).
 //! - `run.rs`: one replay per (pour, target) on a few threads, each a [`ReplayRow`].
 //! - `stats.rs`: [`GroupStats`] per substance and target, and the [`summary_table`].
-//! - `output.rs`: the files: `replay.csv` ([`results_csv`]), `summary.json`
+//! - `output.rs`: the files: `replay.csv` ([`results_csv`]), `owe_points.csv` of a
+//!   leave-one-pour-out calibration ([`owe_points_csv`]), `summary.json`
 //!   ([`ReplaySummary`]) and the plots ([`save_substance_png`]).
 
 mod calibration;
@@ -50,11 +51,11 @@ mod output;
 mod run;
 mod stats;
 
-pub use calibration::ReplayCalibration;
+pub use calibration::{fit_calibration, ReplayCalibration};
 pub use flow::{modelled_curve, recording_facts, stop_outcome, RecordingFacts, StopOutcome};
 pub use output::{
-    results_csv, save_substance_png, ReplaySummary, CSV_HEADER, MEASURED_TEXT, MODELLED_TEXT,
-    SUMMARY_FORMAT,
+    owe_points_csv, results_csv, save_substance_png, ReplaySummary, CSV_HEADER, MEASURED_TEXT,
+    MODELLED_TEXT, OWE_POINTS_HEADER, SUMMARY_FORMAT,
 };
 pub use run::ReplayRow;
 pub use stats::{summarize, summary_table, GroupStats};
@@ -63,9 +64,12 @@ use super::crossval::{choose_model, SkippedTrial};
 use crate::dataset::Dataset;
 use crate::feed::replay::{TiltProfile, MAX_ANGLE_SLACK_DEG};
 use crate::pwp::{PwpCard, PwpModel};
+use crate::stop::OweCalibration;
+use crate::train::owe::{FitPoint, ModelComparison};
 use anyhow::{ensure, Result};
 use robocap_controller::ControlConfig;
 use run::{run_cases, Case};
+use std::collections::BTreeMap;
 
 /// The paper's mean absolute error of closed-loop pours after the OWE stop rule, grams.
 pub const PAPER_MEAN_ABS_ERROR_G: f64 = 3.2;
@@ -163,6 +167,25 @@ pub struct ReplayEvaluation {
     pub rows: Vec<ReplayRow>,
     /// Trials left out (no weight.csv).
     pub skipped: Vec<SkippedTrial>,
+    /// With a leave-one-pour-out calibration: every substance's fit points from the
+    /// uncorrected replays (`pour` = the trial's index in the dataset); empty otherwise.
+    pub owe_points: BTreeMap<String, Vec<FitPoint>>,
+}
+
+impl ReplayEvaluation {
+    /// With a leave-one-pour-out calibration: each substance's calibration fitted on *all* its
+    /// pours' uncorrected replays, the model chosen by leave-one-pour-out as for each judged
+    /// pour ([`fit_calibration`]), with the comparison; substances with too few points are
+    /// left out. Empty for a calibration from files.
+    pub fn full_calibrations(&self) -> Vec<(OweCalibration, ModelComparison, usize)> {
+        self.owe_points
+            .iter()
+            .filter_map(|(substance, points)| {
+                let (cal, cmp) = fit_calibration(substance, points)?;
+                Some((cal, cmp, points.len()))
+            })
+            .collect()
+    }
 }
 
 /// Replays every pour of `dataset` with a weight series at every target of `cfg`, judged by
@@ -203,7 +226,8 @@ pub fn evaluate_replay(
         };
     progress.set_length((pours.len() * per_pour) as u64);
 
-    let plans = calibration::plans(models, dataset, &pours, calibration, cfg, progress)?;
+    let (plans, owe_points) =
+        calibration::plans(models, dataset, &pours, calibration, cfg, progress)?;
     let cases: Vec<Case> = pours
         .iter()
         .zip(&plans)
@@ -212,12 +236,17 @@ pub fn evaluate_replay(
                 trial,
                 target_g,
                 choice,
-                plan: plans[&target_g.to_bits()].clone(),
+                plan: plans.targets[&target_g.to_bits()].clone(),
+                calibration: plans.calibration.clone(),
             })
         })
         .collect();
     let rows = run_cases(models, dataset, &cases, cfg, progress)?;
-    Ok(ReplayEvaluation { rows, skipped })
+    Ok(ReplayEvaluation {
+        rows,
+        skipped,
+        owe_points,
+    })
 }
 
 #[cfg(test)]

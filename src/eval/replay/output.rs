@@ -23,7 +23,7 @@ pub const CSV_HEADER: &str = "id,substance,model,in_sample,target_g,stop_weight_
 expected_overpour_g,extrapolated,angle_source,tare_g,total_g,onset_scale_s,reachable,stop,\
 stop_s,estimate_at_stop_g,angle_at_stop_deg,w_at_stop_g,in_flight_g,measured_g,flow_rate_g_s,\
 onset_angle_deg,back_s,modelled_uncapped_g,modelled_g,capped,final_g,error_g,\
-tracking_error_g,counted,status";
+tracking_error_g,owe_model,flow_at_stop_g_s,stop_weight_at_stop_g,counted,status";
 
 /// `replay.csv`: one row per (pour, target), header [`CSV_HEADER`]; empty cells where a value
 /// does not exist (no stop, no plan).
@@ -71,10 +71,38 @@ pub fn results_csv(rows: &[ReplayRow]) -> String {
             f(o.map(|o| o.final_g)),
             f(r.error_g),
             f(o.map(|o| o.tracking_error_g)),
+            r.owe_model
+                .map_or_else(String::new, |m| m.name().to_owned()),
+            f(r.flow_at_stop_g_s),
+            f(r.stop_weight_at_stop_g),
             r.counted.to_string(),
             quote(&r.status),
         ];
         let _ = writeln!(text, "{}", cells.join(","));
+    }
+    text
+}
+
+/// Header of `owe_points.csv` ([`owe_points_csv`]).
+pub const OWE_POINTS_HEADER: &str = "substance,id,x_g,overpour_g,flow_g_s";
+
+/// `owe_points.csv` of a leave-one-pour-out calibration: one row per uncorrected replay that
+/// stopped at its stop weight, the points every fit of the substance is made of (`x` = the
+/// estimate at the stop, the overpour = final - x, the controller's flow at the stop).
+pub fn owe_points_csv(ev: &ReplayEvaluation, dataset: &Dataset) -> String {
+    let mut text = String::from(OWE_POINTS_HEADER);
+    text.push('\n');
+    for (substance, points) in &ev.owe_points {
+        for p in points {
+            let _ = writeln!(
+                text,
+                "{substance},{},{:.4},{:.4},{}",
+                dataset.trials[p.pour].id,
+                p.x_g,
+                p.overpour_g,
+                p.flow_g_s.map_or_else(String::new, |r| format!("{r:.4}"))
+            );
+        }
     }
     text
 }

@@ -9,10 +9,13 @@ use crate::dataset::{Dataset, Trial};
 use crate::eval::crossval::ModelChoice;
 use crate::feed::replay::{replay_stop, StopKind, WristAngle};
 use crate::pwp::{PwpModel, PwpPredictor};
+use crate::stop::OweCalibration;
+use crate::train::owe::OweModel;
 use anyhow::Result;
 use robocap_controller::StopPlan;
 use serde::Serialize;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
 
 /// One replayed pour at one target.
 #[derive(Debug, Clone, Serialize)]
@@ -37,6 +40,9 @@ pub struct ReplayRow {
     pub expected_overpour_g: Option<f64>,
     /// Whether the stop weight lies outside the estimates the calibration was fitted on.
     pub extrapolated: bool,
+    /// The model of the calibration that stopped the pour: the quadratic, or quadratic + flow
+    /// (`None` for an uncorrected replay or without a calibration).
+    pub owe_model: Option<OweModel>,
     /// Where the wrist angle came from: `arm.csv` or `profile`.
     pub angle_source: &'static str,
     /// The recording's tare, total and flow onset on the scale ([`recording_facts`]).
@@ -51,6 +57,11 @@ pub struct ReplayRow {
     pub stop_s: Option<f64>,
     /// The PWP estimate at `t_stop`, g.
     pub estimate_at_stop_g: Option<f64>,
+    /// The flow the controller saw at `t_stop`, g/s (as its decision recorded it).
+    pub flow_at_stop_g_s: Option<f64>,
+    /// The stop weight the estimate reached, g: the plan's, or with a flow term the one at
+    /// the flow of the moment (`None` for a stop at a limit).
+    pub stop_weight_at_stop_g: Option<f64>,
     /// Present when the controller stopped (any [`StopKind::is_stop`]).
     pub outcome: Option<StopOutcome>,
     /// `final - target`, g.
@@ -74,6 +85,9 @@ pub(super) struct Case {
     pub(super) choice: ModelChoice,
     /// The stop plan, or why there is none.
     pub(super) plan: std::result::Result<StopPlan, NoPlan>,
+    /// The calibration the plan came from, for a rule with a flow term (`None`: the plan's
+    /// fixed stop weight, as the uncorrected replays stop).
+    pub(super) calibration: Option<Arc<OweCalibration>>,
 }
 
 /// Replays `cases` on `cfg.threads` workers; the rows come back in the cases' order.
@@ -139,12 +153,21 @@ fn replay_case(
         stop_weight_g: None,
         expected_overpour_g: None,
         extrapolated: false,
+        owe_model: case.calibration.as_ref().map(|c| {
+            if c.has_flow() {
+                OweModel::Flow
+            } else {
+                OweModel::Quadratic
+            }
+        }),
         angle_source: angle.source(),
         facts,
         reachable,
         stop: StopKind::NoDecision,
         stop_s: None,
         estimate_at_stop_g: None,
+        flow_at_stop_g_s: None,
+        stop_weight_at_stop_g: None,
         outcome: None,
         error_g: None,
         counted: false,
@@ -172,17 +195,24 @@ fn replay_case(
         .card
         .substance_row(&trial.meta.substance)
         .expect("choose_model picks a model that knows the substance");
-    let controller = crate::stop::owe_controller(
-        cfg.control.clone(),
-        plan,
-        PwpPredictor::new(model.clone(), 1),
-        substance_row,
-    )
+    let predictor = PwpPredictor::new(model.clone(), 1);
+    let controller = match &case.calibration {
+        Some(cal) => crate::stop::owe_controller_with(
+            cfg.control.clone(),
+            plan,
+            cal,
+            predictor,
+            substance_row,
+        ),
+        None => crate::stop::owe_controller(cfg.control.clone(), plan, predictor, substance_row),
+    }
     .map_err(|e| anyhow::anyhow!("trial {}: controller: {e}", trial.id))?;
     let replay = replay_stop(controller, trial, &angle);
     row.stop = replay.kind.clone();
     row.stop_s = replay.stop_s;
     row.estimate_at_stop_g = replay.estimate_at_stop_g;
+    row.flow_at_stop_g_s = replay.flow_at_stop_g_s;
+    row.stop_weight_at_stop_g = replay.stop_weight_at_stop_g;
     row.trace = replay.trace;
     if let (true, Some(stop_s), Some(est)) = (
         replay.kind.is_stop(),

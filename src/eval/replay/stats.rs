@@ -8,6 +8,7 @@ use super::PAPER_MEAN_ABS_ERROR_G;
 use crate::eval::pwp::mean;
 use crate::eval::table::{grams, TextTable};
 use crate::feed::replay::StopKind;
+use crate::train::owe::OweModel;
 use serde::Serialize;
 
 /// Statistics of one group of rows (a substance and/or a target, or all).
@@ -31,6 +32,9 @@ pub struct GroupStats {
     pub limit_stops: usize,
     /// Counted rows whose modelled part was capped by the content left.
     pub capped: usize,
+    /// Pours (distinct ids) among the counted rows whose calibration has a flow term
+    /// (quadratic + flow).
+    pub flow_model_pours: usize,
     /// Mean |final - target| over the counted rows, g (final = measured + modelled).
     pub mean_abs_error_g: Option<f64>,
     /// Largest |final - target| over the counted rows, g.
@@ -77,6 +81,16 @@ fn group_stats(substance: &str, target_g: Option<f64>, rows: &[&ReplayRow]) -> G
             .filter(|(r, _, _)| r.stop != StopKind::StopWeight)
             .count(),
         capped: counted.iter().filter(|(_, o, _)| o.capped).count(),
+        flow_model_pours: {
+            let mut ids: Vec<&str> = counted
+                .iter()
+                .filter(|(r, _, _)| r.owe_model == Some(OweModel::Flow))
+                .map(|(r, _, _)| r.id.as_str())
+                .collect();
+            ids.sort_unstable();
+            ids.dedup();
+            ids.len()
+        },
         mean_abs_error_g: of(&|c| c.2.abs()),
         max_abs_error_g: counted.iter().map(|c| c.2.abs()).reduce(f64::max),
         mean_error_g: of(&|c| c.2),
@@ -154,6 +168,9 @@ pub fn summary_table(groups: &[GroupStats]) -> String {
         }
         if g.capped > 0 {
             notes.push(format!("{} capped", g.capped));
+        }
+        if g.flow_model_pours > 0 {
+            notes.push(format!("{} flow-model pours", g.flow_model_pours));
         }
         let overall = g.substance == "overall" && g.target_g.is_none();
         table.row([
