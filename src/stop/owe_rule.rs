@@ -30,19 +30,33 @@ struct FlowStop {
     coefficients: OweCoefficients,
     /// The flows the fit saw, g/s: the flow is read within them.
     range_g_s: Option<[f64; 2]>,
+    /// The smallest estimate the fit saw (`fit_range_g`'s lower end), g: the least stop
+    /// weight the rule acts on, or the plan's where that is lower.
+    fit_lo_g: Option<f64>,
 }
 
 impl FlowStop {
     /// The stop weight for the query's target at its flow; the plan's when the polynomial has
-    /// no root there.
+    /// no root there; never below the smallest estimate the fit saw (or the plan's stop
+    /// weight, if lower). Early in every pour the estimate is small while the flow still
+    /// rises, a corner of (x, r) no fit point came from, and the rule asks the polynomial
+    /// there on every tick: with a negative `c3` it would put the stop weight near 0 and
+    /// rotate back at once, which cannot be undone. Above, the stop weight is left free: an
+    /// estimate only gets there by pouring on, and the plan already accepts stop weights past
+    /// the fitted range.
     fn stop_weight_g(&self, q: &StopQuery) -> f64 {
         let flow = match self.range_g_s {
             Some([lo, hi]) => q.flow_g_s.clamp(lo, hi),
             None => q.flow_g_s,
         };
-        self.coefficients
+        let stop = self
+            .coefficients
             .stop_weight_g(q.plan.target_g, flow)
-            .unwrap_or(q.plan.stop_weight_g)
+            .unwrap_or(q.plan.stop_weight_g);
+        match self.fit_lo_g {
+            Some(lo) => stop.max(lo.min(q.plan.stop_weight_g)),
+            None => stop,
+        }
     }
 }
 
@@ -78,11 +92,13 @@ impl OweRule {
     /// with a flow term (`c3 != 0`) it rotates back once the estimate reaches the stop weight
     /// for the plan's target at the flow of the moment ([`StopQuery::flow_g_s`], read within
     /// the calibration's `flow_range_g_s`; the plan's stop weight where the polynomial has no
-    /// root); without one it decides exactly as [`OweRule::new`]'s rule does.
+    /// root; never below the smallest estimate of `fit_range_g`, or the plan's stop weight if
+    /// lower); without one it decides exactly as [`OweRule::new`]'s rule does.
     pub fn with_flow(mut self, calibration: &OweCalibration) -> OweRule {
         self.flow = calibration.has_flow().then(|| FlowStop {
             coefficients: calibration.coefficients(),
             range_g_s: calibration.flow_range_g_s,
+            fit_lo_g: calibration.fit_range_g.map(|[lo, _]| lo),
         });
         self
     }
@@ -257,5 +273,31 @@ mod tests {
         assert!(plain_fast.estimate_at_stop_g.unwrap() >= 20.0);
         // Without a flow term the flow is still measured and recorded.
         assert!((plain_fast.flow_at_stop_g_s.unwrap() - 20.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn the_flow_aware_stop_weight_never_falls_below_what_the_fit_saw() {
+        // 40 g - 2 g per g/s: at the 10 g/s this PWP reads, 20 g would follow, so a 20 g
+        // target's stop weight at that flow is 0; the plan (at 15 g/s) says 10 g.
+        let bare = OweCalibration::new("water", [40.0, 0.0, 0.0]).with_flow(-2.0, 15.0, None);
+        assert!((bare.plan(20.0).unwrap().stop_weight_g - 10.0).abs() < 1e-9);
+        assert_eq!(bare.stop_weight_at(20.0, 10.0), Some(0.0));
+        let (at_once, why) = pour(1.0, &bare);
+        assert!(at_once.estimate_at_stop_g.unwrap() < 0.5, "{at_once:?}");
+        assert!(matches!(why, Reason::StopWeight { stop_weight_g, .. } if stop_weight_g == 0.0));
+        // Fitted on estimates from 8 g: it waits for them.
+        let mut fitted = bare.clone();
+        fitted.fit_range_g = Some([8.0, 30.0]);
+        let (floor, why) = pour(1.0, &fitted);
+        assert!(matches!(why, Reason::StopWeight { stop_weight_g, .. } if stop_weight_g == 8.0));
+        assert!(
+            (8.0..8.2).contains(&floor.estimate_at_stop_g.unwrap()),
+            "{floor:?}"
+        );
+        // A plan below the fitted range lowers the floor to itself.
+        fitted.fit_range_g = Some([12.0, 30.0]);
+        let (plan_floor, why) = pour(1.0, &fitted);
+        assert!(matches!(why, Reason::StopWeight { stop_weight_g, .. } if stop_weight_g == 10.0));
+        assert!((10.0..10.2).contains(&plan_floor.estimate_at_stop_g.unwrap()));
     }
 }
