@@ -14,7 +14,7 @@ mod counting_alloc;
 use counting_alloc::allocations;
 use robocap::feed::realtime::{spawn_control_thread, LoopConfig, LoopCounters, LoopRings};
 use robocap::pwp::{PwpModel, PwpPredictor};
-use robocap::stop::{owe_controller, OweCalibration};
+use robocap::stop::{owe_controller_with, OweCalibration};
 use robocap_controller::{
     AckStatus, ArmCommand, ArmEvent, ArmState, CommandKind, ControlConfig, JawSample, Phase,
     TickRecord,
@@ -43,8 +43,11 @@ fn ten_thousand_ticks_with_the_real_pwp_allocate_nothing() {
     .unwrap();
     assert!(PwpPredictor::new(model.clone(), 1).needs_rest_level());
     let row = model.card.substance_row("water").unwrap();
-    // A stop weight and limits the synthetic pour never reaches: every tick runs the PWP.
-    let plan = OweCalibration::new("water", [0.0; 3]).plan(1e6).unwrap();
+    // A stop weight and limits the synthetic pour never reaches: every tick runs the PWP. The
+    // calibration has a flow term, so every tick also reads the flow ring and solves for the
+    // stop weight at the flow it sees (the flow-aware rule's hot path).
+    let cal = OweCalibration::new("water", [0.0; 3]).with_flow(0.1, 50.0, Some([0.0, 500.0]));
+    let plan = cal.plan(1e6).unwrap();
     let cfg = ControlConfig {
         // Pour at once: at this 1 ms period the usual 0.5 s wait would be 500 ticks.
         ready_min_s: 0.0,
@@ -52,7 +55,8 @@ fn ten_thousand_ticks_with_the_real_pwp_allocate_nothing() {
         max_angle_deg: 180.0,
         ..ControlConfig::default()
     };
-    let controller = owe_controller(cfg, plan, PwpPredictor::new(model, 1), row).unwrap();
+    let controller =
+        owe_controller_with(cfg, plan, &cal, PwpPredictor::new(model, 1), row).unwrap();
 
     let (jaw0_tx, jaw0_rx) = rtrb::RingBuffer::<JawSample>::new(256);
     let (jaw1_tx, jaw1_rx) = rtrb::RingBuffer::<JawSample>::new(256);

@@ -645,4 +645,94 @@ mod tests {
             );
         }
     }
+
+    #[test]
+    fn every_shipped_robocap_owe_1_file_loads_unchanged_and_writes_back_as_1() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("calibration");
+        let mut seen = 0;
+        for dir in [root.clone(), root.join("sim")] {
+            for s in ["water", "vinegar", "oil", "rice", "lentils"] {
+                let cal = load_for(&dir, s).unwrap();
+                assert_eq!(cal.format, FORMAT);
+                assert_eq!(
+                    (cal.c3, cal.flow_ref_g_s, cal.flow_range_g_s),
+                    (0.0, None, None)
+                );
+                assert!(!cal.has_flow() && cal.written_format() == FORMAT);
+                // Written back: the same keys, no flow term, the same plans.
+                let text = cal.to_toml().unwrap();
+                assert!(text.contains("format = \"robocap-owe/1\"") && !text.contains("c3"));
+                let back: OweCalibration = toml::from_str(&text).unwrap();
+                assert_eq!(back, cal);
+                let plan = cal.plan(100.0).unwrap();
+                assert_eq!(cal.stop_weight_at(100.0, 37.0), Some(plan.stop_weight_g));
+                seen += 1;
+            }
+        }
+        assert_eq!(seen, 10);
+    }
+
+    #[test]
+    fn a_flow_term_round_trips_as_robocap_owe_2_and_is_checked_at_load() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut cal = OweCalibration::new("rice", [-2.6, -0.85, 0.0059]).with_flow(
+            0.35,
+            80.0,
+            Some([60.0, 95.0]),
+        );
+        cal.fit_range_g = Some([30.0, 130.0]);
+        cal.extra.insert("pours".into(), toml::Value::Integer(55));
+        assert_eq!(cal.format, FORMAT_FLOW);
+        let path = calibration_path(dir.path(), "rice");
+        cal.save(&path).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains("format = \"robocap-owe/2\"") && text.contains("c3 = 0.35"));
+        assert_eq!(load_for(dir.path(), "rice").unwrap(), cal);
+        // The plan is the stop weight at the reference flow; a higher flow lowers it.
+        let plan = cal.plan(100.0).unwrap();
+        assert_eq!(cal.stop_weight_at(100.0, 80.0), Some(plan.stop_weight_g));
+        let x = plan.stop_weight_g;
+        assert!((x + cal.overpour_at_g(x, 80.0) - 100.0).abs() < 1e-9);
+        assert!((plan.expected_overpour_g - cal.overpour_at_g(x, 80.0)).abs() < 1e-12);
+        assert!(cal.stop_weight_at(100.0, 95.0).unwrap() < x);
+        assert!(cal.stop_weight_at(100.0, 60.0).unwrap() > x);
+
+        // A calibration whose flow term is 0 is written as robocap-owe/1, whatever it said.
+        let mut flat = cal.clone();
+        flat.c3 = 0.0;
+        flat.save(&path).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains("format = \"robocap-owe/1\"") && !text.contains("c3 ="));
+        assert_eq!(load_for(dir.path(), "rice").unwrap().format, FORMAT);
+
+        let head = "substance = \"rice\"\nc0 = 1\nc1 = 0\nc2 = 0\n";
+        for (body, key) in [
+            ("format = \"robocap-owe/1\"\nc3 = 0.3\nflow_ref_g_s = 50\n", "c3"),
+            ("format = \"robocap-owe/2\"\nc3 = 0.3\n", "flow_ref_g_s"),
+            ("format = \"robocap-owe/2\"\nc3 = 1e4\nflow_ref_g_s = 50\n", "c3"),
+            ("format = \"robocap-owe/2\"\nc3 = nan\nflow_ref_g_s = 50\n", "c3"),
+            ("format = \"robocap-owe/2\"\nc3 = 0.3\nflow_ref_g_s = -1\n", "flow_ref_g_s"),
+            ("format = \"robocap-owe/2\"\nc3 = 0.3\nflow_ref_g_s = 2e4\n", "flow_ref_g_s"),
+            (
+                "format = \"robocap-owe/2\"\nc3 = 0.3\nflow_ref_g_s = 50\nflow_range_g_s = [60, 40]\n",
+                "flow_range_g_s",
+            ),
+            (
+                "format = \"robocap-owe/2\"\nc3 = 0.3\nflow_ref_g_s = 50\nflow_range_g_s = [0, inf]\n",
+                "flow_range_g_s",
+            ),
+            ("format = \"robocap-owe/3\"\n", "format"),
+        ] {
+            std::fs::write(&path, format!("{body}{head}")).unwrap();
+            let e = load_for(dir.path(), "rice").unwrap_err().to_string();
+            assert!(
+                e.contains("owe-rice.toml") && e.contains(key),
+                "{body}: {e}"
+            );
+        }
+        // A /2 file with no flow term loads (and would be written back as /1).
+        std::fs::write(&path, format!("format = \"robocap-owe/2\"\n{head}")).unwrap();
+        let c = load_for(dir.path(), "rice").unwrap();
+        assert_eq!((c.c3, c.written_format()), (0.0, FORMAT));
+    }
 }

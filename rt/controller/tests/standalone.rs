@@ -284,3 +284,75 @@ fn a_non_finite_reading_rotates_back_and_aborts() {
         matches!(bench.commands.last(), Some(ArmCommand::Wrist { velocity_rad_s, .. }) if *velocity_rad_s == 0.0)
     );
 }
+
+/// A rule whose PWP reads 1 g per window for its first 40 windows and 3 g after (a flow of 10,
+/// then 30 g/s), keeping the flow of every query it is asked.
+struct FlowWatcher {
+    reads: usize,
+    flows: std::sync::Arc<std::sync::Mutex<Vec<f64>>>,
+}
+
+impl StopRule for FlowWatcher {
+    fn begin(&mut self, _rest: &Window) {}
+
+    fn read(&mut self, _window: &Window, _phase: Phase, _tilt_deg: f32) -> Reading {
+        self.reads += 1;
+        Reading {
+            pwp: Some(PwpOutput {
+                dw_g: if self.reads <= 40 { 1.0 } else { 3.0 },
+                o_start_s: 0.2,
+                o_end_s: 0.3,
+            }),
+            not_finite: false,
+        }
+    }
+
+    fn decide(&mut self, q: &StopQuery) -> Decision {
+        self.flows.lock().unwrap().push(q.flow_g_s);
+        q.stop_weight_decision()
+    }
+}
+
+#[test]
+fn the_rule_sees_the_estimates_rise_over_the_last_two_tenths_of_a_second() {
+    let flows = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let rule = FlowWatcher {
+        reads: 0,
+        flows: flows.clone(),
+    };
+    // 4 g at 0.1 g per frame for 40 frames, then 0.3 g per frame: 10 g at frame 60.
+    let mut c = Controller::new(ControlConfig::default(), plan(10.0), Box::new(rule)).unwrap();
+    let mut bench = Bench::new();
+    let outcome = run(&mut c, &mut bench);
+    assert_eq!(outcome.phase, Phase::Done);
+    let flows = flows.lock().unwrap().clone();
+    // The first query (the tick after the one that starts the pour) has one frame: 0.
+    assert_eq!(flows[0], 0.0);
+    // From two frames on, over what there is: 0.1 g per 10 ms.
+    for (k, &f) in flows[1..40].iter().enumerate() {
+        assert!((f - 10.0).abs() < 1e-9, "query {}: {f}", k + 1);
+    }
+    // Then the new flow enters the 0.2 s window frame by frame: 10 + 1 g/s per frame ...
+    for k in 1..=20 {
+        let f = flows[39 + k];
+        assert!(
+            (f - (10.0 + k as f64)).abs() < 1e-9,
+            "{k} frames into 30 g/s: {f}"
+        );
+    }
+    assert_eq!(flows.len(), 60, "10 g at the 60th frame");
+    // ... and the stop records the flow it was decided at (30 g/s by then).
+    let back = c
+        .transitions()
+        .iter()
+        .find(|t| t.from == Phase::Forward)
+        .unwrap();
+    match back.reason {
+        Reason::StopWeight { flow_g_s, .. } => {
+            assert!((flow_g_s - 30.0).abs() < 1e-9, "{flow_g_s}");
+            assert_eq!(outcome.flow_at_stop_g_s, Some(flow_g_s));
+            assert!(back.reason.to_string().contains("at a flow of 30.0 g/s"));
+        }
+        other => panic!("{other}"),
+    }
+}
