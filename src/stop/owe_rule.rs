@@ -45,8 +45,10 @@ impl FlowStop {
     /// estimate only gets there by pouring on, and the plan already accepts stop weights past
     /// the fitted range.
     fn stop_weight_g(&self, q: &StopQuery) -> f64 {
+        // max/min, not clamp: a calibration built in code may hold any range, and the
+        // control thread must not panic on it.
         let flow = match self.range_g_s {
-            Some([lo, hi]) => q.flow_g_s.clamp(lo, hi),
+            Some([lo, hi]) => q.flow_g_s.max(lo).min(hi),
             None => q.flow_g_s,
         };
         let stop = self
