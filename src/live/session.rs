@@ -161,6 +161,9 @@ pub struct PourReport {
     pub transitions: Vec<String>,
     /// The PWP's estimate when rotate-back began, g; `None` if it never began.
     pub estimate_at_stop_g: Option<f64>,
+    /// The flow the controller saw when rotate-back began (its estimate's rise over the last
+    /// 0.2 s), g/s; `None` if it never began.
+    pub flow_at_stop_g_s: Option<f64>,
     /// The scale's settled reading, g.
     pub measured_g: Option<f64>,
     /// On the simulator: the true grams poured.
@@ -309,10 +312,22 @@ pub fn build_controller_with(
             plan.target_g = job.target_g;
             plan
         }
-        None => owe::load_for(&setup.calibration_dir, &job.substance)
-            .and_then(|c| c.plan(job.target_g))
-            .map_err(refused_by_calibration)?,
+        None => {
+            let cal = owe::load_for(&setup.calibration_dir, &job.substance)
+                .map_err(refused_by_calibration)?;
+            let plan = cal.plan(job.target_g).map_err(refused_by_calibration)?;
+            // A flow-aware calibration moves the stop weight with the flow it sees.
+            let controller = crate::stop::owe_controller_with(
+                setup.control.clone(),
+                plan,
+                &cal,
+                PwpPredictor::new(model, 1),
+                row,
+            )?;
+            return Ok((controller, plan));
+        }
     };
+    // A stop at a given estimate: uncorrected, whatever the flow (an OWE collection).
     let controller = crate::stop::owe_controller(
         setup.control.clone(),
         plan,
@@ -590,6 +605,7 @@ pub fn run_pour_with(
             .map(|t| t.to_string())
             .collect(),
         estimate_at_stop_g: outcome.estimate_at_stop_g,
+        flow_at_stop_g_s: outcome.flow_at_stop_g_s,
         measured_g,
         true_g,
         latency: summary,
@@ -671,6 +687,7 @@ fn write_partial(
             extrapolated: false,
         },
         estimate_at_stop_g: None,
+        flow_at_stop_g_s: None,
         stop_s: None,
         final_estimate_g: last.map_or(0.0, |r| r.estimate_g),
         arm_error: 0,
