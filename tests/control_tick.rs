@@ -556,6 +556,38 @@ fn sensors_that_never_arrive_end_in_not_ready() {
         .all(|c| !matches!(c, ArmCommand::Wrist { velocity_rad_s, .. } if *velocity_rad_s > 0.0)));
 }
 
+/// A simulated water pour to 60 g (no overpour) by a PWP of `card` with random weights drawn
+/// from `weights_seed`: the model, its water row, the pour and the tick that began Forward.
+fn pour_with_random_weights(
+    card: robocap::pwp::PwpCard,
+    weights_seed: u64,
+    world_seed: u64,
+) -> (PwpModel, usize, lockstep::LockstepPour, usize) {
+    card.validate().unwrap();
+    let mlp = robocap::nn::ResidualMlp::init(
+        card.architecture,
+        &mut robocap::rng::Rng::seed_from_u64(weights_seed),
+    );
+    let model = PwpModel { mlp, card };
+    let row = model.card.substance_row("water").unwrap();
+    let plan = OweCalibration::new("water", [0.0; 3]).plan(60.0).unwrap();
+    let c = owe_controller(
+        ControlConfig::default(),
+        plan,
+        PwpPredictor::new(model.clone(), 1),
+        row,
+    )
+    .unwrap();
+    let pour = lockstep::run(c, world("water", world_seed), &LockstepConfig::default());
+    let start = pour
+        .log
+        .ticks
+        .iter()
+        .position(|t| t.phase == Phase::Forward)
+        .expect("the pour started");
+    (model, row, pour, start)
+}
+
 #[test]
 fn a_rest_referenced_pwp_reads_every_window_against_the_window_before_the_tilt() {
     // The shipped model's card and shape, reading the resting level too (random weights: the
@@ -570,25 +602,8 @@ fn a_rest_referenced_pwp_reads_every_window_against_the_window_before_the_tilt()
     card.kind.normalization.mean = vec![0.0; 10];
     card.kind.context = Default::default();
     card.architecture.inputs = 100 + 10;
-    card.validate().unwrap();
-    let mlp =
-        robocap::nn::ResidualMlp::init(card.architecture, &mut robocap::rng::Rng::seed_from_u64(3));
-    let model = PwpModel { mlp, card };
-    let row = model.card.substance_row("water").unwrap();
-    let plan = OweCalibration::new("water", [0.0; 3]).plan(60.0).unwrap();
-    let c = owe_controller(
-        ControlConfig::default(),
-        plan,
-        PwpPredictor::new(model.clone(), 1),
-        row,
-    )
-    .unwrap();
-    let pour = lockstep::run(c, world("water", 5), &LockstepConfig::default());
+    let (model, row, pour, start) = pour_with_random_weights(card, 3, 5);
     let ticks = &pour.log.ticks;
-    let start = ticks
-        .iter()
-        .position(|t| t.phase == Phase::Forward)
-        .expect("the pour started");
     let window = |end: usize| -> Vec<f32> {
         ticks[end - 9..=end]
             .iter()
@@ -636,25 +651,8 @@ fn a_pwp_with_wrist_and_history_reads_live_what_it_reads_offline() {
         }),
     };
     card.architecture.inputs = 100 + 1 + 5 * 10;
-    card.validate().unwrap();
-    let mlp =
-        robocap::nn::ResidualMlp::init(card.architecture, &mut robocap::rng::Rng::seed_from_u64(4));
-    let model = PwpModel { mlp, card };
-    let row = model.card.substance_row("water").unwrap();
-    let plan = OweCalibration::new("water", [0.0; 3]).plan(60.0).unwrap();
-    let c = owe_controller(
-        ControlConfig::default(),
-        plan,
-        PwpPredictor::new(model.clone(), 1),
-        row,
-    )
-    .unwrap();
-    let pour = lockstep::run(c, world("water", 6), &LockstepConfig::default());
+    let (model, row, pour, start) = pour_with_random_weights(card, 4, 6);
     let ticks = &pour.log.ticks;
-    let start = ticks
-        .iter()
-        .position(|t| t.phase == Phase::Forward)
-        .expect("the pour started");
     // The pour's samples from the resting window on, as a recording would hold them.
     let counts: Vec<f32> = ticks[start - 9..]
         .iter()

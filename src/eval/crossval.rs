@@ -33,8 +33,7 @@ pub fn trained_on(card: &PwpCard, trial: &Trial) -> bool {
         let fingerprint = trial.fingerprint();
         return t.trial_sha256.values().any(|f| *f == fingerprint);
     }
-    t.train_trials.iter().any(|id| *id == trial.id)
-        || t.validation_trials.iter().any(|id| *id == trial.id)
+    t.train_trials.contains(&trial.id) || t.validation_trials.contains(&trial.id)
 }
 
 /// Which model judges a trial.

@@ -19,7 +19,7 @@
 //!
 //! [model]
 //! pwp = "models/pwp.safetensors"
-//! calibration = "calibration"        # owe-<substance>.toml
+//! calibration = "calibration/pp-cup-modelled"  # owe-<substance>.toml
 //! container = "pp"
 //!
 //! [output]
@@ -120,7 +120,7 @@ impl Default for ModelSection {
     fn default() -> Self {
         ModelSection {
             pwp: "models/pwp.safetensors".into(),
-            calibration: "calibration".into(),
+            calibration: "calibration/pp-cup-modelled".into(),
             container: "pp".into(),
         }
     }

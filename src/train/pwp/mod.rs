@@ -263,8 +263,7 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
         &val_idx,
         &cfg,
         margin,
-        prefix_rng,
-        augment_rng,
+        (prefix_rng, augment_rng),
     );
     let trained = run_epochs(
         &mut objective,

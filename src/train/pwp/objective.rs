@@ -113,8 +113,8 @@ impl Batch {
                 p.apply(history.as_flattened_mut(), &rest, rng, false);
                 self.ctx.wrist_deg += p.wrist_deg;
                 let mut moved = rest;
-                for e in 0..ELECTRODES {
-                    moved[e] += p.offset[e];
+                for (m, o) in moved.iter_mut().zip(&p.offset) {
+                    *m += o;
                 }
                 enc.encode_at(&self.raw, &moved, &self.ctx, &mut self.x[n..]);
             }
@@ -194,7 +194,8 @@ pub(super) struct PwpObjective<'a> {
 }
 
 impl<'a> PwpObjective<'a> {
-    /// The objective over `series`; `margin` in samples.
+    /// The objective over `series`; `margin` in samples; `(prefix_rng, augment_rng)` draw
+    /// the prefixes and the augmentation.
     pub fn new(
         series: &'a [PourSeries],
         encoders: &'a [InputEncoder],
@@ -202,8 +203,7 @@ impl<'a> PwpObjective<'a> {
         val_idx: &'a [usize],
         cfg: &'a PwpTrainConfig,
         margin: usize,
-        prefix_rng: Rng,
-        augment_rng: Rng,
+        (prefix_rng, augment_rng): (Rng, Rng),
     ) -> Self {
         PwpObjective {
             series,
