@@ -267,3 +267,62 @@ fn collect_owe_pours_live_through_a_robocap_toml() {
         "the scale's settled weight is the fit's y"
     );
 }
+
+#[test]
+fn the_shipped_real_data_pwp_and_its_modelled_calibration_pour_live_through_a_robocap_toml() {
+    // The real-data PWP reads the wrist angle and 3.2 s of history; vinegar's modelled
+    // calibration has a flow term. Both through the live loop, the virtual rig standing in for
+    // a lab's devices (its physics are not the authors' rig, so the error is not the point).
+    let _one = serial();
+    use robocap::rig::{Rig, RigConfig};
+    let rig = Rig::start(RigConfig::default()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("robocap.toml");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    std::fs::write(
+        &config,
+        format!(
+            "[devices]\nteensy0 = {:?}\nteensy1 = {:?}\nscale = {:?}\narm = \"{}\"\n\
+             arm_report_port = {}\n[model]\npwp = {:?}\ncalibration = {:?}\n",
+            rig.teensy_path(0),
+            rig.teensy_path(1),
+            rig.scale_path(),
+            rig.command_addr(),
+            rig.report_addr().port(),
+            root.join("models/pwp.safetensors"),
+            root.join("calibration/pp-cup-modelled"),
+        ),
+    )
+    .unwrap();
+    let card = robocap::pwp::PwpModel::load(&root.join("models/pwp.safetensors"))
+        .unwrap()
+        .card;
+    assert!(card.kind.context.wrist_deg.is_some() && card.kind.context.history.is_some());
+    let vinegar =
+        robocap::stop::owe::load_for(&root.join("calibration/pp-cup-modelled"), "vinegar").unwrap();
+    assert!(
+        vinegar.c3 != 0.0,
+        "vinegar's modelled calibration has a flow term"
+    );
+    let out = dir.path().join("runs");
+    let o = robocap()
+        .args(["pour", "--target", "75", "--substance", "vinegar"])
+        .args(["--priority", "0", "--id", "real-pwp", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    rig.stop().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(stdout.contains("outcome: done"), "{stdout}");
+    let trial = Trial::load(&out.join("trials/real-pwp")).unwrap();
+    let x = trial.meta.extra["estimate_at_stop_g"].as_f64().unwrap();
+    let r = trial.meta.extra["flow_at_stop_g_s"].as_f64().unwrap();
+    assert!(x > 0.0 && r.is_finite(), "estimate {x} g at {r} g/s");
+}
