@@ -208,29 +208,47 @@ fn bench_loop_compares_the_loop_with_its_baseline() {
     assert!(out.path().join("bench-loop.png").exists());
 }
 
+/// A robocap.toml in `dir` for the devices of `rig`, the PWP `pwp` and the calibration folder
+/// `calibration`, then `extra` (more sections).
+fn robocap_toml(
+    rig: &robocap::rig::RigHandle,
+    dir: &Path,
+    pwp: &Path,
+    calibration: &Path,
+    extra: &str,
+) -> std::path::PathBuf {
+    let config = dir.join("robocap.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[devices]\nteensy0 = {:?}\nteensy1 = {:?}\nscale = {:?}\narm = \"{}\"\n\
+             arm_report_port = {}\n[model]\npwp = {pwp:?}\ncalibration = {calibration:?}\n\
+             {extra}",
+            rig.teensy_path(0),
+            rig.teensy_path(1),
+            rig.scale_path(),
+            rig.command_addr(),
+            rig.report_addr().port(),
+        ),
+    )
+    .unwrap();
+    config
+}
+
 #[test]
 fn collect_owe_pours_live_through_a_robocap_toml() {
     let _one = serial();
     use robocap::rig::{Rig, RigConfig};
     let rig = Rig::start(RigConfig::default()).unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let config = dir.path().join("robocap.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "[devices]\nteensy0 = {:?}\nteensy1 = {:?}\nscale = {:?}\narm = \"{}\"\n\
-             arm_report_port = {}\n[model]\npwp = {:?}\ncalibration = {:?}\n\
-             [control]\njaw_timeout_s = 0.25\n",
-            rig.teensy_path(0),
-            rig.teensy_path(1),
-            rig.scale_path(),
-            rig.command_addr(),
-            rig.report_addr().port(),
-            Path::new(env!("CARGO_MANIFEST_DIR")).join(VIRTUAL_RIG_MODEL),
-            Path::new(env!("CARGO_MANIFEST_DIR")).join(VIRTUAL_RIG_CALIBRATION),
-        ),
-    )
-    .unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let config = robocap_toml(
+        &rig,
+        dir.path(),
+        &root.join(VIRTUAL_RIG_MODEL),
+        &root.join(VIRTUAL_RIG_CALIBRATION),
+        "[control]\njaw_timeout_s = 0.25\n",
+    );
     let out = dir.path().join("owe");
     let o = robocap()
         .args([
@@ -277,23 +295,14 @@ fn the_shipped_real_data_pwp_and_its_modelled_calibration_pour_live_through_a_ro
     use robocap::rig::{Rig, RigConfig};
     let rig = Rig::start(RigConfig::default()).unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let config = dir.path().join("robocap.toml");
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    std::fs::write(
-        &config,
-        format!(
-            "[devices]\nteensy0 = {:?}\nteensy1 = {:?}\nscale = {:?}\narm = \"{}\"\n\
-             arm_report_port = {}\n[model]\npwp = {:?}\ncalibration = {:?}\n",
-            rig.teensy_path(0),
-            rig.teensy_path(1),
-            rig.scale_path(),
-            rig.command_addr(),
-            rig.report_addr().port(),
-            root.join("models/pwp.safetensors"),
-            root.join("calibration/pp-cup-modelled"),
-        ),
-    )
-    .unwrap();
+    let config = robocap_toml(
+        &rig,
+        dir.path(),
+        &root.join("models/pwp.safetensors"),
+        &root.join("calibration/pp-cup-modelled"),
+        "",
+    );
     let card = robocap::pwp::PwpModel::load(&root.join("models/pwp.safetensors"))
         .unwrap()
         .card;
