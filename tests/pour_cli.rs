@@ -22,6 +22,17 @@ fn robocap() -> Command {
     c
 }
 
+/// The process's stdout, after asserting it exited 0 (both streams shown when it did not).
+fn succeeded(o: &std::process::Output) -> String {
+    let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        o.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    stdout
+}
+
 #[test]
 fn pour_prints_the_result_and_keeps_the_trial_plot_and_report() {
     let _one = serial();
@@ -40,12 +51,7 @@ fn pour_prints_the_result_and_keeps_the_trial_plot_and_report() {
         .arg(out.path())
         .output()
         .unwrap();
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        o.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let stdout = succeeded(&o);
     for needle in [
         "on the virtual rig",
         "stop weight",
@@ -184,12 +190,7 @@ fn bench_loop_compares_the_loop_with_its_baseline() {
         .arg(out.path())
         .output()
         .unwrap();
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        o.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let stdout = succeeded(&o);
     for needle in [
         "baseline lateness",
         "loop lateness",
@@ -267,12 +268,7 @@ fn collect_owe_pours_live_through_a_robocap_toml() {
         .output()
         .unwrap();
     rig.stop().unwrap();
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        o.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let stdout = succeeded(&o);
     assert!(stdout.contains("owe-water-s040-r1: done"), "{stdout}");
     let trial = Trial::load(&out.join("trials/owe-water-s040-r1")).unwrap();
     let x = trial.meta.extra["estimate_at_stop_g"].as_f64().unwrap();
@@ -323,12 +319,7 @@ fn the_shipped_real_data_pwp_and_its_modelled_calibration_pour_live_through_a_ro
         .output()
         .unwrap();
     rig.stop().unwrap();
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        o.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let stdout = succeeded(&o);
     assert!(stdout.contains("outcome: done"), "{stdout}");
     let trial = Trial::load(&out.join("trials/real-pwp")).unwrap();
     let x = trial.meta.extra["estimate_at_stop_g"].as_f64().unwrap();
