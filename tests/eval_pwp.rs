@@ -96,6 +96,8 @@ fn write_model(path: &Path, substances: &[&str], train: &[&str], seed: u64) {
             best_epoch: 0,
             hyperparameters: serde_json::Value::Null,
             fine_tuned_from: None,
+            containers: Vec::new(),
+            fill_g: None,
         },
     );
     PwpModel { mlp, card }.save(path).expect("model saved");

@@ -56,6 +56,8 @@ fn test_model() -> PwpModel {
             best_epoch: 0,
             hyperparameters: serde_json::json!({ "init": "random, untrained" }),
             fine_tuned_from: None,
+            containers: Vec::new(),
+            fill_g: None,
         },
     );
     card.validate().expect("test card is consistent");

@@ -239,7 +239,7 @@ fn train_and_save(
     }
     let outcome = train_pwp(PwpTrainJob {
         dataset,
-        dataset_label: args.dataset.display().to_string(),
+        dataset_label: robocap::dataset::dataset_name(&args.dataset),
         substance: args.substance.clone(),
         exclude,
         init,

@@ -291,6 +291,16 @@ impl Trial {
     }
 }
 
+/// A dataset's name: its folder's own name (`../data/robocap-pours-2023/` ->
+/// `robocap-pours-2023`), what model cards and calibrations record instead of a machine path.
+pub fn dataset_name(root: &Path) -> String {
+    let root = fs::canonicalize(root).unwrap_or_else(|_| root.to_owned());
+    root.file_name().map_or_else(
+        || root.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    )
+}
+
 fn create_dir_all(dir: &Path) -> Result<(), DatasetError> {
     fs::create_dir_all(dir).map_err(|e| DatasetError::io(dir, e))
 }

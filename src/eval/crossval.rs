@@ -535,6 +535,8 @@ pub(crate) mod tests {
                 best_epoch: 0,
                 hyperparameters: serde_json::Value::Null,
                 fine_tuned_from: None,
+                containers: Vec::new(),
+                fill_g: None,
             },
             metrics: Default::default(),
             trainer_version: "test".into(),

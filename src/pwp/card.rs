@@ -83,7 +83,8 @@ impl InputReference {
 /// Where and how a model was trained.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainingInfo {
-    /// Dataset folder as given to the trainer.
+    /// The dataset's name: its folder's own name (never a machine path; older cards hold the
+    /// folder as given to the trainer).
     pub dataset: String,
     /// SHA-256 of the training trials' contents (ids, labels, counts, weights).
     pub dataset_sha256: String,
@@ -105,6 +106,13 @@ pub struct TrainingInfo {
     pub hyperparameters: serde_json::Value,
     /// Model this one was fine-tuned from, if any.
     pub fine_tuned_from: Option<String>,
+    /// The containers of the training pours (absent in older cards).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub containers: Vec<String>,
+    /// Least and greatest fill of the training pours that say theirs, grams (absent in older
+    /// cards).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fill_g: Option<[f64; 2]>,
 }
 
 /// Why a model card contradicts itself; every message names the field.
@@ -384,6 +392,8 @@ impl TrainingInfo {
             best_epoch: 0,
             hyperparameters: serde_json::Value::Null,
             fine_tuned_from: None,
+            containers: Vec::new(),
+            fill_g: None,
         }
     }
 }

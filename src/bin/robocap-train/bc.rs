@@ -245,7 +245,7 @@ pub fn run_train(args: TrainArgs) -> Result<()> {
     }
     let outcome = train_bc(BcTrainJob {
         dataset: &dataset,
-        dataset_label: args.dataset.display().to_string(),
+        dataset_label: robocap::dataset::dataset_name(&args.dataset),
         config,
         log_path: Some(super::beside(&args.out, ".train.jsonl")),
         progress: !args.quiet,

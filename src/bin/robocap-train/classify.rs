@@ -367,7 +367,7 @@ pub fn run(args: ClassifyArgs) -> Result<()> {
             }
             let outcome = train_classifier(ClassifyTrainJob {
                 closings: &closings,
-                dataset_label: args.dataset.display().to_string(),
+                dataset_label: robocap::dataset::dataset_name(&args.dataset),
                 network,
                 split,
                 config: config.clone(),

@@ -310,6 +310,8 @@ pub fn train_bc(job: BcTrainJob<'_>) -> Result<BcTrainOutcome> {
         best_epoch: trained.best_epoch,
         hyperparameters: serde_json::to_value(&cfg)?,
         fine_tuned_from: None,
+        containers: Vec::new(),
+        fill_g: None,
     };
     let mut card = BcCard::new(spec, substances, norm, training);
     card.metrics = metrics;

@@ -463,6 +463,8 @@ pub fn train_classifier(job: ClassifyTrainJob<'_>) -> Result<ClassifyTrainOutcom
             "config": serde_json::to_value(&cfg)?,
         }),
         fine_tuned_from: None,
+        containers: Vec::new(),
+        fill_g: None,
     };
     let split_info = SplitInfo {
         kind: split.kind,

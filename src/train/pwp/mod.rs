@@ -304,6 +304,13 @@ pub fn train_pwp(job: PwpTrainJob<'_>) -> Result<PwpTrainOutcome> {
         best_epoch,
         hyperparameters: serde_json::to_value(&cfg)?,
         fine_tuned_from: job.init.as_ref().map(|m| m.card.training.dataset.clone()),
+        containers: train_idx
+            .iter()
+            .map(|&i| trials[i].meta.container.clone())
+            .collect::<std::collections::BTreeSet<_>>()
+            .into_iter()
+            .collect(),
+        fill_g: fill_range(train_idx.iter().filter_map(|&i| trials[i].meta.fill_g)),
     };
     let mut card = PwpCard::new(spec, substances, norm, training);
     card.kind.input_reference = reference;
@@ -334,4 +341,12 @@ fn start_outputs_alive(mlp: &mut ResidualMlp, loss: &LossConfig) {
     bias[0] = 1.0;
     bias[1] = 2.0 * loss.o_min_samples;
     bias[2] = 2.0 * loss.o_min_samples;
+}
+
+/// Least and greatest of `fills`, grams; `None` when there is none.
+fn fill_range(fills: impl Iterator<Item = f64>) -> Option<[f64; 2]> {
+    fills.fold(None, |r, f| match r {
+        None => Some([f, f]),
+        Some([lo, hi]) => Some([lo.min(f), hi.max(f)]),
+    })
 }
