@@ -210,6 +210,36 @@ fn noise_shows_in_the_leave_one_out_error() {
 }
 
 #[test]
+fn pours_of_two_setups_do_not_make_one_calibration() {
+    let setup = |back: f64| {
+        json!({"pwp_sha256": "ab".repeat(32), "forward_deg_s": 9.0, "back_deg_s": back,
+               "command_duration_s": 0.1})
+    };
+    let trials: Vec<Trial> = (0..8)
+        .map(|i| {
+            let x = 30.0 + 10.0 * i as f64;
+            let mut t = pour(&format!("p{i}"), "water", x, Some(x + 20.0), "done");
+            t.meta.fill_g = Some(150.0);
+            let back = if i == 5 { 20.0 } else { 30.0 };
+            t.meta.extra.insert("setup".into(), setup(back));
+            t
+        })
+        .collect();
+    let refs: Vec<&Trial> = trials.iter().collect();
+    let e = fit_owe(&refs, "water", "lab").unwrap_err();
+    assert!(matches!(e, OweFitError::MixedSetups { .. }), "{e}");
+    let text = e.to_string();
+    assert!(text.contains("p5") && text.contains("back 20"), "{text}");
+    // One setup: it becomes the provenance.
+    let refs: Vec<&Trial> = trials.iter().filter(|t| t.id != "p5").collect();
+    let fit = fit_owe(&refs, "water", "lab").unwrap();
+    let p = fit.calibration.provenance.unwrap();
+    assert_eq!(p.back_deg_s, Some(30.0));
+    assert_eq!(p.fill_g, Some([150.0, 150.0]));
+    assert_eq!(p.dataset.as_deref(), Some("lab"));
+}
+
+#[test]
 fn too_few_pours_is_a_clear_error() {
     let trials = [
         pour("a", "vinegar", 40.0, Some(50.0), "done"),
@@ -236,6 +266,9 @@ fn too_few_pours_is_a_clear_error() {
     );
 }
 
+/// Stands for the sha256 of the collection's PWP (what `robocap collect-owe` records).
+const VIRTUAL_RIG_SHA: &str = "dae9a3845934cfb9293898e0f44cd51373162a78794acd865dc3b3d7048aa873";
+
 /// Four uncorrected water pours on the virtual rig (stops 40 and 70 g, two repeats), plus one
 /// appended, collected once for the tests below.
 fn collected() -> &'static Path {
@@ -245,7 +278,8 @@ fn collected() -> &'static Path {
         let _ = std::fs::remove_dir_all(&dir);
         let model =
             PwpModel::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(VIRTUAL_RIG_MODEL)).unwrap();
-        let cfg = OweCollectConfig::new(vec![Substance::Water], vec![40.0, 70.0], 2, 7);
+        let mut cfg = OweCollectConfig::new(vec![Substance::Water], vec![40.0, 70.0], 2, 7);
+        cfg.pwp_sha256 = Some(VIRTUAL_RIG_SHA.into());
         let mut seen = Vec::new();
         let summary = collect_owe(&model, &cfg, &dir, CollectMode::New, |i, c| {
             if let Collected::Poured { pour, .. } = c {
@@ -269,7 +303,8 @@ fn collected() -> &'static Path {
         // A second collection into the same folder needs --append ...
         assert!(collect_owe(&model, &cfg, &dir, CollectMode::New, |_, _| {}).is_err());
         // ... and continues the repeat numbers.
-        let one = OweCollectConfig::new(vec![Substance::Water], vec![40.0], 1, 7);
+        let mut one = OweCollectConfig::new(vec![Substance::Water], vec![40.0], 1, 7);
+        one.pwp_sha256 = cfg.pwp_sha256.clone();
         let mut appended = Vec::new();
         collect_owe(&model, &one, &dir, CollectMode::Append, |_, c| {
             if let Collected::Poured { pour, .. } = c {
@@ -347,6 +382,23 @@ fn robocap_train_owe_writes_a_loadable_calibration() {
     );
     let cal = load_for(&out, "water").unwrap();
     assert_eq!(cal.extra["fit"]["pours"].as_integer(), Some(5));
+    // What the pours were made with, and the dataset by name, not by path.
+    let p = cal
+        .provenance
+        .as_ref()
+        .expect("a fitted calibration says what it is for");
+    assert_eq!(p.controller, "robocap");
+    assert_eq!(p.pwp_sha256.as_deref(), Some(VIRTUAL_RIG_SHA));
+    assert_eq!((p.forward_deg_s, p.back_deg_s), (Some(9.0), Some(30.0)));
+    assert_eq!(p.container.as_deref(), Some("pp"));
+    assert_eq!(p.fill_g, Some([150.0, 150.0]));
+    assert_eq!(p.rig.as_deref(), Some("robocap virtual rig"));
+    assert_eq!(p.dataset.as_deref(), Some("owe_fit"));
+    let text = std::fs::read_to_string(out.join("owe-water.toml")).unwrap();
+    assert!(
+        !text.contains(&data.display().to_string()),
+        "no machine path in the file:\n{text}"
+    );
     let [lo, hi] = cal.fit_range_g.unwrap();
     assert!(lo >= 40.0 && hi < 73.0, "{lo}..{hi}");
     // The polynomial follows the pours it was fitted on.

@@ -32,6 +32,7 @@ use crate::feed::lockstep::{self, LockstepConfig, LockstepPour};
 use crate::live::record::{write_keeping_what_it_can, PourFacts};
 use crate::pwp::{PwpModel, PwpPredictor};
 use crate::sim::{Substance, World, WorldConfig};
+use crate::stop::provenance::{PourConditions, SETUP_KEY, VIRTUAL_RIG_NAME};
 use crate::stop::OweCalibration;
 use anyhow::{bail, Context, Result};
 use robocap_controller::{ControlConfig, Phase};
@@ -62,6 +63,10 @@ pub struct OweCollectConfig {
     pub control: ControlConfig,
     /// The lockstep runner's settings.
     pub lockstep: LockstepConfig,
+    /// sha256 of the PWP's weight file, when known: every pour then records its setup
+    /// ([`PourConditions`], `meta.json`'s `setup`), which `robocap-train owe` writes into the
+    /// calibration's provenance.
+    pub pwp_sha256: Option<String>,
 }
 
 impl OweCollectConfig {
@@ -77,6 +82,7 @@ impl OweCollectConfig {
             fill_range_g: None,
             control: ControlConfig::default(),
             lockstep: LockstepConfig::default(),
+            pwp_sha256: None,
         }
     }
 
@@ -252,6 +258,12 @@ pub fn pour_once(
         "model_trained_on".into(),
         json!(model.card.training.dataset),
     );
+    if let Some(sha) = &cfg.pwp_sha256 {
+        // The lockstep runner is the virtual rig in virtual time: its rig, its physics.
+        let conditions =
+            PourConditions::new(sha.clone(), &cfg.control, Some(VIRTUAL_RIG_NAME.into()));
+        extra.insert(SETUP_KEY.into(), conditions.to_json());
+    }
     let facts = PourFacts {
         substance: name.into(),
         container: world_cfg.container.name().into(),
@@ -641,6 +653,32 @@ fn same_collection(made: Option<&Value>, now: &Value) -> Result<()> {
 }
 
 /// The collection's settings as kept in `dataset.json`.
+/// Stop values that cover the stop weights of `targets_g`: every 10 g from half the smallest
+/// target to 1.2 times the largest, rounded out to multiples of 10 g. The stop weight of a
+/// target lies below it where grams still flow after rotate-back (the authors' rig: 73 g for
+/// 100 g of water) and above it where the estimate runs ahead of the scale (the virtual rig:
+/// about 137 g for 125 g of water); half to 1.2 times spans both.
+pub fn stops_for_targets(targets_g: &[f64]) -> Result<Vec<f64>, String> {
+    if targets_g.is_empty() {
+        return Err("no target".into());
+    }
+    if let Some(t) = targets_g
+        .iter()
+        .find(|t| !(t.is_finite() && **t > 0.0 && **t <= 10_000.0))
+    {
+        return Err(format!("{t} is not a target of 0-10000 g"));
+    }
+    let min = targets_g.iter().copied().fold(f64::INFINITY, f64::min);
+    let max = targets_g.iter().copied().fold(0.0, f64::max);
+    let lo = ((0.5 * min / STOP_STEP_G).floor() * STOP_STEP_G).max(STOP_STEP_G);
+    let hi = (1.2 * max / STOP_STEP_G).ceil() * STOP_STEP_G;
+    let n = ((hi - lo) / STOP_STEP_G).round() as usize;
+    Ok((0..=n).map(|i| lo + i as f64 * STOP_STEP_G).collect())
+}
+
+/// Spacing of the stops [`stops_for_targets`] derives, g.
+pub const STOP_STEP_G: f64 = 10.0;
+
 fn collection_json(cfg: &OweCollectConfig) -> Value {
     json!({
         "command": "robocap collect-owe",
@@ -660,6 +698,17 @@ fn collection_json(cfg: &OweCollectConfig) -> Value {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_default_targets_give_stops_from_30_to_150_g() {
+        let stops = stops_for_targets(&[50.0, 75.0, 100.0, 125.0]).unwrap();
+        assert_eq!(stops.first(), Some(&20.0));
+        assert_eq!(stops.last(), Some(&150.0));
+        assert_eq!(stops.len(), 14);
+        assert_eq!(stops_for_targets(&[10.0]).unwrap(), vec![10.0, 20.0]);
+        assert!(stops_for_targets(&[]).is_err());
+        assert!(stops_for_targets(&[-5.0]).is_err());
+    }
 
     #[test]
     fn ids_and_seeds() {

@@ -1,6 +1,9 @@
 //! `robocap.toml`: where a lab's devices are and how the loop runs on its PC.
 //!
 //! ```toml
+//! [rig]
+//! name = "bench 2, xArm 7 #1234"     # optional: recorded with every pour and calibration
+//!
 //! [devices]
 //! teensy0 = "/dev/robocap-teensy0"   # jaw 0, e0-e4 (udev names, docs/deployment.md)
 //! teensy1 = "/dev/robocap-teensy1"   # jaw 1, e5-e9
@@ -61,6 +64,8 @@ pub const ARM_REPORT_PORT: u16 = 30003;
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct File {
+    #[serde(default)]
+    rig: RigSection,
     devices: DevicesSection,
     #[serde(default)]
     realtime: RealtimeSection,
@@ -73,6 +78,16 @@ struct File {
     #[serde(default)]
     classify: ClassifySettings,
 }
+
+/// `[rig]`: which rig this is, in the lab's words.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RigSection {
+    name: Option<String>,
+}
+
+/// Longest `rig.name` accepted, characters.
+pub const MAX_RIG_NAME: usize = 200;
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -175,6 +190,14 @@ pub fn load_setup(path: &Path) -> Result<PourSetup> {
             );
         }
     }
+    if let Some(name) = &file.rig.name {
+        if name.trim().is_empty() || name.chars().count() > MAX_RIG_NAME || name.contains('\n') {
+            bail!(
+                "{}: rig.name must be one line of 1-{MAX_RIG_NAME} characters",
+                path.display()
+            );
+        }
+    }
     let p = file.classify.min_probability;
     if !(0.0..=1.0).contains(&p) {
         bail!(
@@ -240,6 +263,8 @@ pub fn load_setup(path: &Path) -> Result<PourSetup> {
             model: rel(&file.classify.model),
             ..file.classify
         },
+        rig: file.rig.name,
+        calibration_check: Default::default(),
     })
 }
 

@@ -44,6 +44,22 @@ pub enum Refused {
     /// The arm is not where a pour starts (a start-pose check before moving).
     #[error("{0}")]
     NotAtStart(String),
+    /// The substance's overpour calibration was fitted for another setup (or says nothing of
+    /// what it was fitted for).
+    #[error(
+        "{} was not fitted for this setup: {}. Collect pours with this setup and fit them \
+         (robocap collect-owe --config ..., robocap-train owe; docs/deployment.md), point \
+         [model] calibration at a calibration fitted for it, or pour anyway with \
+         --override-calibration (the trial records what differed)",
+        path.display(),
+        differences.iter().map(ToString::to_string).collect::<Vec<_>>().join("; ")
+    )]
+    CalibrationMismatch {
+        /// The calibration file.
+        path: PathBuf,
+        /// What differs.
+        differences: Vec<crate::stop::Difference>,
+    },
 }
 
 impl Refused {

@@ -27,6 +27,7 @@ use crate::io::teensy_reader::{
 use crate::io::ScaleSample;
 use crate::pwp::{PwpModel, PwpPredictor};
 use crate::stop::owe;
+use crate::stop::provenance::{self, Difference, PourConditions};
 use anyhow::{Context, Result};
 use robocap_controller::{ArmCommand, ArmEvent, JawSample};
 use robocap_controller::{ControlConfig, Controller, Outcome, StopPlan, TickRecord};
@@ -72,6 +73,22 @@ pub struct PourSetup {
     pub out_dir: PathBuf,
     /// Classifying before pouring (`robocap classify`, `robocap pour --substance auto`).
     pub classify: ClassifySettings,
+    /// The rig's name (robocap.toml `[rig] name`; the virtual rig's own): recorded with every
+    /// pour and compared with a calibration's provenance.
+    pub rig: Option<String>,
+    /// Whether a calibration fitted for another setup is refused (the default) or used anyway.
+    pub calibration_check: CalibrationCheck,
+}
+
+/// What a pour does with an overpour calibration whose provenance differs from its setup
+/// ([`crate::stop::provenance`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum CalibrationCheck {
+    /// Refuse before anything moves, naming what differs.
+    #[default]
+    Enforce,
+    /// Pour anyway and record in the trial what differed (`robocap pour --override-calibration`).
+    Override,
 }
 
 /// The classifier a setup uses, and how sure it must be before a pour acts on it.
@@ -265,8 +282,21 @@ const RECORDER_EVERY: Duration = Duration::from_millis(20);
 /// an unexpected stop).
 const AFTER_LOOP_LISTEN: Duration = Duration::from_millis(250);
 
+/// A controller built for one pour, and what the trial records of how it was built.
+pub struct BuiltController {
+    /// The controller, ready for the loop.
+    pub controller: Controller,
+    /// The stop plan it acts on.
+    pub plan: StopPlan,
+    /// The setup the overpour depends on (OWE pours only), kept in `meta.json`'s `setup`.
+    pub conditions: Option<PourConditions>,
+    /// How the calibration's provenance compared with the setup (OWE pours with a
+    /// calibration), kept in `meta.json`'s `calibration_check`.
+    pub calibration_check: Option<serde_json::Value>,
+}
+
 /// Builds the controller: model, substance row, calibration, stop plan.
-pub fn build_controller(setup: &PourSetup, job: &PourJob) -> Result<(Controller, StopPlan)> {
+pub fn build_controller(setup: &PourSetup, job: &PourJob) -> Result<BuiltController> {
     build_controller_with(setup, job, &PourPolicy::Owe)
 }
 
@@ -275,7 +305,7 @@ pub fn build_controller_with(
     setup: &PourSetup,
     job: &PourJob,
     policy: &PourPolicy,
-) -> Result<(Controller, StopPlan)> {
+) -> Result<BuiltController> {
     if let PourPolicy::Bc { model } = policy {
         anyhow::ensure!(
             job.stop_at_estimate_g.is_none(),
@@ -290,7 +320,12 @@ pub fn build_controller_with(
             setup.control.clone(),
         )
         .with_context(|| format!("the BC model {}", model.display()))?;
-        return Ok((controller, StopPlan::at_target(job.target_g)));
+        return Ok(BuiltController {
+            controller,
+            plan: StopPlan::at_target(job.target_g),
+            conditions: None,
+            calibration_check: None,
+        });
     }
     let model = PwpModel::load(&setup.model)
         .with_context(|| format!("loading the PWP {}", setup.model.display()))?;
@@ -304,37 +339,97 @@ pub fn build_controller_with(
         .card
         .substance_row(&job.substance)
         .ok_or_else(unknown)?;
-    let plan = match job.stop_at_estimate_g {
-        Some(x) => {
-            let mut plan = owe::OweCalibration::new(&job.substance, [0.0; 3])
-                .plan(x)
-                .map_err(refused_by_calibration)?;
-            plan.target_g = job.target_g;
-            plan
-        }
-        None => {
-            let cal = owe::load_for(&setup.calibration_dir, &job.substance)
-                .map_err(refused_by_calibration)?;
-            let plan = cal.plan(job.target_g).map_err(refused_by_calibration)?;
-            // A flow-aware calibration moves the stop weight with the flow it sees.
-            let controller = crate::stop::owe_controller_with(
-                setup.control.clone(),
-                plan,
-                &cal,
-                PwpPredictor::new(model, 1),
-                row,
-            )?;
-            return Ok((controller, plan));
-        }
+    let sha = provenance::file_sha256(&setup.model)
+        .with_context(|| format!("reading the PWP {}", setup.model.display()))?;
+    let conditions = PourConditions::new(sha, &setup.control, setup.rig.clone());
+    let Some(stop_at) = job.stop_at_estimate_g else {
+        let cal = owe::load_for(&setup.calibration_dir, &job.substance)
+            .map_err(refused_by_calibration)?;
+        let path = owe::calibration_path(&setup.calibration_dir, &job.substance);
+        let check = check_calibration(&cal, &path, &conditions, setup, job)?;
+        let plan = cal.plan(job.target_g).map_err(refused_by_calibration)?;
+        // A flow-aware calibration moves the stop weight with the flow it sees.
+        let controller = crate::stop::owe_controller_with(
+            setup.control.clone(),
+            plan,
+            &cal,
+            PwpPredictor::new(model, 1),
+            row,
+        )?;
+        return Ok(BuiltController {
+            controller,
+            plan,
+            conditions: Some(conditions),
+            calibration_check: Some(check),
+        });
     };
     // A stop at a given estimate: uncorrected, whatever the flow (an OWE collection).
+    let mut plan = owe::OweCalibration::new(&job.substance, [0.0; 3])
+        .plan(stop_at)
+        .map_err(refused_by_calibration)?;
+    plan.target_g = job.target_g;
     let controller = crate::stop::owe_controller(
         setup.control.clone(),
         plan,
         PwpPredictor::new(model, 1),
         row,
     )?;
-    Ok((controller, plan))
+    Ok(BuiltController {
+        controller,
+        plan,
+        conditions: Some(conditions),
+        calibration_check: None,
+    })
+}
+
+/// Compares the calibration's provenance with the pour's setup: a refusal naming every
+/// difference, unless the setup overrides the check; what was found, for the trial.
+fn check_calibration(
+    cal: &owe::OweCalibration,
+    path: &Path,
+    conditions: &PourConditions,
+    setup: &PourSetup,
+    job: &PourJob,
+) -> Result<serde_json::Value> {
+    let (differences, unchecked) = match &cal.provenance {
+        Some(p) => (
+            p.differences(conditions, &setup.container, job.fill_g),
+            p.unchecked(job.fill_g),
+        ),
+        None => (
+            vec![Difference {
+                part: "provenance",
+                fitted: "nothing recorded (no [provenance] table)".into(),
+                here: "no way to tell whether it fits".into(),
+            }],
+            Vec::new(),
+        ),
+    };
+    for u in &unchecked {
+        tracing::warn!("{}: not checked: {u}", path.display());
+    }
+    let status = match (differences.is_empty(), setup.calibration_check) {
+        (true, _) => "matched",
+        (false, CalibrationCheck::Override) => {
+            for d in &differences {
+                tracing::warn!("{}: overridden: {d}", path.display());
+            }
+            "overridden"
+        }
+        (false, CalibrationCheck::Enforce) => {
+            return Err(Refused::CalibrationMismatch {
+                path: path.to_owned(),
+                differences,
+            }
+            .into())
+        }
+    };
+    Ok(json!({
+        "status": status,
+        "calibration": path.display().to_string(),
+        "differences": differences.iter().map(ToString::to_string).collect::<Vec<_>>(),
+        "unchecked": unchecked,
+    }))
 }
 
 /// A calibration error as a refusal when it is one (no calibration for the substance, no stop
@@ -423,7 +518,12 @@ pub fn run_pour_with(
     interrupt: Arc<AtomicBool>,
     truth: Option<&dyn Fn() -> f64>,
 ) -> Result<PourReport> {
-    let (controller, plan) = build_controller_with(setup, job, policy)?;
+    let BuiltController {
+        controller,
+        plan,
+        conditions,
+        calibration_check,
+    } = build_controller_with(setup, job, policy)?;
     let id = job.id.clone().unwrap_or_else(|| default_id(&job.substance));
     // An existing dataset is checked now (the id must be free); a new one is created only once
     // the devices are up, so that a pour that cannot start leaves no empty dataset behind.
@@ -547,6 +647,12 @@ pub fn run_pour_with(
         PourPolicy::Bc { model } => {
             extra.insert("model".into(), json!(model.display().to_string()));
         }
+    }
+    if let Some(c) = &conditions {
+        extra.insert(provenance::SETUP_KEY.into(), c.to_json());
+    }
+    if let Some(check) = calibration_check {
+        extra.insert("calibration_check".into(), check);
     }
     extra.insert(
         "latency".into(),

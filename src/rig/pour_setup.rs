@@ -37,5 +37,7 @@ pub fn virtual_rig_setup(rig: &RigHandle, project_dir: &Path, out_dir: PathBuf) 
             model: project_dir.join(CLASSIFIER_MODEL),
             ..ClassifySettings::default()
         },
+        rig: Some(crate::stop::provenance::VIRTUAL_RIG_NAME.into()),
+        calibration_check: Default::default(),
     }
 }

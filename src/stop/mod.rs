@@ -12,10 +12,12 @@
 pub mod bc;
 pub mod owe;
 pub mod owe_rule;
+pub mod provenance;
 
 pub use bc::{bc_controller, BcRule};
 pub use owe::{OweCalibration, OweCoefficients, OweError};
 pub use owe_rule::{owe_controller, owe_controller_with, OweRule};
+pub use provenance::{Difference, PourConditions, Provenance};
 
 use robocap_controller::ConfigError;
 

@@ -32,6 +32,7 @@
 //! flow term as `robocap-owe/2`. Any further keys (fit statistics, the pours it was fitted on)
 //! are kept when read and written back unchanged.
 
+use super::provenance::Provenance;
 use robocap_controller::StopPlan;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -255,6 +256,10 @@ pub struct OweCalibration {
     /// Where the numbers came from.
     #[serde(default)]
     pub source: String,
+    /// What the calibration was fitted for (PWP, speeds, container, fills, rig), checked by
+    /// `robocap pour` against its setup; `None` in files written before it existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<Provenance>,
     /// Keys this version does not know, kept as they were.
     #[serde(flatten)]
     pub extra: toml::Table,
@@ -275,6 +280,7 @@ impl OweCalibration {
             flow_ref_g_s: None,
             flow_range_g_s: None,
             source: String::new(),
+            provenance: None,
             extra: toml::Table::new(),
         }
     }
@@ -455,6 +461,9 @@ impl OweCalibration {
                 ));
             }
         }
+        if let Some(p) = &self.provenance {
+            validate_provenance(p).map_err(|(name, message)| field(name, message))?;
+        }
         if self.has_flow() {
             if self.format == FORMAT {
                 return Err(field(
@@ -511,6 +520,45 @@ impl OweCalibration {
             source,
         })
     }
+}
+
+/// Checks a `[provenance]` table's values; the error names the key.
+fn validate_provenance(p: &Provenance) -> Result<(), (&'static str, String)> {
+    if p.controller.is_empty() {
+        return Err(("provenance.controller", "is empty".into()));
+    }
+    if let Some(sha) = &p.pwp_sha256 {
+        if !(sha.len() == 64 && sha.bytes().all(|b| b.is_ascii_hexdigit())) {
+            return Err((
+                "provenance.pwp_sha256",
+                format!("`{sha}` is not 64 hexadecimal digits"),
+            ));
+        }
+    }
+    for (name, v) in [
+        ("provenance.forward_deg_s", p.forward_deg_s),
+        ("provenance.back_deg_s", p.back_deg_s),
+        ("provenance.command_duration_s", p.command_duration_s),
+    ] {
+        if let Some(v) = v {
+            if !(v.is_finite() && v > 0.0 && v <= MAX_GRAMS) {
+                return Err((
+                    name,
+                    format!("{v} is not a positive number within {MAX_GRAMS}"),
+                ));
+            }
+        }
+    }
+    if let Some([lo, hi]) = p.fill_g {
+        let grams = |v: f64| v.is_finite() && (0.0..=MAX_GRAMS).contains(&v);
+        if !(grams(lo) && grams(hi) && lo <= hi) {
+            return Err((
+                "provenance.fill_g",
+                format!("[{lo}, {hi}] is not a range of grams within [0, {MAX_GRAMS}]"),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// `<dir>/owe-<substance>.toml`.
@@ -650,7 +698,8 @@ mod tests {
     fn every_shipped_robocap_owe_1_file_loads_unchanged_and_writes_back_as_1() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("calibration");
         let mut seen = 0;
-        for dir in [root.clone(), root.join("sim")] {
+        // The authors' polynomials (the virtual rig's and the modelled ones have flow terms).
+        for dir in [root.clone()] {
             for s in ["water", "vinegar", "oil", "rice", "lentils"] {
                 let cal = load_for(&dir, s).unwrap();
                 assert_eq!(cal.format, FORMAT);
@@ -669,7 +718,33 @@ mod tests {
                 seen += 1;
             }
         }
-        assert_eq!(seen, 10);
+        assert_eq!(seen, 5);
+    }
+
+    #[test]
+    fn every_shipped_calibration_says_what_it_was_fitted_for_and_round_trips() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("calibration");
+        for (dir, controller) in [
+            (root.clone(), "authors"),
+            (root.join("sim"), "robocap"),
+            (root.join("pp-cup-modelled"), "robocap"),
+        ] {
+            for s in ["water", "vinegar", "oil", "rice", "lentils"] {
+                let cal = load_for(&dir, s).unwrap();
+                let p = cal.provenance.as_ref().unwrap_or_else(|| {
+                    panic!("{}/owe-{s}.toml has no [provenance]", dir.display())
+                });
+                assert_eq!(p.controller, controller, "{}/{s}", dir.display());
+                assert_eq!(p.container.as_deref(), Some("pp"));
+                if controller == "robocap" {
+                    assert!(p.pwp_sha256.is_some() && p.back_deg_s == Some(30.0));
+                }
+                let text = cal.to_toml().unwrap();
+                assert!(!text.contains("/tmp/"), "a machine path in {s}: {text}");
+                let back: OweCalibration = toml::from_str(&text).unwrap();
+                assert_eq!(back, cal);
+            }
+        }
     }
 
     #[test]

@@ -27,6 +27,7 @@
 
 use crate::dataset::Trial;
 use crate::eval::{eval_quadratic, eval_quadratic_flow, fit_quadratic, fit_quadratic_flow};
+use crate::stop::provenance::{MixedPours, Provenance};
 use crate::stop::OweCalibration;
 use serde::Serialize;
 
@@ -421,6 +422,17 @@ pub enum OweFitError {
         /// Its pours left out, and why.
         skipped: Vec<Skipped>,
     },
+    /// The usable pours were not all made with one setup (PWP, speeds, container, rig): one
+    /// calibration cannot be for all of them.
+    #[error("{dataset}: the pours of `{substance}` mix setups: {mixed}")]
+    MixedSetups {
+        /// Where the trials came from, as given to [`fit_owe`].
+        dataset: String,
+        /// The substance to be fitted.
+        substance: String,
+        /// The first pour that differs, and how.
+        mixed: MixedPours,
+    },
 }
 
 fn skipped_note(skipped: &[Skipped], total: usize) -> String {
@@ -493,9 +505,12 @@ fn max_abs(v: &[f64]) -> f64 {
 }
 
 /// Fits the overpour polynomial of `substance` to its pours among `trials` (trials of other
-/// substances are ignored). `dataset` names where the trials came from, for the calibration's
-/// `source` and the error.
+/// substances are ignored). `dataset` names where the trials came from (its folder's name, not
+/// a machine path: it is written into the calibration's `source`, `[fit]` and
+/// `[provenance]`), for the error too. The calibration's provenance is what the fitted pours
+/// agree on ([`Provenance::of_pours`]); pours of mixed setups are an error.
 pub fn fit_owe(trials: &[&Trial], substance: &str, dataset: &str) -> Result<OweFit, OweFitError> {
+    let mut used: Vec<&Trial> = Vec::new();
     let mut ids = Vec::new();
     let mut points = Vec::new();
     let mut skipped = Vec::new();
@@ -511,6 +526,7 @@ pub fn fit_owe(trials: &[&Trial], substance: &str, dataset: &str) -> Result<OweF
                     flow_g_s: flow,
                 });
                 ids.push(t.id.clone());
+                used.push(t);
             }
             Err(reason) => skipped.push(Skipped {
                 id: t.id.clone(),
@@ -527,6 +543,13 @@ pub fn fit_owe(trials: &[&Trial], substance: &str, dataset: &str) -> Result<OweF
             skipped,
         });
     }
+    let provenance = Provenance::of_pours(&used, Some(dataset.into())).map_err(|mixed| {
+        OweFitError::MixedSetups {
+            dataset: dataset.into(),
+            substance: substance.into(),
+            mixed,
+        }
+    })?;
     // One pour per point: leave-one-pour-out is leave-one-out.
     let comparison = compare_models(&points);
     let (residuals, loo) = comparison.chosen_residuals();
@@ -551,6 +574,7 @@ pub fn fit_owe(trials: &[&Trial], substance: &str, dataset: &str) -> Result<OweF
         "robocap-train owe on {dataset} ({} pours of {substance})",
         stats.n
     );
+    cal.provenance = Some(provenance);
     let unavailable = comparison.flow.as_ref().err().map(|e| e.to_string());
     cal.extra.insert(
         "fit".into(),

@@ -69,7 +69,8 @@ pub struct OweArgs {
 pub fn run(args: OweArgs) -> Result<()> {
     let dataset = Dataset::load(&args.dataset)
         .with_context(|| format!("loading dataset {}", args.dataset.display()))?;
-    let label = args.dataset.display().to_string();
+    // The dataset's name, not its machine path: it goes into every calibration written.
+    let label = robocap::dataset::dataset_name(&args.dataset);
     let substances = if args.substance.is_empty() {
         dataset.substances()
     } else {

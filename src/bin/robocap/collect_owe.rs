@@ -5,11 +5,12 @@ use crate::exit::{self, Exit};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use robocap::eval::owe_collect::{
-    collect_owe, plan_pours, write_summary, CollectMode, Collected, FailedPour, OweCollectConfig,
-    OweCollectSummary,
+    collect_owe, plan_pours, stops_for_targets, write_summary, CollectMode, Collected, FailedPour,
+    OweCollectConfig, OweCollectSummary,
 };
 use robocap::rig::VIRTUAL_RIG_MODEL;
 use robocap::sim::{Container, Substance};
+use robocap::stop::provenance::file_sha256;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
@@ -30,12 +31,13 @@ the grams that still arrive after rotate-back begins, for this container, rotate
 PWP and scale. Each pour has its own simulator seed (boards, content and scale noise differ),
 derived from --seed, the substance, the stop value and the repeat.
 
-Stop values span the estimates the controller will stop at: a 100 g target with 20-30 g of
-overpour stops near 70-80 g, so cover a little below the smallest and up to the largest target
-you intend to pour.
-
-The paper's protocol is the default: stops 30, 40, ..., 100 g, three pours each (24 per
-substance). With --config robocap.toml the same pours run live on the lab's arm through the
+Stop values must span the estimates the controller will stop at for the targets you will pour:
+a 100 g target with 20-30 g of overpour stops near 70-80 g, and where the estimate runs ahead of
+the scale (the virtual rig) above the target. So by default they are derived from --targets
+(default 50,75,100,125 g): every 10 g from half the smallest target to 1.2 times the largest,
+rounded out to 10 g (20, 30, ..., 150 g for the default targets), three pours each (42 per
+substance). `robocap pour` refuses a target whose stop weight lies too far outside the
+estimates fitted. --stops sets them by hand (the paper's protocol: --stops 30:100:10). With --config robocap.toml the same pours run live on the lab's arm through the
 real-time controller (docs/deployment.md), one at a time: before each, robocap says what to do
 (refill the container to --fill g, empty the receiving cup) and waits for Enter; every pour is
 kept as a trial in --out, fitted the same way.
@@ -67,9 +69,20 @@ pub struct CollectOweArgs {
     /// the model knows).
     #[arg(long, value_delimiter = ',', value_name = "S", required = true)]
     pub substance: Vec<String>,
-    /// Stop values, g: `start:end:step` (end included) or a comma-separated list.
-    #[arg(long, value_name = "G", default_value = "30:100:10", value_parser = parse_stops)]
-    pub stops: Stops,
+    /// Stop values, g: `start:end:step` (end included) or a comma-separated list (default:
+    /// derived from --targets).
+    #[arg(long, value_name = "G", value_parser = parse_stops)]
+    pub stops: Option<Stops>,
+    /// The targets the calibration is for, g: the default stops span their stop weights
+    /// (every 10 g from half the smallest to 1.2 times the largest).
+    #[arg(
+        long,
+        value_name = "G",
+        value_delimiter = ',',
+        default_value = "50,75,100,125",
+        conflicts_with = "stops"
+    )]
+    pub targets: Vec<f64>,
     /// Pours per substance and stop value.
     #[arg(long, default_value_t = 3)]
     pub repeats: u32,
@@ -153,7 +166,9 @@ pub fn run(a: CollectOweArgs) -> Result<()> {
     }
     let container: Container = a.container.parse()?;
     let model = load_model(&a.model)?;
-    let mut cfg = OweCollectConfig::new(substances, a.stops.0.clone(), a.repeats, a.seed);
+    let mut cfg = OweCollectConfig::new(substances, stops(&a)?, a.repeats, a.seed);
+    cfg.pwp_sha256 =
+        Some(file_sha256(&a.model).with_context(|| format!("reading {}", a.model.display()))?);
     cfg.world.container = container;
     cfg.world.fill_g = a.fill.0;
     if a.fill.1 > a.fill.0 {
@@ -204,6 +219,14 @@ pub fn run(a: CollectOweArgs) -> Result<()> {
         a.out.display()
     );
     ending(&summary, &a.out)
+}
+
+/// `--stops`, or the stops that cover `--targets`.
+fn stops(a: &CollectOweArgs) -> Result<Vec<f64>> {
+    match &a.stops {
+        Some(s) => Ok(s.0.clone()),
+        None => stops_for_targets(&a.targets).map_err(|e| anyhow::anyhow!("--targets: {e}")),
+    }
 }
 
 /// `--append`, `--resume` or neither.
@@ -280,7 +303,7 @@ fn run_live(a: &CollectOweArgs, config: &std::path::Path) -> Result<()> {
         Vec::new()
     };
     let names: Vec<&str> = a.substance.iter().map(String::as_str).collect();
-    let plan = plan_pours(&names, &a.stops.0, a.repeats, &existing, mode(a));
+    let plan = plan_pours(&names, &stops(a)?, a.repeats, &existing, mode(a));
     if mode(a) == CollectMode::New {
         if let Some(p) = plan.iter().find(|p| p.already_there) {
             bail!(

@@ -3,10 +3,12 @@
 use crate::common::{create_dir, load_dataset, load_models, parse_stops, progress_bar, Stops};
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use robocap::dataset::dataset_name;
 use robocap::eval::replay::{
     evaluate_replay, results_csv, save_substance_png, summary_table, ReplayCalibration,
     ReplayConfig, DEFAULT_TARGETS_G, PAPER_MEAN_ABS_ERROR_G,
 };
+use robocap::stop::provenance::{file_sha256, Provenance};
 use std::path::PathBuf;
 
 pub const ABOUT: &str =
@@ -118,6 +120,11 @@ pub struct EvalReplayArgs {
     /// on a rig).
     #[arg(long, value_name = "DIR")]
     pub write_calibration: Option<PathBuf>,
+    /// With --write-calibration: the PWP the calibration is for, whose sha256 goes into its
+    /// [provenance] (default: the one --model file; needed when --model names fold models,
+    /// which stand in for the model trained on all pours, e.g. models/pwp.safetensors).
+    #[arg(long, value_name = "FILE", requires = "write_calibration")]
+    pub for_pwp: Option<PathBuf>,
 }
 
 pub fn run(args: EvalReplayArgs) -> Result<()> {
@@ -149,6 +156,23 @@ pub fn run(args: EvalReplayArgs) -> Result<()> {
     if args.write_calibration.is_some() && !loo {
         bail!("--write-calibration fits on the uncorrected replays: it needs --calibration loo");
     }
+    // Before the long replay: the PWP the written calibration is for.
+    let for_pwp = match (&args.write_calibration, &args.for_pwp) {
+        (None, _) => None,
+        (Some(_), Some(p)) => Some(p.clone()),
+        (Some(_), None) if labels.len() == 1 => Some(PathBuf::from(&labels[0])),
+        (Some(_), None) => bail!(
+            "--write-calibration with {} models: name the PWP the calibration is for with \
+             --for-pwp (the fold models stand in for the one trained on every pour)",
+            labels.len()
+        ),
+    };
+    let for_pwp_sha = match &for_pwp {
+        Some(p) => {
+            Some(file_sha256(p).with_context(|| format!("--for-pwp: reading {}", p.display()))?)
+        }
+        None => None,
+    };
     let bar = progress_bar(0, "eval-replay");
     let calibration = if loo {
         ReplayCalibration::LeaveOnePourOut {
@@ -226,7 +250,11 @@ pub fn run(args: EvalReplayArgs) -> Result<()> {
         print_loo_choices(&ev);
     }
     if let Some(dir) = &args.write_calibration {
-        write_calibrations(&ev, dir, &args, &labels, &cfg)?;
+        let target = CalibrationTarget {
+            dataset: &dataset,
+            pwp_sha256: for_pwp_sha.unwrap_or_default(),
+        };
+        write_calibrations(&ev, dir, &args, &labels, &cfg, &target)?;
     }
     Ok(())
 }
@@ -254,11 +282,10 @@ fn print_loo_choices(ev: &robocap::eval::replay::ReplayEvaluation) {
     }
 }
 
-/// The sha256 of a file, hex; `None` when it cannot be read.
-fn sha256_of(path: &std::path::Path) -> Option<String> {
-    use sha2::{Digest, Sha256};
-    let bytes = std::fs::read(path).ok()?;
-    Some(format!("{:x}", Sha256::digest(&bytes)))
+/// What a written calibration is for: the recordings' pours and the PWP.
+struct CalibrationTarget<'a> {
+    dataset: &'a robocap::dataset::Dataset,
+    pwp_sha256: String,
 }
 
 /// `--write-calibration`: every substance fitted on all its pours' uncorrected replays.
@@ -268,6 +295,7 @@ fn write_calibrations(
     args: &EvalReplayArgs,
     labels: &[String],
     cfg: &ReplayConfig,
+    target: &CalibrationTarget,
 ) -> Result<()> {
     let fits = ev.full_calibrations();
     if fits.is_empty() {
@@ -275,9 +303,9 @@ fn write_calibrations(
     }
     let pwp: Vec<String> = labels
         .iter()
-        .map(|l| match sha256_of(std::path::Path::new(l)) {
-            Some(h) => format!("{l} (sha256 {h})"),
-            None => l.clone(),
+        .map(|l| match file_sha256(std::path::Path::new(l)) {
+            Ok(h) => format!("{l} (sha256 {h})"),
+            Err(_) => l.clone(),
         })
         .collect();
     let pours_total = {
@@ -305,7 +333,7 @@ fn write_calibrations(
              after it (the outflow falling linearly over the rotate-back), less x. PWP: {}, each \
              pour replayed with the model that did not train on it; back_deg_s = {} deg/s, fall \
              delay d = {} s.",
-            args.dataset.display(),
+            dataset_name(&args.dataset),
             pwp.join(", "),
             cfg.control.back_deg_s,
             cfg.fall_delay_s,
@@ -315,7 +343,7 @@ fn write_calibrations(
         let mut t = toml::Table::new();
         t.insert(
             "dataset".into(),
-            toml::Value::String(args.dataset.display().to_string()),
+            toml::Value::String(dataset_name(&args.dataset)),
         );
         t.insert("pours".into(), toml::Value::Integer(pours as i64));
         t.insert("points".into(), toml::Value::Integer(n as i64));
@@ -363,6 +391,20 @@ fn write_calibrations(
             toml::Value::String(format!("robocap eval-replay {}", env!("CARGO_PKG_VERSION"))),
         );
         cal.extra.insert("fit".into(), toml::Value::Table(t));
+        // For this controller's speeds and the recordings' container and fill; no rig (modelled)
+        // and no command duration (the replay has no arm).
+        let trials: Vec<&robocap::dataset::Trial> = target
+            .dataset
+            .trials
+            .iter()
+            .filter(|t| t.meta.substance == substance)
+            .collect();
+        let mut provenance = Provenance::of_pours(&trials, Some(dataset_name(&args.dataset)))
+            .map_err(|e| anyhow::anyhow!("--write-calibration: {e}"))?;
+        provenance.pwp_sha256 = Some(target.pwp_sha256.clone());
+        provenance.forward_deg_s = Some(cfg.control.forward_deg_s);
+        provenance.back_deg_s = Some(cfg.control.back_deg_s);
+        cal.provenance = Some(provenance);
         let comment =
             format!(
             "Overpour calibration of {substance} MODELLED from replaying recorded pours through \

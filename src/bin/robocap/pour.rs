@@ -10,7 +10,7 @@ use robocap::live::deploy::load_setup;
 use robocap::live::grasp::{run_grasp, substance_to_pour, GraspJob, GraspSetup};
 use robocap::live::refusal::Refused;
 use robocap::live::session::{
-    run_pour_with, PourJob, PourPolicy, PourReport, PourSetup, PourStatus,
+    run_pour_with, CalibrationCheck, PourJob, PourPolicy, PourReport, PourSetup, PourStatus,
 };
 use robocap::pwp::PwpModel;
 use robocap::rig::virtual_rig_setup;
@@ -116,6 +116,12 @@ pub struct PourArgs {
     /// built from).
     #[arg(long, value_name = "FILE")]
     pub bc_model: Option<PathBuf>,
+    /// Pour even though the overpour calibration's [provenance] differs from this setup (another
+    /// PWP, speed, container, fill or rig) or is missing. Without it robocap refuses before the
+    /// arm moves and names what differs; with it the trial's meta.json records what differed
+    /// (`calibration_check`).
+    #[arg(long)]
+    pub override_calibration: bool,
 }
 
 /// `--policy`.
@@ -163,6 +169,7 @@ pub fn run(args: PourArgs) -> Result<()> {
     let report = match &args.config {
         Some(path) => {
             let mut setup = load_setup(path)?;
+            setup.calibration_check = calibration_check(&args);
             if let Some(out) = &args.out {
                 setup.out_dir = out.clone();
             }
@@ -208,6 +215,15 @@ fn ending(r: &PourReport) -> Result<()> {
 
 /// `--substance auto`.
 const AUTO: &str = "auto";
+
+/// `--override-calibration`.
+fn calibration_check(args: &PourArgs) -> CalibrationCheck {
+    if args.override_calibration {
+        CalibrationCheck::Override
+    } else {
+        CalibrationCheck::Enforce
+    }
+}
 
 fn parse_probability(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
@@ -292,6 +308,13 @@ fn pour_on_virtual_rig(
     })?;
     if let Some(p) = args.min_probability {
         setup.classify.min_probability = p;
+    }
+    setup.calibration_check = calibration_check(args);
+    // The rig knows its fill (nothing has left the container yet): the calibration's fills are
+    // checked against it, and the trial records it.
+    if job.fill_g.is_none() {
+        let t = rig.truth();
+        job.fill_g = Some(t.remaining_g + t.in_flight_g + t.poured_g);
     }
     println!(
         "robocap pour: {} g of {} on the virtual rig (teensy {} and {}, arm {}; policy {})",
