@@ -180,7 +180,22 @@ fn a_small_grid_runs_writes_its_files_and_its_summary_matches_the_csv() {
         let (fin, tru) = (r.final_g.unwrap(), r.true_g.unwrap());
         assert_eq!(r.error_g, Some(fin - 75.0));
         assert_eq!(r.abs_error_g, Some((fin - 75.0).abs()));
-        assert!(r.estimate_at_stop_g.unwrap() >= r.stop_weight_g.unwrap());
+        // The plan's stop weight is at the fit's mean flow; a flow-aware calibration (water's)
+        // rotates back at the stop weight for the flow of the moment, within its flow range.
+        let cal = robocap::stop::owe::load_for(
+            &project().join(VIRTUAL_RIG_CALIBRATION),
+            c.substance.name(),
+        )
+        .unwrap();
+        let slack = match cal.flow_range_g_s {
+            Some([lo, hi]) if cal.has_flow() => cal.c3.abs() * (hi - lo),
+            _ => 0.0,
+        };
+        assert!(
+            r.estimate_at_stop_g.unwrap() >= r.stop_weight_g.unwrap() - slack - 1e-9,
+            "{}",
+            r.summary_line()
+        );
         assert!(fin > 20.0 && tru > 20.0, "{}", r.summary_line());
         assert!(r.seconds > 5.0 && r.seconds < 90.0);
         assert_eq!(r.trace.is_some(), c.keep_trace);

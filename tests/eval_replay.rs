@@ -369,6 +369,7 @@ fn write_calibration_writes_one_loadable_modelled_file_per_substance() {
         .arg(out.path().join("replay"))
         .arg("--write-calibration")
         .arg(&cal)
+        .args(["--for-pwp", "models/pwp.safetensors"])
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&run.stdout);
@@ -409,6 +410,17 @@ fn write_calibration_writes_one_loadable_modelled_file_per_substance() {
         assert!(fit.contains_key("quadratic_loo_rmse_g") && fit.contains_key("model"));
         assert_eq!(c.has_flow(), fit["model"].as_str() == Some("flow"), "{s}");
         assert!(c.plan(90.0).is_ok(), "{s}");
+        // For the model trained on every pour (the folds stand in for it), this controller's
+        // speeds and the recordings' cup and fill; no rig.
+        let p = c.provenance.as_ref().unwrap();
+        let shipped =
+            robocap::stop::provenance::file_sha256(&manifest().join("models/pwp.safetensors"))
+                .unwrap();
+        assert_eq!(p.pwp_sha256.as_deref(), Some(shipped.as_str()), "{s}");
+        assert_eq!((p.forward_deg_s, p.back_deg_s), (Some(9.0), Some(30.0)));
+        assert_eq!(p.container.as_deref(), Some("pp"));
+        assert_eq!(p.fill_g, Some([150.0, 150.0]));
+        assert_eq!((p.rig.as_deref(), p.command_duration_s), (None, None));
     }
     // Without a leave-one-pour-out calibration there is nothing to fit.
     let run = Command::new(env!("CARGO_BIN_EXE_robocap"))
