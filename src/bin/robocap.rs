@@ -1,5 +1,5 @@
-//! `robocap`: the lab's command line for RoboCAP — run the Poured Weight Predictor over recorded
-//! pours and evaluate it (later: pour, rig, sim, ...).
+//! `robocap`: the lab's command line for RoboCAP: pour, record, classify, evaluate, benchmark,
+//! and the virtual rig.
 //!
 //! One module per subcommand under `src/bin/robocap/`, each with its clap `Args` struct and a
 //! `run(args) -> anyhow::Result<()>`; adding a subcommand is one module, one enum variant and
@@ -33,6 +33,8 @@ mod home;
 mod pour;
 #[path = "robocap/predict.rs"]
 mod predict;
+#[path = "robocap/record.rs"]
+mod record;
 #[path = "robocap/rig.rs"]
 mod rig;
 #[path = "robocap/sim.rs"]
@@ -40,24 +42,43 @@ mod sim;
 #[path = "robocap/soak.rs"]
 mod soak;
 
-const ABOUT: &str = "RoboCAP: capacitive-sensing precision pouring — prediction and evaluation";
+const ABOUT: &str =
+    "RoboCAP: capacitive-sensing precision pouring and classification with a UFactory xArm 7";
 
 const LONG_ABOUT: &str = "\
-RoboCAP: capacitive-sensing precision pouring with a UFactory xArm 7.
+RoboCAP: capacitive-sensing precision pouring and material classification with a UFactory
+xArm 7 whose gripper jaws carry 5 copper electrodes each, read by two Teensy LC at 100 Hz.
 
-A Poured Weight Predictor (PWP) reads each 0.1 s window of the gripper's 10 capacitance signals
-and predicts the grams that leave the container in it, plus the delays until they land on the
-scale. These subcommands run a trained PWP over recorded pours (datasets in the
-robocap-dataset/1 layout) and measure how well its running estimate follows the scale.
+A Poured Weight Predictor (PWP) reads each 0.1 s window of the 10 capacitance signals and
+estimates the grams leaving the container; a pinned 100 Hz control thread rotates the wrist
+back once the estimate reaches the stop weight that the substance's overpour calibration gives
+for the target. A classifier names the container and the substance from one 2 s closing of the
+gripper.
+
+Every live command runs on the lab's arm with --config robocap.toml (docs/deployment.md) or,
+without it, on the built-in virtual rig (simulated Teensys and scale on pseudo-terminals, a
+simulated xArm 7 on loopback TCP) through the same serial and TCP code.
+
+  pour, home, classify          one pour of a requested weight; bring the wrist upright; one grasp
+  record, collect-owe           training pours for a PWP; uncorrected pours for an overpour fit
+  predict, eval-pwp             run a PWP over recorded pours; its cross-validated tracking
+  eval-replay, eval-pour        the stop decision on real recordings; the paper's 200-pour test
+  eval-classify                 Table I of the paper on a grasp set
+  bench-loop, soak              the loop's latency against a bare thread; pours for hours
+  rig, sim                      the virtual rig as a server; simulated pour and grasp datasets
+
+Training is the other binary's: robocap-train pwp | owe | classify | bc (robocap-train --help).
+A new substance from nothing to a calibrated pour: docs/new-substance.md.
 
 Logging goes to stderr; set RUST_LOG (e.g. RUST_LOG=debug) to see more. Errors name the file
 at fault and make the exit code non-zero (the codes are listed below). `robocap help <command>`
 explains each command.
 
 Examples:
-  robocap predict --model models/pwp.safetensors --dataset data/pours --out out/pred --stride 0.01
-  robocap eval-pwp --model models/pwp-cv/fold-0.safetensors --model models/pwp-cv/fold-1.safetensors \\
-      --dataset data/pours --out out/eval-pwp";
+  robocap pour --target 100 --substance water
+  robocap pour --target 100 --substance water --config robocap.toml
+  robocap record --substance honey --trials 8 --out runs/honey-pours
+  robocap eval-pwp --dataset ../shared/data/robocap-pours-2023 --model models/pwp-cv";
 
 #[derive(Debug, Parser)]
 #[command(name = "robocap", version, about = ABOUT, long_about = LONG_ABOUT, after_long_help = exit::HELP)]
@@ -86,6 +107,8 @@ enum Command {
     CollectOwe(collect_owe::CollectOweArgs),
     #[command(about = pour::ABOUT, long_about = pour::LONG_ABOUT, after_long_help = exit::HELP)]
     Pour(pour::PourArgs),
+    #[command(about = record::ABOUT, long_about = record::LONG_ABOUT, after_long_help = exit::HELP)]
+    Record(record::RecordArgs),
     #[command(about = home::ABOUT, long_about = home::LONG_ABOUT)]
     Home(home::HomeArgs),
     #[command(about = classify::ABOUT, long_about = classify::LONG_ABOUT)]
@@ -110,6 +133,7 @@ fn main() -> ExitCode {
         Command::Sim(args) => sim::run(args),
         Command::CollectOwe(args) => collect_owe::run(args),
         Command::Pour(args) => pour::run(args),
+        Command::Record(args) => record::run(args),
         Command::Home(args) => home::run(args),
         Command::Classify(args) => classify::run(args),
         Command::BenchLoop(args) => bench_loop::run(args),

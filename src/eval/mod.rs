@@ -20,6 +20,7 @@ pub mod fit;
 pub mod owe_collect;
 pub mod pour_eval;
 pub mod pwp;
+pub mod record;
 pub mod replay;
 pub mod table;
 

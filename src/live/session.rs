@@ -27,6 +27,7 @@ use crate::io::teensy_reader::{
 use crate::io::ScaleSample;
 use crate::pwp::{PwpModel, PwpPredictor};
 use crate::stop::owe;
+use crate::stop::protocol::{protocol_controller, ProtocolMotion};
 use crate::stop::provenance::{self, Difference, PourConditions};
 use anyhow::{Context, Result};
 use robocap_controller::{ArmCommand, ArmEvent, JawSample};
@@ -131,7 +132,7 @@ pub struct PourJob {
 }
 
 /// How a pour decides to rotate back.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub enum PourPolicy {
     /// The PWP's estimate against the stop weight of the substance's overpour calibration.
     #[default]
@@ -142,14 +143,18 @@ pub enum PourPolicy {
         /// The BC weight file.
         model: PathBuf,
     },
+    /// The paper's training protocol (`robocap record`): tilt to the largest angle, hold,
+    /// rotate back; nothing decides and no model runs.
+    Protocol(ProtocolMotion),
 }
 
 impl PourPolicy {
-    /// `owe` or `bc`.
+    /// `owe`, `bc` or `protocol`.
     pub fn name(&self) -> &'static str {
         match self {
             PourPolicy::Owe => "owe",
             PourPolicy::Bc { .. } => "bc",
+            PourPolicy::Protocol(_) => "protocol",
         }
     }
 }
@@ -306,6 +311,17 @@ pub fn build_controller_with(
     job: &PourJob,
     policy: &PourPolicy,
 ) -> Result<BuiltController> {
+    if let PourPolicy::Protocol(motion) = policy {
+        let fill_g = job.fill_g.unwrap_or(job.target_g);
+        let controller = protocol_controller(motion, &setup.control, fill_g)
+            .context("the training protocol's settings")?;
+        return Ok(BuiltController {
+            controller,
+            plan: StopPlan::at_target(fill_g),
+            conditions: None,
+            calibration_check: None,
+        });
+    }
     if let PourPolicy::Bc { model } = policy {
         anyhow::ensure!(
             job.stop_at_estimate_g.is_none(),
@@ -379,6 +395,16 @@ pub fn build_controller_with(
         plan,
         conditions: Some(conditions),
         calibration_check: None,
+    })
+}
+
+/// The training protocol's motion as `meta.json` keeps it.
+pub fn protocol_json(m: &ProtocolMotion) -> serde_json::Value {
+    json!({
+        "forward_deg_s": m.forward_deg_s,
+        "max_angle_deg": m.max_angle_deg,
+        "hold_s": m.hold_s,
+        "back_deg_s": m.back_deg_s,
     })
 }
 
@@ -646,6 +672,9 @@ pub fn run_pour_with(
         }
         PourPolicy::Bc { model } => {
             extra.insert("model".into(), json!(model.display().to_string()));
+        }
+        PourPolicy::Protocol(motion) => {
+            extra.insert("protocol".into(), protocol_json(motion));
         }
     }
     if let Some(c) = &conditions {

@@ -7,11 +7,15 @@
 //! - [`BcRule`]: the behaviour-cloning baseline. The policy's probability of "rotate back" on
 //!   the current window, for the target, exceeds its threshold.
 //!
+//! - [`protocol::ProtocolRule`]: never; the training protocol's largest tilt and hold end the
+//!   forward phase (`robocap record`).
+//!
 //! A new rule is a new type implementing the trait; the tick does not change.
 
 pub mod bc;
 pub mod owe;
 pub mod owe_rule;
+pub mod protocol;
 pub mod provenance;
 
 pub use bc::{bc_controller, BcRule};

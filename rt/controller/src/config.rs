@@ -42,8 +42,13 @@ pub struct ControlConfig {
     pub forward_deg_s: f64,
     /// Rotate-back speed, deg/s. The overpour calibration holds for this speed only.
     pub back_deg_s: f64,
-    /// Largest tilt from the starting angle, deg; reaching it starts rotate-back.
+    /// Largest tilt from the starting angle, deg; reaching it starts rotate-back (after
+    /// `hold_at_max_s`).
     pub max_angle_deg: f64,
+    /// How long the wrist holds still at `max_angle_deg` before rotating back, s: 0 for a pour
+    /// (the largest tilt is a limit), a few seconds for recording the paper's training pours
+    /// (tilt to 123.5 deg, hold while the rest flows out; `robocap record`).
+    pub hold_at_max_s: f64,
     /// Longest forward pour, s; reaching it starts rotate-back.
     pub pour_time_limit_s: f64,
     /// After rotate-back, how long to wait for the last drops before the pour is done, s.
@@ -103,6 +108,7 @@ impl Default for ControlConfig {
             forward_deg_s: 9.0,
             back_deg_s: 30.0,
             max_angle_deg: 123.5,
+            hold_at_max_s: 0.0,
             pour_time_limit_s: 30.0,
             settle_s: 3.0,
             command_duration_s: 0.1,
@@ -155,6 +161,13 @@ impl ControlConfig {
                 "settle_s",
                 format!("[0, {MAX_SECONDS}]"),
                 self.settle_s,
+            ));
+        }
+        if !(self.hold_at_max_s.is_finite() && (0.0..=MAX_SECONDS).contains(&self.hold_at_max_s)) {
+            return Err(out_of_range(
+                "hold_at_max_s",
+                format!("[0, {MAX_SECONDS}]"),
+                self.hold_at_max_s,
             ));
         }
         if !(self.ready_min_s.is_finite() && self.ready_min_s >= 0.0) {

@@ -267,6 +267,8 @@ pub struct Controller {
     phase_since_ns: u64,
     /// When the wrist was first commanded (the pour began).
     moving_since_ns: Option<u64>,
+    /// When the wrist reached `max_angle_deg` and began holding there (`hold_at_max_s`).
+    holding_since_ns: Option<u64>,
     first_ns: Option<u64>,
     /// Joint 7 at upright, rad: every tilt is measured from it.
     upright_rad: f32,
@@ -322,6 +324,7 @@ impl Controller {
             phase: Phase::Ready,
             phase_since_ns: 0,
             moving_since_ns: None,
+            holding_since_ns: None,
             first_ns: None,
             upright_rad,
             reckoned_rad: 0.0,
@@ -743,8 +746,22 @@ impl Controller {
                     // if it counted one) is the estimate at rotate-back.
                     self.estimate_g = estimate_g;
                     (Phase::Back, reason)
-                } else if tilt_deg >= self.cfg.max_angle_deg {
-                    (Phase::Back, Reason::MaxAngle { tilt_deg })
+                } else if self.holding_since_ns.is_some() || tilt_deg >= self.cfg.max_angle_deg {
+                    // At the largest tilt: hold still for `hold_at_max_s`, then rotate back.
+                    let since = *self.holding_since_ns.get_or_insert(now);
+                    let held_s = now.saturating_sub(since) as f64 * 1e-9;
+                    if held_s >= self.cfg.hold_at_max_s {
+                        (Phase::Back, Reason::MaxAngle { tilt_deg })
+                    } else if in_phase_s >= self.cfg.pour_time_limit_s {
+                        (
+                            Phase::Back,
+                            Reason::TimeLimit {
+                                seconds: in_phase_s,
+                            },
+                        )
+                    } else {
+                        (Phase::Forward, Reason::Ready)
+                    }
                 } else if in_phase_s >= self.cfg.pour_time_limit_s {
                     (
                         Phase::Back,
@@ -793,6 +810,7 @@ impl Controller {
                 self.flow.clear();
                 self.streams.forget_holes();
                 self.moving_since_ns = Some(now);
+                self.holding_since_ns = None;
                 // The cup still stands: the last window is the pour's resting level, what a
                 // rest-referenced PWP reads every later window against.
                 self.window.write_to(&mut self.input);
@@ -825,6 +843,7 @@ impl Controller {
         };
         match self.phase {
             Phase::Ready => None,
+            Phase::Forward if self.holding_since_ns.is_some() => Some(wrist(0.0)),
             Phase::Forward => Some(wrist(self.cfg.forward_deg_s)),
             Phase::Back | Phase::Aborting => Some(wrist(-self.cfg.back_deg_s)),
             Phase::Settling | Phase::Done => entered.then(|| wrist(0.0)),

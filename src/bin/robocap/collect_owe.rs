@@ -128,7 +128,7 @@ pub struct CollectOweArgs {
 }
 
 /// `150` or `130:170`, grams.
-fn parse_fill(s: &str) -> Result<(f64, f64), String> {
+pub fn parse_fill(s: &str) -> Result<(f64, f64), String> {
     let num = |v: &str| -> Result<f64, String> {
         v.trim()
             .parse::<f64>()

@@ -271,6 +271,7 @@ fn classify_first(
                 .card
                 .substances
         }
+        PourPolicy::Protocol(_) => anyhow::bail!("the training protocol pours what it is told"),
     };
     let substance = substance_to_pour(&report, &known, setup.classify.min_probability)?;
     println!(
