@@ -746,22 +746,8 @@ impl Controller {
                     // if it counted one) is the estimate at rotate-back.
                     self.estimate_g = estimate_g;
                     (Phase::Back, reason)
-                } else if self.holding_since_ns.is_some() || tilt_deg >= self.cfg.max_angle_deg {
-                    // At the largest tilt: hold still for `hold_at_max_s`, then rotate back.
-                    let since = *self.holding_since_ns.get_or_insert(now);
-                    let held_s = now.saturating_sub(since) as f64 * 1e-9;
-                    if held_s >= self.cfg.hold_at_max_s {
-                        (Phase::Back, Reason::MaxAngle { tilt_deg })
-                    } else if in_phase_s >= self.cfg.pour_time_limit_s {
-                        (
-                            Phase::Back,
-                            Reason::TimeLimit {
-                                seconds: in_phase_s,
-                            },
-                        )
-                    } else {
-                        (Phase::Forward, Reason::Ready)
-                    }
+                } else if self.max_angle_held(now, tilt_deg) {
+                    (Phase::Back, Reason::MaxAngle { tilt_deg })
                 } else if in_phase_s >= self.cfg.pour_time_limit_s {
                     (
                         Phase::Back,
@@ -832,6 +818,16 @@ impl Controller {
             self.phase_since_ns = now;
         }
         (transition, self.command(now, transition.is_some()))
+    }
+
+    /// Whether the wrist has reached `max_angle_deg` and held there for `hold_at_max_s`; the
+    /// hold begins (and the forward command becomes zero) on the first tick at the angle.
+    fn max_angle_held(&mut self, now: u64, tilt_deg: f64) -> bool {
+        if self.holding_since_ns.is_none() && tilt_deg < self.cfg.max_angle_deg {
+            return false;
+        }
+        let since = *self.holding_since_ns.get_or_insert(now);
+        now.saturating_sub(since) as f64 * 1e-9 >= self.cfg.hold_at_max_s
     }
 
     /// The command of the phase just entered or continued.

@@ -282,7 +282,6 @@ fn run_live(a: &CollectOweArgs, config: &std::path::Path) -> Result<()> {
     use robocap::dataset::DatasetWriter;
     use robocap::live::deploy::load_setup;
     use robocap::live::session::{run_pour, PourJob, PourStatus};
-    use std::io::BufRead;
     use std::sync::atomic::Ordering;
     let mut setup = load_setup(config)?;
     setup.out_dir = a.out.clone();
@@ -328,15 +327,7 @@ fn run_live(a: &CollectOweArgs, config: &std::path::Path) -> Result<()> {
             break;
         }
         let id = &p.id;
-        if !a.no_prompt {
-            println!(
-                "next: {id}. Fill the container with {} g of {}, grip it, empty the receiving \
-                 cup, then press Enter (Ctrl-C to stop).",
-                a.fill.0, p.substance
-            );
-            let mut line = String::new();
-            stdin.read_line(&mut line)?;
-        }
+        crate::common::prompt_next(&mut stdin, a.no_prompt, id, a.fill.0, &p.substance)?;
         let job = PourJob {
             target_g: p.stop_g,
             substance: p.substance.clone(),

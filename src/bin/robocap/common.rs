@@ -174,3 +174,23 @@ pub fn check_targets(flag: &str, targets_g: &[f64]) -> Result<()> {
         None => Ok(()),
     }
 }
+
+/// Before a live pour of a collection: says what to set up and waits for Enter, unless
+/// `no_prompt` (an automated refill station).
+pub fn prompt_next(
+    stdin: &mut impl std::io::BufRead,
+    no_prompt: bool,
+    id: &str,
+    fill_g: f64,
+    substance: &str,
+) -> std::io::Result<()> {
+    if no_prompt {
+        return Ok(());
+    }
+    println!(
+        "next: {id}. Fill the container with {fill_g} g of {substance}, grip it, empty the \
+         receiving cup, then press Enter (Ctrl-C to stop)."
+    );
+    let mut line = String::new();
+    stdin.read_line(&mut line).map(|_| ())
+}

@@ -199,7 +199,6 @@ fn run_live(a: &RecordArgs, config: &std::path::Path, motion: ProtocolMotion) ->
     use robocap::dataset::DatasetWriter;
     use robocap::live::deploy::load_setup;
     use robocap::live::session::{run_pour_with, PourJob, PourPolicy, PourStatus};
-    use std::io::BufRead;
     use std::sync::atomic::Ordering;
     let mut setup = load_setup(config)?;
     setup.out_dir = a.out.clone();
@@ -222,15 +221,7 @@ fn run_live(a: &RecordArgs, config: &std::path::Path, motion: ProtocolMotion) ->
             break;
         }
         let id = trial_id(&a.substance, number);
-        if !a.no_prompt {
-            println!(
-                "next: {id}. Fill the container with {} g of {}, grip it, empty the receiving \
-                 cup, then press Enter (Ctrl-C to stop).",
-                a.fill.0, a.substance
-            );
-            let mut line = String::new();
-            stdin.read_line(&mut line)?;
-        }
+        crate::common::prompt_next(&mut stdin, a.no_prompt, &id, a.fill.0, &a.substance)?;
         let job = PourJob {
             target_g: a.fill.0,
             substance: a.substance.clone(),
