@@ -522,6 +522,7 @@ pub(crate) mod tests {
                     std: vec![1.0; 10],
                 },
                 context: Default::default(),
+                weights_dtype: Default::default(),
             },
             outputs: PwpCard::output_names(),
             training: TrainingInfo {

@@ -8,6 +8,8 @@
 //! - [`softmax`]: softmax over classes and cross entropy on logits.
 //! - [`adam`]: Adam with PyTorch's coupled weight decay, on the flat parameter buffer.
 //! - [`weights`]: safetensors files with checked loading.
+//! - [`half`]: f16/bf16 weights and a hand-written matrix-vector kernel (AVX2/F16C or portable).
+//! - [`half_mlp`]: the residual MLP's batch-1 inference on those weights.
 //! - [`bounds`]: limits on every size a model card can give, checked before any allocation.
 //!
 //! Every backward is checked against finite differences in the tests beside it.
@@ -15,6 +17,8 @@
 pub mod activation;
 pub mod adam;
 pub mod bounds;
+pub mod half;
+pub mod half_mlp;
 pub mod linear;
 pub mod mlp;
 pub mod plain;
@@ -24,4 +28,6 @@ pub mod weights;
 #[cfg(test)]
 pub(crate) mod testing;
 
+pub use half::WeightsDtype;
+pub use half_mlp::{HalfMlp, HalfWorkspace};
 pub use mlp::{EmbeddingSpec, MlpSpec, MlpWorkspace, ResidualMlp, TensorSlot, TrainCache};

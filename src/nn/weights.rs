@@ -1,10 +1,12 @@
-//! Weight files: safetensors with PyTorch names and `[out, in]` layouts, F32, little-endian.
+//! Weight files: safetensors with PyTorch names and `[out, in]` layouts, little-endian F32
+//! (or, for a model whose card says `weights_dtype`, F16 or BF16: [`super::half`]).
 //!
 //! Loading checks every tensor the architecture expects (name, dtype, shape, finite values)
 //! and fails with an error that names the file and the tensor, so that a bad file is refused at
 //! start-up, never discovered by the control loop.
 
 use super::bounds::BoundsError;
+use super::half::WeightsDtype;
 use super::mlp::{MlpSpec, ResidualMlp, TensorSlot};
 use safetensors::tensor::{Dtype, TensorView};
 use safetensors::SafeTensors;
@@ -47,7 +49,7 @@ pub enum WeightsError {
         tensor: String,
     },
     /// A tensor of another element type.
-    #[error("{path}: tensor `{tensor}` has dtype {found}, expected F32")]
+    #[error("{path}: tensor `{tensor}` has dtype {found}, expected {expected}")]
     Dtype {
         /// The file.
         path: PathBuf,
@@ -55,6 +57,8 @@ pub enum WeightsError {
         tensor: String,
         /// The dtype found.
         found: String,
+        /// The dtype the card says (F32 unless its `weights_dtype` says otherwise).
+        expected: String,
     },
     /// A tensor of another shape.
     #[error("{path}: tensor `{tensor}` has shape {found:?}, expected {expected:?}")]
@@ -77,7 +81,7 @@ pub enum WeightsError {
         error: BoundsError,
     },
     /// The architecture needs another number of values than the file's tensors hold.
-    #[error("{path}: the architecture needs {needed} F32 values, the file's tensors hold {found}")]
+    #[error("{path}: the architecture needs {needed} values, the file's tensors hold {found}")]
     Size {
         /// The file.
         path: PathBuf,
@@ -118,12 +122,34 @@ pub fn save_tensors(
     params: &[f32],
     metadata: Option<HashMap<String, String>>,
 ) -> Result<(), WeightsError> {
-    let bytes: Vec<u8> = params.iter().flat_map(|v| v.to_le_bytes()).collect();
+    save_tensors_as(path, slots, params, metadata, WeightsDtype::F32)
+}
+
+/// [`save_tensors`] storing every value as `dtype` (rounded to nearest, ties to even).
+///
+/// # Panics
+/// When a slot reaches past the end of `params`.
+pub fn save_tensors_as(
+    path: &Path,
+    slots: &[TensorSlot],
+    params: &[f32],
+    metadata: Option<HashMap<String, String>>,
+    dtype: WeightsDtype,
+) -> Result<(), WeightsError> {
+    let bytes: Vec<u8> = match dtype.half() {
+        None => params.iter().flat_map(|v| v.to_le_bytes()).collect(),
+        Some(h) => params
+            .iter()
+            .flat_map(|v| h.encode(*v).to_le_bytes())
+            .collect(),
+    };
+    let width = dtype.bytes();
     let views: Vec<(String, TensorView<'_>)> = slots
         .iter()
         .map(|s| {
-            let data = &bytes[s.offset * 4..(s.offset + s.len()) * 4];
-            let view = TensorView::new(Dtype::F32, s.shape.clone(), data).expect("consistent view");
+            let data = &bytes[s.offset * width..(s.offset + s.len()) * width];
+            let view = TensorView::new(safetensors_dtype(dtype), s.shape.clone(), data)
+                .expect("consistent view");
             (s.name.clone(), view)
         })
         .collect();
@@ -141,10 +167,42 @@ pub fn save_tensors(
     crate::output::write_atomic(path, &serialized).map_err(io)
 }
 
+/// The safetensors dtype of a [`WeightsDtype`].
+fn safetensors_dtype(dtype: WeightsDtype) -> Dtype {
+    match dtype {
+        WeightsDtype::F32 => Dtype::F32,
+        WeightsDtype::F16 => Dtype::F16,
+        WeightsDtype::Bf16 => Dtype::BF16,
+    }
+}
+
+/// Writes the parameters of `mlp` to `path`, every tensor as `dtype`.
+pub fn save_mlp_as(
+    path: &Path,
+    mlp: &ResidualMlp,
+    metadata: Option<HashMap<String, String>>,
+    dtype: WeightsDtype,
+) -> Result<(), WeightsError> {
+    save_tensors_as(path, &mlp.spec().tensors(), mlp.params(), metadata, dtype)
+}
+
 /// Reads a weight file for the architecture `spec`, checking every tensor.
 pub fn load_mlp(path: &Path, spec: MlpSpec) -> Result<ResidualMlp, WeightsError> {
+    load_mlp_as(path, spec, WeightsDtype::F32)
+}
+
+/// [`load_mlp`] of a file whose tensors are all `dtype`, widened to f32 (exactly).
+pub fn load_mlp_as(
+    path: &Path,
+    spec: MlpSpec,
+    dtype: WeightsDtype,
+) -> Result<ResidualMlp, WeightsError> {
     check_spec(path, &spec)?;
-    let params = load_tensors(path, &spec.tensors(), spec.param_count())?;
+    let bytes = std::fs::read(path).map_err(|error| WeightsError::Io {
+        path: path.to_owned(),
+        error,
+    })?;
+    let params = tensors_from_bytes_as(path, &bytes, &spec.tensors(), spec.param_count(), dtype)?;
     Ok(ResidualMlp::from_params(spec, params))
 }
 
@@ -190,6 +248,19 @@ pub fn tensors_from_bytes(
     slots: &[TensorSlot],
     param_count: usize,
 ) -> Result<Vec<f32>, WeightsError> {
+    tensors_from_bytes_as(path, bytes, slots, param_count, WeightsDtype::F32)
+}
+
+/// [`tensors_from_bytes`] of a file whose tensors are all `dtype`, widened to f32.
+pub fn tensors_from_bytes_as(
+    path: &Path,
+    bytes: &[u8],
+    slots: &[TensorSlot],
+    param_count: usize,
+    dtype: WeightsDtype,
+) -> Result<Vec<f32>, WeightsError> {
+    let expected = safetensors_dtype(dtype);
+    let width = dtype.bytes();
     let file = SafeTensors::deserialize(bytes).map_err(|e| WeightsError::Format {
         path: path.to_owned(),
         message: e.to_string(),
@@ -212,11 +283,12 @@ pub fn tensors_from_bytes(
             path: err_path(),
             tensor: slot.name.clone(),
         })?;
-        if view.dtype() != Dtype::F32 {
+        if view.dtype() != expected {
             return Err(WeightsError::Dtype {
                 path: err_path(),
                 tensor: slot.name.clone(),
                 found: format!("{:?}", view.dtype()),
+                expected: format!("{expected:?}"),
             });
         }
         if view.shape() != slot.shape.as_slice() {
@@ -229,7 +301,7 @@ pub fn tensors_from_bytes(
         }
         views.push(view);
     }
-    let in_file: usize = views.iter().map(|v| v.data().len() / 4).sum();
+    let in_file: usize = views.iter().map(|v| v.data().len() / width).sum();
     let laid_out = slots.iter().map(|s| s.offset.checked_add(s.len())).max();
     if in_file != param_count || laid_out.is_some_and(|end| end != Some(param_count)) {
         return Err(WeightsError::Size {
@@ -241,8 +313,15 @@ pub fn tensors_from_bytes(
     let mut params = vec![0.0f32; param_count];
     for (slot, view) in slots.iter().zip(&views) {
         let dst = &mut params[slot.range()];
-        for (i, (d, chunk)) in dst.iter_mut().zip(view.data().chunks_exact(4)).enumerate() {
-            let v = f32::from_le_bytes([chunk[0], chunk[1], chunk[2], chunk[3]]);
+        for (i, (d, chunk)) in dst
+            .iter_mut()
+            .zip(view.data().chunks_exact(width))
+            .enumerate()
+        {
+            let v = match dtype.half() {
+                None => f32::from_le_bytes([chunk[0], chunk[1], chunk[2], chunk[3]]),
+                Some(h) => h.decode(u16::from_le_bytes([chunk[0], chunk[1]])),
+            };
             if !v.is_finite() {
                 return Err(WeightsError::NonFinite {
                     path: path.to_owned(),
@@ -282,6 +361,24 @@ mod tests {
         save_mlp(&path, &mlp, None).unwrap();
         let back = load_mlp(&path, spec()).unwrap();
         assert_eq!(back.params(), mlp.params());
+    }
+
+    #[test]
+    fn half_files_round_trip_to_the_rounded_values_and_a_wrong_dtype_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.safetensors");
+        let mlp = ResidualMlp::init(spec(), &mut Rng::seed_from_u64(3));
+        for dtype in [WeightsDtype::F16, WeightsDtype::Bf16] {
+            save_mlp_as(&path, &mlp, None, dtype).unwrap();
+            let back = load_mlp_as(&path, spec(), dtype).unwrap();
+            let rounded: Vec<f32> = mlp.params().iter().map(|v| dtype.round(*v)).collect();
+            assert_eq!(back.params(), rounded.as_slice(), "{dtype:?}");
+            let e = load_mlp(&path, spec()).unwrap_err().to_string();
+            assert!(e.contains("expected F32") && e.contains("has dtype"), "{e}");
+        }
+        let bytes = std::fs::metadata(&path).unwrap().len();
+        save_mlp(&path, &mlp, None).unwrap();
+        assert!(bytes < std::fs::metadata(&path).unwrap().len());
     }
 
     #[test]

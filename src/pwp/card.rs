@@ -2,7 +2,7 @@
 
 use super::context::InputContext;
 use crate::nn::bounds::{bounded, product, MAX_ROWS, MAX_WIDTH};
-use crate::nn::MlpSpec;
+use crate::nn::{MlpSpec, WeightsDtype};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -338,6 +338,10 @@ pub struct PwpKind {
     /// What the network reads beyond the window (absent: nothing; [`InputContext`]).
     #[serde(default, skip_serializing_if = "InputContext::is_empty")]
     pub context: InputContext,
+    /// Element type of the weight file's tensors, and of the matrices the predictor runs
+    /// (absent: f32, faer; `f16`/`bf16`: [`crate::nn::half`], half the bytes).
+    #[serde(default, skip_serializing_if = "WeightsDtype::is_f32")]
+    pub weights_dtype: WeightsDtype,
 }
 
 impl CardKind for PwpKind {
@@ -402,6 +406,7 @@ impl PwpCard {
             input_reference: InputReference::Absolute,
             normalization,
             context: InputContext::default(),
+            weights_dtype: WeightsDtype::F32,
         };
         ModelCard::with_kind(
             architecture,

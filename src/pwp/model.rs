@@ -1,8 +1,8 @@
 //! A PWP on disk and in memory: safetensors weights plus the JSON card beside them.
 
 use super::card::{card_path, CardKind, PwpCard, PwpKind};
-use crate::nn::weights::{load_mlp, save_mlp, WeightsError};
-use crate::nn::ResidualMlp;
+use crate::nn::weights::{load_mlp_as, save_mlp_as, WeightsError};
+use crate::nn::{ResidualMlp, WeightsDtype};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -52,16 +52,40 @@ pub struct PwpModel {
 }
 
 impl PwpModel {
-    /// Loads `<path>` (safetensors) and the card beside it (`<stem>.json`), checking both.
+    /// Loads `<path>` (safetensors) and the card beside it (`<stem>.json`), checking both;
+    /// the tensors must be of the card's `weights_dtype` (f32 when absent).
     pub fn load(path: &Path) -> Result<Self, ModelError> {
         let card: PwpCard = read_card(path, PwpKind::MODEL, PwpCard::validate)?;
-        let mlp = load_mlp(path, card.architecture)?;
+        let mlp = load_mlp_as(path, card.architecture, card.kind.weights_dtype)?;
         Ok(PwpModel { mlp, card })
     }
 
-    /// Writes the weights to `path` and the card beside them.
+    /// Writes the weights to `path` (as the card's `weights_dtype`) and the card beside them.
     pub fn save(&self, path: &Path) -> Result<(), ModelError> {
-        write_model(path, &self.mlp, &self.card)
+        write_model_as(path, &self.mlp, &self.card, self.card.kind.weights_dtype)
+    }
+
+    /// This model with its weights rounded to `dtype` (nearest, ties to even) and the card
+    /// saying so, so that it saves as, and predicts with, `dtype` weights. The card's
+    /// `metrics` are those of the model it was converted from; `metrics.converted_from`
+    /// says so.
+    pub fn converted(&self, dtype: WeightsDtype) -> PwpModel {
+        let params: Vec<f32> = self.mlp.params().iter().map(|v| dtype.round(*v)).collect();
+        let mut card = self.card.clone();
+        if card.kind.weights_dtype != dtype {
+            card.metrics.insert(
+                "converted_from".into(),
+                serde_json::json!(format!(
+                    "{} weights; the other metrics are of those",
+                    card.kind.weights_dtype.name()
+                )),
+            );
+        }
+        card.kind.weights_dtype = dtype;
+        PwpModel {
+            mlp: ResidualMlp::from_params(*self.mlp.spec(), params),
+            card,
+        }
     }
 }
 
@@ -107,10 +131,20 @@ pub(crate) fn write_model<C: serde::Serialize>(
     mlp: &ResidualMlp,
     card: &C,
 ) -> Result<(), ModelError> {
+    write_model_as(weights, mlp, card, WeightsDtype::F32)
+}
+
+/// [`write_model`] with the tensors stored as `dtype`.
+fn write_model_as<C: serde::Serialize>(
+    weights: &Path,
+    mlp: &ResidualMlp,
+    card: &C,
+    dtype: WeightsDtype,
+) -> Result<(), ModelError> {
     // One key only: the header is written from a HashMap, whose iteration order differs
     // between maps, and the same model must give the same bytes.
     let meta = HashMap::from([("format".to_string(), "pt".to_string())]);
-    save_mlp(weights, mlp, Some(meta))?;
+    save_mlp_as(weights, mlp, Some(meta), dtype)?;
     let cpath = card_path(weights);
     let json = serde_json::to_string_pretty(card).expect("card serializes");
     crate::output::write_atomic(&cpath, (json + "\n").as_bytes())

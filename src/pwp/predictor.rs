@@ -3,7 +3,7 @@
 use super::context::{PastSamples, WindowContext};
 use super::input::InputEncoder;
 use super::model::PwpModel;
-use crate::nn::MlpWorkspace;
+use crate::nn::{HalfMlp, HalfWorkspace, MlpWorkspace};
 
 pub use robocap_controller::PwpOutput;
 
@@ -12,6 +12,9 @@ pub use robocap_controller::PwpOutput;
 pub struct PwpPredictor {
     model: PwpModel,
     workspace: MlpWorkspace,
+    /// The 16-bit matrices and their workspace, when the card's `weights_dtype` is f16 or
+    /// bf16: every forward then runs on them, one window at a time, and never on faer.
+    half: Option<(HalfMlp, HalfWorkspace)>,
     encoder: InputEncoder,
     /// Network inputs of the batch, `capacity x encoder.width()`.
     encoded: Vec<f32>,
@@ -23,7 +26,14 @@ impl PwpPredictor {
     pub fn new(model: PwpModel, capacity: usize) -> Self {
         let spec = *model.mlp.spec();
         let encoder = InputEncoder::new(&model.card);
+        let half = model
+            .card
+            .kind
+            .weights_dtype
+            .half()
+            .map(|h| (HalfMlp::from_mlp(&model.mlp, h), HalfWorkspace::new(&spec)));
         PwpPredictor {
+            half,
             workspace: MlpWorkspace::new(&spec, capacity),
             encoded: vec![0.0; capacity * encoder.width()],
             rows: vec![0; capacity],
@@ -49,13 +59,76 @@ impl PwpPredictor {
     /// deadline: a cold forward takes 3-4 times a hot one). Returns a value that depends on
     /// every line read, so the reads cannot be optimized away.
     pub fn warm(&self) -> f32 {
-        /// f32s per 64-byte cache line.
+        /// f32s, and 16-bit values, per 64-byte cache line.
         const LINE: usize = 16;
+        const HALF_LINE: usize = 32;
         let mut sum = 0.0f32;
-        for chunk in self.model.mlp.params().chunks(LINE) {
-            sum += chunk[0];
+        match &self.half {
+            None => {
+                for chunk in self.model.mlp.params().chunks(LINE) {
+                    sum += chunk[0];
+                }
+            }
+            Some((mlp, _)) => {
+                for w in mlp.matrices() {
+                    for chunk in w.bits().chunks(HALF_LINE) {
+                        sum += f32::from(chunk[0]);
+                    }
+                }
+            }
         }
         std::hint::black_box(sum)
+    }
+
+    /// What runs the forward: `f32 (faer)`, or the 16-bit type and kernel, e.g.
+    /// `f16 (avx2+fma+f16c)`.
+    pub fn weights_path(&self) -> String {
+        match &self.half {
+            None => "f32 (faer)".into(),
+            Some((mlp, _)) => format!(
+                "{} ({})",
+                self.model.card.kind.weights_dtype.name(),
+                mlp.kernel_name()
+            ),
+        }
+    }
+
+    /// Bytes of weights one forward reads (matrices, biases, one embedding row).
+    pub fn weight_bytes(&self) -> usize {
+        match &self.half {
+            Some((mlp, _)) => mlp.weight_bytes(),
+            None => {
+                let s = self.model.mlp.spec();
+                let emb = s.embedding.map_or(0, |e| e.rows * e.dim);
+                (self.model.mlp.params().len() - emb + s.embedding.map_or(0, |e| e.dim)) * 4
+            }
+        }
+    }
+
+    /// The network on one already encoded input (`x`: [`InputEncoder::width`] values, as
+    /// [`predict_batch`](Self::predict_batch) writes them) for embedding row `substance`:
+    /// the network outputs as they are (dw_g, offsets in samples), no unit conversion.
+    /// What the peer benchmark times against other runtimes. Allocates nothing.
+    pub fn forward_encoded(&mut self, x: &[f32], substance: usize) -> [f32; 3] {
+        let y = match &mut self.half {
+            Some((mlp, ws)) => mlp.forward(ws, x, substance),
+            None => self
+                .model
+                .mlp
+                .forward(&mut self.workspace, x, &[substance], 1),
+        };
+        [y[0], y[1], y[2]]
+    }
+
+    /// Encodes one window with its context into `dst` ([`InputEncoder::width`] values), as
+    /// the network reads it.
+    pub fn encode(&self, window: &[f32], ctx: &WindowContext, dst: &mut [f32]) {
+        self.encoder.encode(window, ctx, dst);
+    }
+
+    /// Network inputs per window ([`InputEncoder::width`]).
+    pub fn input_width(&self) -> usize {
+        self.encoder.width()
     }
 
     /// The model.
@@ -155,16 +228,31 @@ impl PwpPredictor {
         }
         self.rows[..batch].copy_from_slice(substances);
         let per_s = 1.0 / self.model.card.sample_rate_hz as f32;
-        let y = self
-            .model
-            .mlp
-            .forward(&mut self.workspace, &self.encoded, &self.rows, batch);
-        for (o, y) in out.iter_mut().zip(y.chunks_exact(3)) {
-            *o = PwpOutput {
-                dw_g: y[0],
-                o_start_s: y[1] * per_s,
-                o_end_s: y[2] * per_s,
-            };
+        let convert = |y: &[f32]| PwpOutput {
+            dw_g: y[0],
+            o_start_s: y[1] * per_s,
+            o_end_s: y[2] * per_s,
+        };
+        match &mut self.half {
+            // The 16-bit kernel is a matrix-vector product: one window at a time.
+            Some((mlp, ws)) => {
+                for ((o, x), row) in out
+                    .iter_mut()
+                    .zip(self.encoded.chunks_exact(width))
+                    .zip(&self.rows)
+                {
+                    *o = convert(mlp.forward(ws, x, *row));
+                }
+            }
+            None => {
+                let y =
+                    self.model
+                        .mlp
+                        .forward(&mut self.workspace, &self.encoded, &self.rows, batch);
+                for (o, y) in out.iter_mut().zip(y.chunks_exact(3)) {
+                    *o = convert(y);
+                }
+            }
         }
     }
 }
