@@ -13,7 +13,7 @@
 
 use std::hint::black_box;
 
-use robocap::nn::ResidualMlp;
+use robocap::nn::{ResidualMlp, WeightsDtype};
 use robocap::pwp::{
     paper_architecture, InputReference, Normalization, PwpCard, PwpModel, PwpPredictor,
     TrainingInfo,
@@ -32,8 +32,9 @@ const ELECTRODES: usize = 10;
 const CALLS: usize = 10_000;
 
 /// A predictor of absolute counts (the paper's) or, with `rest`, of counts relative to the
-/// pour's resting level plus the level.
-fn predictor(rest: bool) -> PwpPredictor {
+/// pour's resting level plus the level, its weights stored as `dtype` (f16 and bf16 run the
+/// 16-bit kernel, not faer).
+fn predictor(rest: bool, dtype: WeightsDtype) -> PwpPredictor {
     let mut spec = paper_architecture(SUBSTANCES, ELECTRODES);
     let reference = if rest {
         InputReference::Rest {
@@ -59,7 +60,7 @@ fn predictor(rest: bool) -> PwpPredictor {
     );
     card.kind.input_reference = reference;
     card.validate().unwrap();
-    PwpPredictor::new(PwpModel { mlp, card }, 1)
+    PwpPredictor::new(PwpModel { mlp, card }.converted(dtype), 1)
 }
 
 #[test]
@@ -67,7 +68,16 @@ fn pwp_predict_allocates_nothing_and_the_counter_works() {
     counting_alloc::assert_it_counts();
 
     for rest in [false, true] {
-        predicts_allocate_nothing(predictor(rest));
+        predicts_allocate_nothing(predictor(rest, WeightsDtype::F32));
+    }
+    for dtype in [WeightsDtype::F16, WeightsDtype::Bf16] {
+        let p = predictor(true, dtype);
+        assert!(
+            p.weights_path().starts_with(dtype.name()),
+            "{}",
+            p.weights_path()
+        );
+        predicts_allocate_nothing(p);
     }
 }
 
@@ -107,8 +117,9 @@ fn predicts_allocate_nothing(mut predictor: PwpPredictor) {
     } else {
         "absolute"
     };
+    let path = predictor.weights_path();
     println!(
-        "{kind}: warm-up predict: {warm_allocations} allocations; {CALLS} measured predicts: {during}"
+        "{kind}, {path}: warm-up predict: {warm_allocations} allocations; {CALLS} measured predicts: {during}"
     );
 
     assert!(all_finite, "a prediction was not finite");
@@ -119,7 +130,7 @@ fn predicts_allocate_nothing(mut predictor: PwpPredictor) {
     assert_eq!(
         during,
         0,
-        "{kind}: {CALLS} predictions made {during} allocations (all threads), {:.3} per call",
+        "{kind}, {path}: {CALLS} predictions made {during} allocations (all threads), {:.3} per call",
         during as f64 / CALLS as f64
     );
 }

@@ -15,6 +15,8 @@ use std::path::{Path, PathBuf};
 mod bc;
 #[path = "robocap-train/classify.rs"]
 mod classify;
+#[path = "robocap-train/convert.rs"]
+mod convert;
 #[path = "robocap-train/owe.rs"]
 mod owe;
 
@@ -66,6 +68,10 @@ robocap-train pwp --dataset lab-pours --substance honey --init models/pwp.safete
     /// Train the container and substance classifier (RoboCAP, SLURP) on closings.
     #[command(long_about = classify::LONG_ABOUT)]
     Classify(classify::ClassifyArgs),
+    /// Store a trained PWP's weights as f16 or bf16 (half the bytes; the predictor then runs
+    /// its 16-bit kernel).
+    #[command(long_about = convert::LONG_ABOUT)]
+    Convert(convert::ConvertArgs),
 }
 
 #[derive(Args)]
@@ -359,5 +365,6 @@ fn main() -> Result<()> {
         Command::BcDemos(args) => bc::run_demos(args),
         Command::Bc(args) => bc::run_train(args),
         Command::Classify(args) => classify::run(args),
+        Command::Convert(args) => convert::run(args),
     }
 }

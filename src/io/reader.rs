@@ -14,8 +14,10 @@
 use std::io;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::thread::JoinHandle;
+
+use robocap_rt::RtGrant;
 use std::time::Duration;
 
 use super::serial::{self, OpenError, PortEvent, PortHealth, SerialIn, READ_TIMEOUT};
@@ -43,6 +45,8 @@ pub struct ReaderThread<T> {
     own: Arc<AtomicBool>,
     /// `None` once joined.
     handle: Option<JoinHandle<T>>,
+    /// What the OS answered the thread's priority request, once the thread has asked.
+    grant: Arc<OnceLock<RtGrant>>,
 }
 
 impl<T: Send + 'static> ReaderThread<T> {
@@ -60,16 +64,19 @@ impl<T: Send + 'static> ReaderThread<T> {
             shared: shared_stop,
             own: own.clone(),
         };
+        let grant = Arc::new(OnceLock::new());
+        let answered = grant.clone();
         let handle = std::thread::Builder::new()
             .name(name.clone())
             .spawn(move || {
-                let _ = robocap_rt::request_priority(robocap_rt::IO_PRIORITY);
+                let _ = answered.set(robocap_rt::request_priority(robocap_rt::IO_PRIORITY));
                 body(flags)
             })?;
         Ok(ReaderThread {
             name,
             own,
             handle: Some(handle),
+            grant,
         })
     }
 }
@@ -83,6 +90,16 @@ impl<T> ReaderThread<T> {
     /// Whether the thread has ended.
     pub fn is_finished(&self) -> bool {
         self.handle.as_ref().is_none_or(JoinHandle::is_finished)
+    }
+
+    /// What the OS granted of the thread's request for `SCHED_FIFO`
+    /// [`robocap_rt::IO_PRIORITY`] (granted, or refused with the reason and how to grant it),
+    /// as the control thread's grant is reported; `None` until the thread has asked.
+    pub fn grant(&self) -> Option<ThreadGrant> {
+        self.grant.get().map(|grant| ThreadGrant {
+            thread: self.name.clone(),
+            grant: grant.clone(),
+        })
     }
 
     /// Asks this thread (not the others sharing its session's flag) to end; does not wait.
@@ -112,6 +129,16 @@ impl<T> Drop for ReaderThread<T> {
             self.halt_and_join();
         }
     }
+}
+
+/// What one I/O thread asked of the OS and was granted, for a session's report.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ThreadGrant {
+    /// The thread's name (`teensy0-reader`, `arm-command`, ...).
+    pub thread: String,
+    /// Its `SCHED_FIFO` request and the answer (no pinning, no mlockall: those are the
+    /// control thread's).
+    pub grant: RtGrant,
 }
 
 /// A reader thread could not be started.
@@ -216,6 +243,11 @@ impl<D: SerialDevice> SerialReader<D> {
     /// Whether its thread has ended (the shared stop flag was set).
     pub fn is_finished(&self) -> bool {
         self.thread.is_finished()
+    }
+
+    /// Its thread's real-time grant ([`ReaderThread::grant`]).
+    pub fn grant(&self) -> Option<ThreadGrant> {
+        self.thread.grant()
     }
 
     /// Stops this reader (not others watching the same `stop` flag), waits for its thread

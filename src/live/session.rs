@@ -20,6 +20,7 @@ use crate::feed::realtime::{
     spawn_control_thread, LoopConfig, LoopCounters, LoopResult, LoopRings,
 };
 use crate::io::arm::{spawn_arm_link, ArmLinkConfig, ArmLinkReport, XarmClient};
+use crate::io::reader::ThreadGrant;
 use crate::io::scale_reader::{spawn_scale_reader, ScaleReaderConfig, ScaleReaderReport};
 use crate::io::teensy_reader::{
     spawn_teensy_reader, TeensyFormat, TeensyReaderConfig, TeensyReaderReport,
@@ -177,6 +178,10 @@ pub struct PourReport {
     pub command_to_wire: Percentiles,
     /// What the control thread asked of the OS (core, `SCHED_FIFO`, mlockall) and was granted.
     pub realtime: RtGrant,
+    /// What each I/O thread (the Teensy and scale readers, the arm link's command and report
+    /// threads) asked of the OS (`SCHED_FIFO` [`robocap_rt::IO_PRIORITY`], below the control
+    /// thread's) and was granted.
+    pub io_realtime: Vec<ThreadGrant>,
     /// Each Teensy reader's device, format and counters at the end, jaw 0 then jaw 1.
     pub teensy: Vec<TeensyReaderReport>,
     /// The scale reader's device, baud rate and counters; `None` without a scale.
@@ -503,6 +508,11 @@ pub fn run_pour_with(
         }
         r.outcome = r.controller.outcome();
     }
+    // Every I/O thread asked for its priority first thing; by now each has its answer.
+    let mut io_realtime = Vec::new();
+    io_realtime.extend(readers.iter().filter_map(|r| r.grant()));
+    io_realtime.extend(scale_reader.as_ref().and_then(|r| r.grant()));
+    io_realtime.extend(arm.grants());
     let arm_report = arm.stop_and_join();
     io_stop.store(true, Ordering::Release);
     let teensy: Vec<TeensyReaderReport> = readers.into_iter().map(|r| r.stop_and_join()).collect();
@@ -612,6 +622,7 @@ pub fn run_pour_with(
         sample_age: result.sample_age.percentiles(),
         command_to_wire: result.command_to_wire.percentiles(),
         realtime: result.grant.clone(),
+        io_realtime,
         teensy,
         scale,
         arm: arm_report,

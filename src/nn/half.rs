@@ -13,13 +13,15 @@
 //!   weights widened with `vcvtph2ps` (f16) or a 16-bit shift (bf16).
 //! * Portable: the same arithmetic one lane at a time in plain Rust.
 //!
-//! Both follow one summation order, written out in [`row_portable`]: two 8-lane accumulators
-//! fed by fused multiply-adds over the columns, 16 at a time, then 8, added lane by lane and
-//! reduced pairwise (lanes `l` and `l + 4`, then `l` and `l + 2`, then 0 and 1), then the last
-//! `cols % 8` columns by scalar fused multiply-adds, then the bias. So the two kernels give
-//! bitwise the same result (the tests check it), and which one ran never changes a
-//! prediction. The f32 path (faer) sums in another order, so f16 weights differ from f32
-//! weights by rounding and by order.
+//! Rows are stored padded with zero weights to a multiple of 16 columns ([`HalfMatrix::stride`]),
+//! so both kernels run whole 16-column steps and no scalar tail (a software f16 conversion per
+//! leftover column cost more than the rest of a row). Both follow one summation order, written
+//! out in [`row_portable`]: two 8-lane accumulators fed by fused multiply-adds, columns
+//! `16k + l` into the first and `16k + 8 + l` into the second, added lane by lane and reduced
+//! pairwise (lanes `l` and `l + 4`, then `l` and `l + 2`, then 0 and 1), then the bias. So the
+//! two kernels give bitwise the same result (the tests check it), and which one ran never
+//! changes a prediction. The f32 path (faer) sums in another order, so f16 weights differ from
+//! f32 weights by rounding and by order.
 
 use half::{bf16, f16};
 use serde::{Deserialize, Serialize};
@@ -119,7 +121,13 @@ impl Half {
     }
 }
 
-/// A row-major `[rows, cols]` matrix of 16-bit weights (PyTorch's `[out, in]` layout).
+/// Columns of a padded row: a multiple of 16 (one step of both kernels).
+pub fn padded(cols: usize) -> usize {
+    cols.div_ceil(16) * 16
+}
+
+/// A row-major `[rows, cols]` matrix of 16-bit weights (PyTorch's `[out, in]` layout), each
+/// row padded with zero weights to [`stride`](Self::stride) columns.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HalfMatrix {
     half: Half,
@@ -135,11 +143,20 @@ impl HalfMatrix {
     /// When `values` does not hold `rows * cols` values.
     pub fn from_f32(half: Half, rows: usize, cols: usize, values: &[f32]) -> Self {
         assert_eq!(values.len(), rows * cols, "matrix length");
+        let stride = padded(cols);
+        let mut bits = vec![half.encode(0.0); rows * stride];
+        if cols > 0 {
+            for (dst, src) in bits.chunks_exact_mut(stride).zip(values.chunks_exact(cols)) {
+                for (d, v) in dst.iter_mut().zip(src) {
+                    *d = half.encode(*v);
+                }
+            }
+        }
         HalfMatrix {
             half,
             rows,
             cols,
-            bits: values.iter().map(|v| half.encode(*v)).collect(),
+            bits,
         }
     }
 
@@ -158,7 +175,13 @@ impl HalfMatrix {
         self.cols
     }
 
-    /// The stored bits, row after row.
+    /// Stored columns per row: `cols` rounded up to a multiple of 16, the padding zero
+    /// weights. [`matvec`]'s input has this length.
+    pub fn stride(&self) -> usize {
+        padded(self.cols)
+    }
+
+    /// The stored bits, row after row, [`stride`](Self::stride) per row.
     pub fn bits(&self) -> &[u16] {
         &self.bits
     }
@@ -213,16 +236,18 @@ impl Kernel {
     }
 }
 
-/// `y = W x + bias`: `y: [rows]`, `w: [rows, cols]`, `x: [cols]`, `bias: [rows]`. Allocates
-/// nothing. `kernel` must have been detected for `w`'s type (a kernel detected for bf16 on a
-/// CPU without F16C is replaced by the portable one for f16).
+/// `y = W x + bias`: `y: [rows]`, `w: [rows, cols]`, `x: [stride]` (the values past `cols`
+/// meet zero weights: keep them finite, e.g. zero), `bias: [rows]`. Allocates nothing.
+/// `kernel` should have been detected for `w`'s type; a kernel detected for bf16 on a CPU
+/// without F16C computes f16 with the portable code.
 ///
 /// # Panics
 /// When a slice's length differs from the matrix's shape.
 #[track_caller]
 pub fn matvec(kernel: Kernel, y: &mut [f32], w: &HalfMatrix, x: &[f32], bias: &[f32]) {
+    let stride = w.stride();
     assert_eq!(y.len(), w.rows, "output length");
-    assert_eq!(x.len(), w.cols, "input length");
+    assert_eq!(x.len(), stride, "input length (padded to a multiple of 16)");
     assert_eq!(bias.len(), w.rows, "bias length");
     match kernel.0 {
         #[cfg(target_arch = "x86_64")]
@@ -231,12 +256,12 @@ pub fn matvec(kernel: Kernel, y: &mut [f32], w: &HalfMatrix, x: &[f32], bias: &[
                 // SAFETY: a `Kernel` holds `Avx2` only when `detect` found AVX2 and FMA on
                 // this CPU, and F16C was just checked (the detection is cached: a load and a
                 // test); the lengths were checked above, as `avx2::matvec_f16` requires.
-                unsafe { avx2::matvec_f16(y, &w.bits, x, bias, w.cols) }
+                unsafe { avx2::matvec_f16(y, &w.bits, x, bias) }
             }
             Half::Bf16 => {
                 // SAFETY: a `Kernel` holds `Avx2` only when `detect` found AVX2 and FMA on
                 // this CPU; the lengths were checked above, as `avx2::matvec_bf16` requires.
-                unsafe { avx2::matvec_bf16(y, &w.bits, x, bias, w.cols) }
+                unsafe { avx2::matvec_bf16(y, &w.bits, x, bias) }
             }
             Half::F16 => matvec_portable(y, w, x, bias),
         },
@@ -246,39 +271,25 @@ pub fn matvec(kernel: Kernel, y: &mut [f32], w: &HalfMatrix, x: &[f32], bias: &[
 
 fn matvec_portable(y: &mut [f32], w: &HalfMatrix, x: &[f32], bias: &[f32]) {
     let half = w.half;
-    for ((y, row), b) in y.iter_mut().zip(w.bits.chunks_exact(w.cols)).zip(bias) {
+    for ((y, row), b) in y.iter_mut().zip(w.bits.chunks_exact(w.stride())).zip(bias) {
         *y = row_portable(half, row, x) + b;
     }
 }
 
-/// One row's dot product in the summation order both kernels follow (see the module docs).
+/// One padded row's dot product in the summation order both kernels follow (module docs).
 #[inline]
 fn row_portable(half: Half, w: &[u16], x: &[f32]) -> f32 {
-    let cols = x.len();
     let mut a = [0.0f32; 8];
     let mut b = [0.0f32; 8];
-    let main = cols / 16 * 16;
-    let mut i = 0;
-    while i < main {
+    for (w, x) in w.chunks_exact(16).zip(x.chunks_exact(16)) {
         for l in 0..8 {
-            a[l] = half.decode(w[i + l]).mul_add(x[i + l], a[l]);
-            b[l] = half.decode(w[i + 8 + l]).mul_add(x[i + 8 + l], b[l]);
+            a[l] = half.decode(w[l]).mul_add(x[l], a[l]);
+            b[l] = half.decode(w[8 + l]).mul_add(x[8 + l], b[l]);
         }
-        i += 16;
-    }
-    if cols - i >= 8 {
-        for l in 0..8 {
-            a[l] = half.decode(w[i + l]).mul_add(x[i + l], a[l]);
-        }
-        i += 8;
     }
     let s: [f32; 8] = std::array::from_fn(|l| a[l] + b[l]);
     let q: [f32; 4] = std::array::from_fn(|l| s[l] + s[l + 4]);
-    let mut t = (q[0] + q[2]) + (q[1] + q[3]);
-    for k in i..cols {
-        t = half.decode(w[k]).mul_add(x[k], t);
-    }
-    t
+    (q[0] + q[2]) + (q[1] + q[3])
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -325,45 +336,32 @@ mod avx2 {
     }
 
     macro_rules! kernel {
-        ($name:ident, $features:literal, $load:ident, $half:expr) => {
-            /// `y = W x + bias` for a row-major `[y.len(), cols]` matrix of 16-bit weights.
+        ($name:ident, $features:literal, $load:ident) => {
+            /// `y = W x + bias` for a row-major matrix of 16-bit weights, `x.len()` (a
+            /// multiple of 16) columns a row.
             ///
             /// # Safety
-            /// The CPU has the enabled features; `w.len() == y.len() * cols`,
-            /// `x.len() == cols`, `bias.len() == y.len()`.
+            /// The CPU has the enabled features; `x.len() % 16 == 0`,
+            /// `w.len() == y.len() * x.len()`, `bias.len() == y.len()`.
             #[target_feature(enable = $features)]
-            pub(super) unsafe fn $name(
-                y: &mut [f32],
-                w: &[u16],
-                x: &[f32],
-                bias: &[f32],
-                cols: usize,
-            ) {
+            pub(super) unsafe fn $name(y: &mut [f32], w: &[u16], x: &[f32], bias: &[f32]) {
                 let rows = y.len();
-                debug_assert!(w.len() == rows * cols && x.len() == cols && bias.len() == rows);
-                let main = cols / 16 * 16;
-                let has8 = cols - main >= 8;
-                let vec_end = main + if has8 { 8 } else { 0 };
+                let stride = x.len();
+                debug_assert!(stride % 16 == 0 && w.len() == rows * stride && bias.len() == rows);
                 let xp = x.as_ptr();
-                let tail = |row: &[u16], mut t: f32| {
-                    for k in vec_end..cols {
-                        t = $half.decode(row[k]).mul_add(x[k], t);
-                    }
-                    t
-                };
                 let mut o = 0;
                 // Four rows at a time share each load of x.
                 while o + 4 <= rows {
                     // SAFETY: rows o..o+4 lie inside `w` (o + 4 <= rows, w.len() = rows *
-                    // cols), and every load reads columns below `vec_end <= cols` of them
-                    // and of x; the CPU features are the caller's guarantee.
+                    // stride), and every load reads 8 values at a column i + 8 <= stride of
+                    // them and of x; the CPU features are the caller's guarantee.
                     let sums = unsafe {
                         let r: [*const u16; 4] =
-                            std::array::from_fn(|k| w.as_ptr().add((o + k) * cols));
+                            std::array::from_fn(|k| w.as_ptr().add((o + k) * stride));
                         let mut a = [_mm256_setzero_ps(); 4];
                         let mut b = [_mm256_setzero_ps(); 4];
                         let mut i = 0;
-                        while i < main {
+                        while i < stride {
                             let xa = _mm256_loadu_ps(xp.add(i));
                             let xb = _mm256_loadu_ps(xp.add(i + 8));
                             for k in 0..4 {
@@ -371,12 +369,6 @@ mod avx2 {
                                 b[k] = _mm256_fmadd_ps($load(r[k].add(i + 8)), xb, b[k]);
                             }
                             i += 16;
-                        }
-                        if has8 {
-                            let xa = _mm256_loadu_ps(xp.add(i));
-                            for k in 0..4 {
-                                a[k] = _mm256_fmadd_ps($load(r[k].add(i)), xa, a[k]);
-                            }
                         }
                         [
                             reduce(a[0], b[0]),
@@ -386,20 +378,18 @@ mod avx2 {
                         ]
                     };
                     for k in 0..4 {
-                        let row = &w[(o + k) * cols..(o + k + 1) * cols];
-                        y[o + k] = tail(row, sums[k]) + bias[o + k];
+                        y[o + k] = sums[k] + bias[o + k];
                     }
                     o += 4;
                 }
                 while o < rows {
-                    let row = &w[o * cols..(o + 1) * cols];
                     // SAFETY: as above, for the one row `o < rows`.
                     let sum = unsafe {
-                        let r = row.as_ptr();
+                        let r = w.as_ptr().add(o * stride);
                         let mut a = _mm256_setzero_ps();
                         let mut b = _mm256_setzero_ps();
                         let mut i = 0;
-                        while i < main {
+                        while i < stride {
                             a = _mm256_fmadd_ps($load(r.add(i)), _mm256_loadu_ps(xp.add(i)), a);
                             b = _mm256_fmadd_ps(
                                 $load(r.add(i + 8)),
@@ -408,20 +398,17 @@ mod avx2 {
                             );
                             i += 16;
                         }
-                        if has8 {
-                            a = _mm256_fmadd_ps($load(r.add(i)), _mm256_loadu_ps(xp.add(i)), a);
-                        }
                         reduce(a, b)
                     };
-                    y[o] = tail(row, sum) + bias[o];
+                    y[o] = sum + bias[o];
                     o += 1;
                 }
             }
         };
     }
 
-    kernel!(matvec_f16, "avx2,fma,f16c", load_f16, super::Half::F16);
-    kernel!(matvec_bf16, "avx2,fma", load_bf16, super::Half::Bf16);
+    kernel!(matvec_f16, "avx2,fma,f16c", load_f16);
+    kernel!(matvec_bf16, "avx2,fma", load_bf16);
 }
 
 #[cfg(test)]
@@ -432,7 +419,7 @@ mod tests {
     fn reference(w: &HalfMatrix, x: &[f32], bias: &[f32]) -> Vec<f64> {
         (0..w.rows)
             .map(|o| {
-                let row = &w.bits[o * w.cols..(o + 1) * w.cols];
+                let row = &w.bits[o * w.stride()..o * w.stride() + w.cols];
                 row.iter()
                     .zip(x)
                     .map(|(b, x)| w.half.decode(*b) as f64 * *x as f64)
@@ -465,7 +452,8 @@ mod tests {
             for &(rows, cols) in &SHAPES {
                 let values = rng.vec(rows * cols);
                 let w = HalfMatrix::from_f32(half, rows, cols, &values);
-                let x = rng.vec(cols);
+                let mut x = rng.vec(cols);
+                x.resize(w.stride(), 0.0);
                 let bias = rng.vec(rows);
                 let mut fast = vec![f32::NAN; rows];
                 let mut slow = vec![f32::NAN; rows];

@@ -5,7 +5,7 @@
 //! `h += ReLU(W_i h + b_i)`, then `W_o h + b_o` (+ ReLU). Only the matrices are 16-bit
 //! (99.9 % of the PWP's bytes); biases and the embedding stay f32, as do all activations.
 
-use super::half::{matvec, Half, HalfMatrix, Kernel};
+use super::half::{matvec, padded, Half, HalfMatrix, Kernel};
 use super::mlp::{MlpSpec, ResidualMlp};
 
 /// One layer: its 16-bit matrix and f32 bias.
@@ -26,7 +26,8 @@ pub struct HalfMlp {
     head: HalfLinear,
 }
 
-/// Preallocated activations of one [`HalfMlp::forward`].
+/// Preallocated activations of one [`HalfMlp::forward`]. The inputs of the products are
+/// padded with zeros to the matrices' [`HalfMatrix::stride`]; the padding is never written.
 #[derive(Debug, Clone)]
 pub struct HalfWorkspace {
     input: Vec<f32>,
@@ -39,8 +40,8 @@ impl HalfWorkspace {
     /// Buffers for one sample of `spec`; the only allocation inference makes.
     pub fn new(spec: &MlpSpec) -> Self {
         HalfWorkspace {
-            input: vec![0.0; spec.first_inputs()],
-            h: vec![0.0; spec.hidden],
+            input: vec![0.0; padded(spec.first_inputs())],
+            h: vec![0.0; padded(spec.hidden)],
             r: vec![0.0; spec.hidden],
             out: vec![0.0; spec.outputs],
         }
@@ -110,7 +111,8 @@ impl HalfMlp {
             .chain(std::iter::once(&self.head.w))
     }
 
-    /// Bytes a forward reads: the matrices (2 bytes a value), biases and one embedding row.
+    /// Bytes a forward reads: the matrices (2 bytes a value, padding included), biases and one
+    /// embedding row.
     pub fn weight_bytes(&self) -> usize {
         let m: usize = self.matrices().map(|w| w.bits().len() * 2).sum();
         let biases = (self.spec.hidden * (1 + self.spec.blocks) + self.spec.outputs) * 4;
@@ -125,21 +127,23 @@ impl HalfMlp {
     #[track_caller]
     pub fn forward<'w>(&self, ws: &'w mut HalfWorkspace, x: &[f32], row: usize) -> &'w [f32] {
         let s = &self.spec;
-        let n_in = s.inputs;
+        let (n_in, hidden) = (s.inputs, s.hidden);
         ws.input[..n_in].copy_from_slice(&x[..n_in]);
         if let Some(e) = s.embedding {
             assert!(row < e.rows, "embedding row");
-            ws.input[n_in..].copy_from_slice(&self.embedding[row * e.dim..(row + 1) * e.dim]);
+            ws.input[n_in..n_in + e.dim]
+                .copy_from_slice(&self.embedding[row * e.dim..(row + 1) * e.dim]);
         }
         let k = self.kernel;
         let p = &self.projection;
-        matvec(k, &mut ws.h, &p.w, &ws.input, &p.b);
-        relu(&mut ws.h);
+        let h = &mut ws.h[..hidden];
+        matvec(k, h, &p.w, &ws.input, &p.b);
+        relu(h);
         for block in &self.blocks {
             matvec(k, &mut ws.r, &block.w, &ws.h, &block.b);
             // As the f32 path: ReLU that keeps NaN, then the skip.
             relu(&mut ws.r);
-            for (h, r) in ws.h.iter_mut().zip(&ws.r) {
+            for (h, r) in ws.h[..hidden].iter_mut().zip(&ws.r) {
                 *h += r;
             }
         }

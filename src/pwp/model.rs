@@ -150,3 +150,75 @@ fn write_model_as<C: serde::Serialize>(
     crate::output::write_atomic(&cpath, (json + "\n").as_bytes())
         .map_err(|error| ModelError::Io { path: cpath, error })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pwp::{paper_architecture, Normalization, PwpPredictor, TrainingInfo};
+    use crate::rng::Rng;
+
+    fn model() -> PwpModel {
+        let spec = paper_architecture(2, 10);
+        let card = PwpCard::new(
+            spec,
+            vec!["water".into(), "rice".into()],
+            Normalization {
+                mean: vec![700.0; 10],
+                std: vec![20.0; 10],
+            },
+            TrainingInfo::untrained("test", 1),
+        );
+        PwpModel {
+            mlp: ResidualMlp::init(spec, &mut Rng::seed_from_u64(1)),
+            card,
+        }
+    }
+
+    #[test]
+    fn a_converted_model_saves_loads_and_predicts_with_its_dtype() {
+        let dir = tempfile::tempdir().unwrap();
+        let f32_model = model();
+        let path = dir.path().join("f32.safetensors");
+        f32_model.save(&path).unwrap();
+        let text = std::fs::read_to_string(card_path(&path)).unwrap();
+        assert!(
+            !text.contains("weights_dtype"),
+            "an f32 card reads as before"
+        );
+        let window: Vec<f32> = (0..100).map(|i| 690.0 + (i % 17) as f32).collect();
+        let mut reference = PwpPredictor::new(PwpModel::load(&path).unwrap(), 1);
+        assert_eq!(reference.weights_path(), "f32 (faer)");
+        let expected = reference.predict(&window, 1);
+        for dtype in [WeightsDtype::F16, WeightsDtype::Bf16] {
+            let half_path = dir.path().join(format!("{}.safetensors", dtype.name()));
+            f32_model.converted(dtype).save(&half_path).unwrap();
+            let loaded = PwpModel::load(&half_path).unwrap();
+            assert_eq!(loaded.card.kind.weights_dtype, dtype);
+            assert!(loaded.card.metrics.contains_key("converted_from"));
+            let mut p = PwpPredictor::new(loaded, 1);
+            assert!(p.weights_path().starts_with(dtype.name()));
+            let got = p.predict(&window, 1);
+            let tol = if dtype == WeightsDtype::F16 {
+                1e-2
+            } else {
+                1e-1
+            };
+            assert!(
+                (got.dw_g - expected.dw_g).abs() <= tol * expected.dw_g.abs().max(1.0),
+                "{dtype:?}: {got:?} vs {expected:?}"
+            );
+            // The same file read as f32 is refused, naming the dtype.
+            let mut wrong = loaded_card_as_f32(&half_path);
+            wrong.kind.weights_dtype = WeightsDtype::F32;
+            let e = crate::nn::weights::load_mlp(&half_path, wrong.architecture)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("expected F32"), "{e}");
+        }
+    }
+
+    fn loaded_card_as_f32(path: &Path) -> PwpCard {
+        let text = std::fs::read_to_string(card_path(path)).unwrap();
+        serde_json::from_str(&text).unwrap()
+    }
+}

@@ -474,6 +474,11 @@ fn print_report(r: &PourReport) {
     for line in r.realtime.to_string().lines() {
         println!("  {line}");
     }
+    for g in &r.io_realtime {
+        for line in g.grant.to_string().lines() {
+            println!("  {}: {line}", g.thread);
+        }
+    }
     match &r.trial_dir {
         Some(trial) => println!("  trial  {}", trial.display()),
         None if r.save_problems.is_empty() => {

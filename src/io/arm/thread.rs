@@ -48,7 +48,7 @@ use std::time::{Duration, Instant};
 use robocap_rt::now_ns;
 use serde::Serialize;
 
-use crate::io::reader::{ReaderThread, StopFlags};
+use crate::io::reader::{ReaderThread, StopFlags, ThreadGrant};
 use crate::io::reconnect::{Attempt, Reconnect};
 use crate::io::stats::counters;
 use crate::proto::xarm::cmd::{state, ReplyBody, Request};
@@ -184,6 +184,13 @@ struct CommandExit {
 }
 
 impl ArmLink {
+    /// The real-time grants of its command and report threads ([`ReaderThread::grant`]).
+    pub fn grants(&self) -> Vec<ThreadGrant> {
+        let command = self.command.as_ref().and_then(|t| t.grant());
+        let report = self.report.as_ref().and_then(|t| t.grant());
+        command.into_iter().chain(report).collect()
+    }
+
     /// The counters, live.
     pub fn stats(&self) -> &ArmLinkStats {
         &self.stats
