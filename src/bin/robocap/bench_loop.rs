@@ -257,15 +257,17 @@ pub fn run(args: BenchLoopArgs) -> Result<()> {
         ),
     }
     let (rss_start, rss_end) = (rss_at(&rss, RSS_SETTLED_S), rss.last().map(|r| r.1));
-    match (rss_start, rss_end) {
-        (Some(a), Some(b)) => println!(
+    let rss_peak = rss.iter().map(|r| r.1).max();
+    match (rss_start, rss_peak, rss_end) {
+        (Some(a), Some(peak), Some(b)) => println!(
             "resident memory (sampled every second): {:.1} MiB before the pour, {:.1} MiB \
-             {RSS_SETTLED_S} s in (devices up, memory locked), {:.1} MiB at the end: {:+} KiB \
-             over the run",
+             {RSS_SETTLED_S} s in (devices up, memory locked), peak {:.1} MiB ({:+} KiB over \
+             the settled figure), {:.1} MiB at the end (devices stopped)",
             rss.first().map_or(0.0, |r| r.1 as f64 / 1024.0),
             a as f64 / 1024.0,
+            peak as f64 / 1024.0,
+            peak as i64 - a as i64,
             b as f64 / 1024.0,
-            b as i64 - a as i64
         ),
         _ => println!("resident memory: /proc/self/status not readable"),
     }
@@ -318,6 +320,7 @@ pub fn run(args: BenchLoopArgs) -> Result<()> {
         "peers": peers.as_ref().map(|p| &p.doc),
         "rss_kib_start": rss_start,
         "rss_kib_end": rss_end,
+        "rss_kib_peak": rss_peak,
         "rss_kib_every_s": rss.iter().map(|r| r.1).collect::<Vec<u64>>(),
         "io_grants": report.io_realtime,
         "load": args.load,
@@ -519,13 +522,13 @@ fn histogram_png(h: &LatencyHistogram, title: &str, path: &Path) -> Result<()> {
         .map(|(i, c)| (i as f64 * width, (i + 1) as f64 * width, c))
         .collect();
     let title = format!(
-        "{title}: {} ticks, {beyond} above {top_us:.0} us, max {:.0} us",
+        "{title}: {} values, {beyond} above {top_us:.0} us, max {:.0} us",
         p.count, p.max_us
     );
     Histogram::new(title, "us", bins)
-        .marker(p.p50_us, format!("p50 {:.1}", p.p50_us))
-        .marker(p.p99_us, format!("p99 {:.1}", p.p99_us))
-        .marker(p.p999_us, format!("p99.9 {:.1}", p.p999_us))
+        .marker(p.p50_us, "p50")
+        .marker(p.p99_us, "p99")
+        .marker(p.p999_us, "p99.9")
         .save_png(path)
 }
 
