@@ -322,6 +322,24 @@ mod tests {
     }
 
     #[test]
+    fn a_thread_keeps_its_priority_answer_and_runs_whether_granted_or_refused() {
+        let shared = Arc::new(AtomicBool::new(false));
+        let t = ReaderThread::spawn("io-test-grant".into(), shared, |_| 7u8).unwrap();
+        while !t.is_finished() {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let g = t.grant().expect("the thread asks before its body runs");
+        assert_eq!(g.thread, "io-test-grant");
+        // Granted as root, refused (with how to grant it) otherwise: both are reported.
+        let text = g.grant.to_string();
+        assert!(
+            text.contains(&format!("SCHED_FIFO {}", robocap_rt::IO_PRIORITY)),
+            "{text}"
+        );
+        assert_eq!(t.join(), Some(7), "the body ran either way");
+    }
+
+    #[test]
     fn a_panic_is_reported_not_propagated() {
         let shared = Arc::new(AtomicBool::new(false));
         let t = ReaderThread::spawn("io-test-panic".into(), shared, |_| -> u8 {
