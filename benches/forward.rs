@@ -6,6 +6,8 @@
 //!   reads beyond its window (the wrist angle and 16 blocks of 0.2 s of history, 161 more
 //!   inputs), with the history's block means rebuilt from a ring of past samples each call,
 //!   as the control loop's rule does every frame: the context's cost in the tick.
+//! - `pwp_f16_forward_batch1`: `pwp_forward_batch1` with the weights converted to f16
+//!   (`PwpModel::converted`), run by the hand-written 16-bit kernel instead of faer.
 //! - `classifier_forward_batch1`: the material classifier's shape (2000 inputs, 4 blocks of 256,
 //!   81 classes), `ResidualMlp::forward` at batch 1.
 //! - `weights_stream_baseline`: one read of every f32 of the PWP's parameter buffer (~2 MB),
@@ -19,7 +21,7 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use robocap::nn::{MlpSpec, MlpWorkspace, ResidualMlp};
+use robocap::nn::{MlpSpec, MlpWorkspace, ResidualMlp, WeightsDtype};
 use robocap::pwp::{
     paper_architecture, HistorySpec, InputContext, InputReference, Normalization, PastSamples,
     PwpCard, PwpModel, PwpPredictor, ScalarNorm, TrainingInfo, WindowContext,
@@ -77,6 +79,10 @@ fn forward(c: &mut Criterion) {
         .collect();
     c.bench_function("pwp_forward_batch1", |b| {
         b.iter(|| predictor.predict(black_box(&window), black_box(2)))
+    });
+    let mut f16 = PwpPredictor::new(pwp_model().converted(WeightsDtype::F16), 1);
+    c.bench_function("pwp_f16_forward_batch1", |b| {
+        b.iter(|| f16.predict(black_box(&window), black_box(2)))
     });
 
     let history = HistorySpec {
