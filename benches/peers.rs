@@ -14,7 +14,7 @@
 //! - the floors: one pass over the f32 weights a forward reads, and over the 16-bit ones.
 //!
 //! The inputs are real windows: 512 windows spread over the 40 real pours of
-//! ../shared/data/robocap-pours-2023, encoded by robocap as the control loop encodes them
+//! `ROBOCAP_REAL_DATA` (default ../shared/data/robocap-pours-2023), encoded by robocap as the control loop encodes them
 //! (rest-referenced counts, wrist angle, history block means: `InputEncoder`), so every runtime
 //! times only the network. The peers' outputs are checked against robocap's f32 outputs on all
 //! 512 (max |difference|, bound 1e-3 in the network's units: grams per window and samples), and
@@ -188,7 +188,9 @@ fn main() -> anyhow::Result<()> {
         "ROBOCAP_PEERS_MODEL",
         root.join("models/pwp.safetensors").display().to_string(),
     ));
-    let dataset = root.join("../shared/data/robocap-pours-2023");
+    let dataset = std::env::var_os("ROBOCAP_REAL_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("../shared/data/robocap-pours-2023"));
     let calls: usize = env_or("ROBOCAP_PEERS_CALLS", "20000").parse()?;
     let cores = core_affinity::get_core_ids().unwrap_or_default();
     let core = std::env::var("ROBOCAP_PEERS_CORE")

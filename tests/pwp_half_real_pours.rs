@@ -33,7 +33,10 @@ fn crossing(w: &[f64], level: f64) -> Option<usize> {
 
 #[test]
 fn half_weights_keep_the_estimate_and_its_stop_crossings_on_the_real_pours() {
-    let data_dir = project().join("../shared/data/robocap-pours-2023");
+    // CI sets ROBOCAP_REAL_DATA (and fails without the data); elsewhere the shared folder.
+    let data_dir = std::env::var_os("ROBOCAP_REAL_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| project().join("../shared/data/robocap-pours-2023"));
     if !data_dir.join("dataset.json").exists() {
         println!("skipped: {} not found", data_dir.display());
         return;
@@ -42,6 +45,18 @@ fn half_weights_keep_the_estimate_and_its_stop_crossings_on_the_real_pours() {
     let model = PwpModel::load(&model_path).unwrap();
     let data = Dataset::load(&data_dir).unwrap();
     let mut f32p = batch_predictor(model.clone());
+    // The f32 estimate of every pour, once.
+    let reference: Vec<Vec<f64>> = data
+        .trials
+        .iter()
+        .map(|trial| {
+            predict_trial(&mut f32p, trial, 1)
+                .unwrap()
+                .iter()
+                .map(|r| r.w_hat_g)
+                .collect()
+        })
+        .collect();
     for (dtype, bound) in [
         (WeightsDtype::F16, F16_BOUND_G),
         (WeightsDtype::Bf16, BF16_BOUND_G),
@@ -49,12 +64,7 @@ fn half_weights_keep_the_estimate_and_its_stop_crossings_on_the_real_pours() {
         let mut halfp = batch_predictor(model.converted(dtype));
         let (mut max_diff, mut max_at_cross, mut crossings, mut shifted) = (0.0f64, 0.0f64, 0, 0);
         let mut worst_trial = String::new();
-        for trial in &data.trials {
-            let a: Vec<f64> = predict_trial(&mut f32p, trial, 1)
-                .unwrap()
-                .iter()
-                .map(|r| r.w_hat_g)
-                .collect();
+        for (trial, a) in data.trials.iter().zip(&reference) {
             let b: Vec<f64> = predict_trial(&mut halfp, trial, 1)
                 .unwrap()
                 .iter()

@@ -325,14 +325,16 @@ mod avx2 {
     }
 
     /// The pairwise reduction of the module docs: `(a + b)` lane by lane, then lanes `l` and
-    /// `l + 4`, then `l` and `l + 2`, then 0 and 1.
-    #[inline]
-    #[target_feature(enable = "avx2,fma")]
-    fn reduce(a: __m256, b: __m256) -> f32 {
-        let s = _mm256_add_ps(a, b);
-        let q = _mm_add_ps(_mm256_castps256_ps128(s), _mm256_extractf128_ps::<1>(s));
-        let r = _mm_add_ps(q, _mm_movehl_ps(q, q));
-        _mm_cvtss_f32(_mm_add_ss(r, _mm_shuffle_ps::<1>(r, r)))
+    /// `l + 4`, then `l` and `l + 2`, then 0 and 1. A macro, expanded inside the kernels'
+    /// unsafe blocks, rather than a function: a safe `#[target_feature]` function needs
+    /// Rust 1.86, and the workspace's rust-version is 1.85.
+    macro_rules! reduce {
+        ($a:expr, $b:expr) => {{
+            let s = _mm256_add_ps($a, $b);
+            let q = _mm_add_ps(_mm256_castps256_ps128(s), _mm256_extractf128_ps::<1>(s));
+            let r = _mm_add_ps(q, _mm_movehl_ps(q, q));
+            _mm_cvtss_f32(_mm_add_ss(r, _mm_shuffle_ps::<1>(r, r)))
+        }};
     }
 
     macro_rules! kernel {
@@ -371,10 +373,10 @@ mod avx2 {
                             i += 16;
                         }
                         [
-                            reduce(a[0], b[0]),
-                            reduce(a[1], b[1]),
-                            reduce(a[2], b[2]),
-                            reduce(a[3], b[3]),
+                            reduce!(a[0], b[0]),
+                            reduce!(a[1], b[1]),
+                            reduce!(a[2], b[2]),
+                            reduce!(a[3], b[3]),
                         ]
                     };
                     for k in 0..4 {
@@ -398,7 +400,7 @@ mod avx2 {
                             );
                             i += 16;
                         }
-                        reduce(a, b)
+                        reduce!(a, b)
                     };
                     y[o] = sum + bias[o];
                     o += 1;

@@ -4,6 +4,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use robocap::nn::WeightsDtype;
 use robocap::pwp::PwpModel;
+use sha2::{Digest, Sha256};
 use std::path::PathBuf;
 
 pub const LONG_ABOUT: &str = "\
@@ -12,8 +13,9 @@ the card beside the new file saying `weights_dtype`. A predictor loading it runs
 hand-written 16-bit matrix-vector kernel (AVX2 + F16C/FMA where the CPU has them, portable
 otherwise) on half the bytes of the f32 weights, which then stay in a core's L2 between control
 ticks. The card's metrics stay those of the model converted from (`metrics.converted_from` says
-so); measure the converted one with `robocap eval-pwp` (docs/benchmarks.md). Converting back to
-f32 gives the rounded values, not the original ones.
+so, `metrics.converted_from_sha256` names its weight file); measure the converted one with
+`robocap eval-pwp` (docs/benchmarks.md). Converting back to f32 gives the rounded values, not
+the original ones.
 
 Examples:
   robocap-train convert --model models/pwp.safetensors --dtype f16 --out models/pwp-f16.safetensors
@@ -48,7 +50,15 @@ pub fn run(args: ConvertArgs) -> Result<()> {
     let model =
         PwpModel::load(&args.model).with_context(|| format!("loading {}", args.model.display()))?;
     let from = model.card.kind.weights_dtype;
-    let converted = model.converted(args.dtype);
+    let mut converted = model.converted(args.dtype);
+    // The weight file's hash changes with its dtype; the card keeps the source's, so that what
+    // was fitted for the source (an overpour calibration's pwp_sha256) can be traced to it.
+    let source =
+        std::fs::read(&args.model).with_context(|| format!("reading {}", args.model.display()))?;
+    converted.card.metrics.insert(
+        "converted_from_sha256".into(),
+        serde_json::json!(format!("{:x}", Sha256::digest(&source))),
+    );
     let max_change = model
         .mlp
         .params()
