@@ -81,7 +81,7 @@ fn half_weights_keep_the_estimate_and_its_stop_crossings_on_the_real_pours() {
                 worst_trial = trial.id.clone();
             }
             for level in (1..=29).map(|k| 5.0 * k as f64) {
-                let (Some(ka), kb) = (crossing(&a, level), crossing(&b, level)) else {
+                let (Some(ka), kb) = (crossing(a, level), crossing(&b, level)) else {
                     continue;
                 };
                 crossings += 1;
