@@ -25,14 +25,14 @@ ptys, the scale reader, the arm link over TCP, the recorder, and the pinned cont
 running the PWP on every tick while the wrist tilts slowly forward: 1 deg/s, or slower for a
 run longer than the tilt range allows (at most 90% of max_angle_deg is reached at the end), so
 the pour never ends before --seconds however long that is, and the stop weight is never
-reached. In the same run, a bare cyclictest-style thread with the
-same period and priority, doing nothing but clock_nanosleep(TIMER_ABSTIME), runs on another
-core as the baseline: what this machine's scheduler gives any periodic thread.
+reached. In the same run, a bare cyclictest-style thread with the same period and priority,
+doing nothing but clock_nanosleep(TIMER_ABSTIME), runs on another core as the baseline: what
+this machine's scheduler gives any periodic thread.
 
 It prints both wake-up lateness histograms, the ratio of the loop's lateness to the baseline's
 at p99 and p99.9 (goal: the loop adds under 10% at p99.9), the tick's compute time, and the
 sample-to-command latency (from draining the newest sample to the command being in the arm's
-ring; goal: p99.9 under 200 us), plus each sample's age when drained and the arm thread's
+ring; goal: p99.9 under 150 us), plus each sample's age when drained and the arm thread's
 command-to-wire time. --load adds a busy thread on the baseline's core (the rig's and the I/O
 threads share that core: the control core is kept for the control thread).
 
@@ -40,8 +40,10 @@ Latency on a shared machine is noisy: compare the loop with the baseline of the 
 with another run's numbers. --weights f16 (or bf16) converts the model's weights and runs the
 16-bit kernel. After the loop, the PWP forward alone is timed on the control core (2,000
 calls) and, when target/peers/peers.json exists (`cargo bench --bench peers`), the peers'
-forwards of that run are shown beside it. The process's resident memory (RSS) is reported
-at the start and end: a long run doubles as a soak of the loop.
+forwards of that run are shown beside it. The process's resident memory (RSS) is sampled every
+second and reported before the pour, 5 s in, at its peak and at the end: a long run doubles as a
+soak of the loop. The real-time grants of the control thread, the I/O threads and the baseline
+are printed.
 
 Writes <out>/bench-loop.json, <out>/bench-loop.png (all histograms, log-2 buckets) and one
 <out>/hist-<name>.png per histogram (linear bins up to 1.5 x its p99.9, markers at p50, p99,
