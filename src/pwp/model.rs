@@ -1,8 +1,8 @@
 //! A PWP on disk and in memory: safetensors weights plus the JSON card beside them.
 
 use super::card::{card_path, CardKind, PwpCard, PwpKind};
-use crate::nn::weights::{load_mlp, save_mlp, WeightsError};
-use crate::nn::ResidualMlp;
+use crate::nn::weights::{load_mlp_as, save_mlp_as, WeightsError};
+use crate::nn::{ResidualMlp, WeightsDtype};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -52,16 +52,40 @@ pub struct PwpModel {
 }
 
 impl PwpModel {
-    /// Loads `<path>` (safetensors) and the card beside it (`<stem>.json`), checking both.
+    /// Loads `<path>` (safetensors) and the card beside it (`<stem>.json`), checking both;
+    /// the tensors must be of the card's `weights_dtype` (f32 when absent).
     pub fn load(path: &Path) -> Result<Self, ModelError> {
         let card: PwpCard = read_card(path, PwpKind::MODEL, PwpCard::validate)?;
-        let mlp = load_mlp(path, card.architecture)?;
+        let mlp = load_mlp_as(path, card.architecture, card.kind.weights_dtype)?;
         Ok(PwpModel { mlp, card })
     }
 
-    /// Writes the weights to `path` and the card beside them.
+    /// Writes the weights to `path` (as the card's `weights_dtype`) and the card beside them.
     pub fn save(&self, path: &Path) -> Result<(), ModelError> {
-        write_model(path, &self.mlp, &self.card)
+        write_model_as(path, &self.mlp, &self.card, self.card.kind.weights_dtype)
+    }
+
+    /// This model with its weights rounded to `dtype` (nearest, ties to even) and the card
+    /// saying so, so that it saves as, and predicts with, `dtype` weights. The card's
+    /// `metrics` are those of the model it was converted from; `metrics.converted_from`
+    /// says so.
+    pub fn converted(&self, dtype: WeightsDtype) -> PwpModel {
+        let params: Vec<f32> = self.mlp.params().iter().map(|v| dtype.round(*v)).collect();
+        let mut card = self.card.clone();
+        if card.kind.weights_dtype != dtype {
+            card.metrics.insert(
+                "converted_from".into(),
+                serde_json::json!(format!(
+                    "{} weights; the other metrics are of those",
+                    card.kind.weights_dtype.name()
+                )),
+            );
+        }
+        card.kind.weights_dtype = dtype;
+        PwpModel {
+            mlp: ResidualMlp::from_params(*self.mlp.spec(), params),
+            card,
+        }
     }
 }
 
@@ -107,12 +131,94 @@ pub(crate) fn write_model<C: serde::Serialize>(
     mlp: &ResidualMlp,
     card: &C,
 ) -> Result<(), ModelError> {
+    write_model_as(weights, mlp, card, WeightsDtype::F32)
+}
+
+/// [`write_model`] with the tensors stored as `dtype`.
+fn write_model_as<C: serde::Serialize>(
+    weights: &Path,
+    mlp: &ResidualMlp,
+    card: &C,
+    dtype: WeightsDtype,
+) -> Result<(), ModelError> {
     // One key only: the header is written from a HashMap, whose iteration order differs
     // between maps, and the same model must give the same bytes.
     let meta = HashMap::from([("format".to_string(), "pt".to_string())]);
-    save_mlp(weights, mlp, Some(meta))?;
+    save_mlp_as(weights, mlp, Some(meta), dtype)?;
     let cpath = card_path(weights);
     let json = serde_json::to_string_pretty(card).expect("card serializes");
     crate::output::write_atomic(&cpath, (json + "\n").as_bytes())
         .map_err(|error| ModelError::Io { path: cpath, error })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pwp::{paper_architecture, Normalization, PwpPredictor, TrainingInfo};
+    use crate::rng::Rng;
+
+    fn model() -> PwpModel {
+        let spec = paper_architecture(2, 10);
+        let card = PwpCard::new(
+            spec,
+            vec!["water".into(), "rice".into()],
+            Normalization {
+                mean: vec![700.0; 10],
+                std: vec![20.0; 10],
+            },
+            TrainingInfo::untrained("test", 1),
+        );
+        PwpModel {
+            mlp: ResidualMlp::init(spec, &mut Rng::seed_from_u64(1)),
+            card,
+        }
+    }
+
+    #[test]
+    fn a_converted_model_saves_loads_and_predicts_with_its_dtype() {
+        let dir = tempfile::tempdir().unwrap();
+        let f32_model = model();
+        let path = dir.path().join("f32.safetensors");
+        f32_model.save(&path).unwrap();
+        let text = std::fs::read_to_string(card_path(&path)).unwrap();
+        assert!(
+            !text.contains("weights_dtype"),
+            "an f32 card reads as before"
+        );
+        let window: Vec<f32> = (0..100).map(|i| 690.0 + (i % 17) as f32).collect();
+        let mut reference = PwpPredictor::new(PwpModel::load(&path).unwrap(), 1);
+        assert_eq!(reference.weights_path(), "f32 (faer)");
+        let expected = reference.predict(&window, 1);
+        for dtype in [WeightsDtype::F16, WeightsDtype::Bf16] {
+            let half_path = dir.path().join(format!("{}.safetensors", dtype.name()));
+            f32_model.converted(dtype).save(&half_path).unwrap();
+            let loaded = PwpModel::load(&half_path).unwrap();
+            assert_eq!(loaded.card.kind.weights_dtype, dtype);
+            assert!(loaded.card.metrics.contains_key("converted_from"));
+            let mut p = PwpPredictor::new(loaded, 1);
+            assert!(p.weights_path().starts_with(dtype.name()));
+            let got = p.predict(&window, 1);
+            let tol = if dtype == WeightsDtype::F16 {
+                1e-2
+            } else {
+                1e-1
+            };
+            assert!(
+                (got.dw_g - expected.dw_g).abs() <= tol * expected.dw_g.abs().max(1.0),
+                "{dtype:?}: {got:?} vs {expected:?}"
+            );
+            // The same file read as f32 is refused, naming the dtype.
+            let mut wrong = loaded_card_as_f32(&half_path);
+            wrong.kind.weights_dtype = WeightsDtype::F32;
+            let e = crate::nn::weights::load_mlp(&half_path, wrong.architecture)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("expected F32"), "{e}");
+        }
+    }
+
+    fn loaded_card_as_f32(path: &Path) -> PwpCard {
+        let text = std::fs::read_to_string(card_path(path)).unwrap();
+        serde_json::from_str(&text).unwrap()
+    }
 }
