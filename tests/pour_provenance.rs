@@ -182,3 +182,28 @@ fn an_overridden_check_pours_and_the_trial_records_what_differed() {
     assert_eq!(setup["rig"], "bench 2");
     assert_eq!(setup["pwp_sha256"].as_str().unwrap().len(), 64);
 }
+
+#[test]
+fn a_model_converted_to_half_size_weights_keeps_the_provenance_of_its_source() {
+    // Its estimates stay within 0.01 g of the source's (tests/pwp_half_real_pours.rs), so a
+    // calibration fitted with the source holds for it; another model's does not.
+    let dir = tempfile::tempdir().unwrap();
+    let half = dir.path().join("pwp-f16.safetensors");
+    let source = root().join(VIRTUAL_RIG_MODEL);
+    let o = Command::new(env!("CARGO_BIN_EXE_robocap-train"))
+        .args(["convert", "--dtype", "f16", "--model"])
+        .arg(&source)
+        .arg("--out")
+        .arg(&half)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let card = robocap::pwp::PwpModel::load(&half).unwrap().card;
+    let identity = robocap::stop::provenance::pwp_identity(&half, &card).unwrap();
+    let source_sha = robocap::stop::provenance::file_sha256(&source).unwrap();
+    assert_eq!(identity, source_sha);
+    assert_ne!(
+        robocap::stop::provenance::file_sha256(&half).unwrap(),
+        source_sha
+    );
+}

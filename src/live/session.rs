@@ -360,7 +360,7 @@ pub fn build_controller_with(
         .card
         .substance_row(&job.substance)
         .ok_or_else(unknown)?;
-    let sha = provenance::file_sha256(&setup.model)
+    let sha = provenance::pwp_identity(&setup.model, &model.card)
         .with_context(|| format!("reading the PWP {}", setup.model.display()))?;
     let conditions = PourConditions::new(sha, &setup.control, setup.rig.clone());
     let Some(stop_at) = job.stop_at_estimate_g else {

@@ -101,6 +101,21 @@ pub fn file_sha256(path: &Path) -> std::io::Result<String> {
     Ok(format!("{:x}", Sha256::digest(&bytes)))
 }
 
+/// The sha256 that names a PWP in provenance: its weight file's, or for a model converted to
+/// half-size weights (`robocap-train convert`, card `metrics.converted_from_sha256`) the file
+/// it was converted from, whose estimates it keeps within 0.01 g (docs/benchmarks.md): an
+/// overpour fitted with one holds for the other.
+pub fn pwp_identity(weights: &Path, card: &crate::pwp::PwpCard) -> std::io::Result<String> {
+    match card
+        .metrics
+        .get("converted_from_sha256")
+        .and_then(|v| v.as_str())
+    {
+        Some(source) => Ok(source.to_owned()),
+        None => file_sha256(weights),
+    }
+}
+
 /// A calibration's `[provenance]`: what it was fitted for.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
