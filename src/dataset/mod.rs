@@ -72,6 +72,20 @@ pub const WEIGHT_FILE: &str = "weight.csv";
 /// A trial's wrist-angle series ([`ArmSeries`]), optional.
 pub const ARM_FILE: &str = "arm.csv";
 
+/// The texts of a trial's files: what [`Trial::load`] reads from a trial directory and
+/// [`Trial::write`] writes into one (`None`: the optional file is absent).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TrialFiles {
+    /// `meta.json`.
+    pub meta: String,
+    /// `capacitance.csv`.
+    pub capacitance: String,
+    /// `weight.csv`, if present.
+    pub weight: Option<String>,
+    /// `arm.csv`, if present.
+    pub arm: Option<String>,
+}
+
 /// One recording.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Trial {
@@ -130,8 +144,8 @@ fn check_id(id: &str) -> Result<(), InvalidData> {
 
 impl Trial {
     /// Loads `<dir>/meta.json`, `capacitance.csv` and, if present, `weight.csv` and `arm.csv`.
-    /// The id is the directory's name. Returns the first problem found (files are checked in
-    /// that order).
+    /// The id is the directory's name. Returns the first problem found: a file that cannot be
+    /// read, then the files' contents in that order ([`Trial::parse`]).
     pub fn load(dir: &Path) -> Result<Trial, TrialError> {
         let id = dir
             .file_name()
@@ -152,26 +166,32 @@ impl Trial {
             Err(e) => return Err(TrialError::file(dir, format!("cannot read: {e}"))),
         }
 
-        let path = dir.join(META_FILE);
-        let text = read_file(&path, true)?.expect("required");
-        let meta = meta::read_meta(&path, &text)?;
+        let read = |name: &str, required: bool| read_file(&dir.join(name), required);
+        let files = TrialFiles {
+            meta: read(META_FILE, true)?.expect("required"),
+            capacitance: read(CAPACITANCE_FILE, true)?.expect("required"),
+            weight: read(WEIGHT_FILE, false)?,
+            arm: read(ARM_FILE, false)?,
+        };
+        Trial::parse(id, dir, &files)
+    }
 
-        let path = dir.join(CAPACITANCE_FILE);
-        let text = read_file(&path, true)?.expect("required");
-        let capacitance = series::read_capacitance(&path, &text)?;
-
-        let path = dir.join(WEIGHT_FILE);
-        let weight = match read_file(&path, false)? {
-            Some(text) => Some(series::read_weight(&path, &text)?),
+    /// Parses a trial from its files' texts; `dir` is the trial's directory, to name files in
+    /// errors. The parsing half of [`Trial::load`], for callers that hold the texts already
+    /// (the fuzz targets, tests). Returns the first problem found (files are checked in the
+    /// order of [`TrialFiles`]' fields).
+    pub fn parse(id: String, dir: &Path, files: &TrialFiles) -> Result<Trial, TrialError> {
+        let meta = meta::read_meta(&dir.join(META_FILE), &files.meta)?;
+        let capacitance =
+            series::read_capacitance(&dir.join(CAPACITANCE_FILE), &files.capacitance)?;
+        let weight = match &files.weight {
+            Some(text) => Some(series::read_weight(&dir.join(WEIGHT_FILE), text)?),
             None => None,
         };
-
-        let path = dir.join(ARM_FILE);
-        let arm = match read_file(&path, false)? {
-            Some(text) => Some(series::read_arm(&path, &text)?),
+        let arm = match &files.arm {
+            Some(text) => Some(series::read_arm(&dir.join(ARM_FILE), text)?),
             None => None,
         };
-
         Ok(Trial {
             id,
             meta,
@@ -179,6 +199,13 @@ impl Trial {
             weight,
             arm,
         })
+    }
+
+    /// The texts [`Trial::write`] writes into `dir` (named in errors), after the same checks:
+    /// the rendering half of the writer, for callers that need no directory.
+    pub fn to_files(&self, dir: &Path) -> Result<TrialFiles, DatasetError> {
+        self.validate(dir)?;
+        Ok(self.files())
     }
 
     /// Writes `<trials_dir>/<id>/...`, creating directories as needed and replacing each file
@@ -210,18 +237,22 @@ impl Trial {
         Ok(())
     }
 
+    /// The (validated) trial's files as text.
+    fn files(&self) -> TrialFiles {
+        TrialFiles {
+            meta: meta::meta_json(&self.meta),
+            capacitance: series::capacitance_csv(&self.capacitance),
+            weight: self.weight.as_ref().map(series::weight_csv),
+            arm: self.arm.as_ref().map(series::arm_csv),
+        }
+    }
+
     /// Writes the (validated) trial's files into `dir` and removes optional files it lacks.
     fn install(&self, dir: &Path) -> Result<(), DatasetError> {
         create_dir_all(dir)?;
-        write_atomic(
-            dir,
-            CAPACITANCE_FILE,
-            &series::capacitance_csv(&self.capacitance),
-        )?;
-        let optional = [
-            (WEIGHT_FILE, self.weight.as_ref().map(series::weight_csv)),
-            (ARM_FILE, self.arm.as_ref().map(series::arm_csv)),
-        ];
+        let files = self.files();
+        write_atomic(dir, CAPACITANCE_FILE, &files.capacitance)?;
+        let optional = [(WEIGHT_FILE, files.weight), (ARM_FILE, files.arm)];
         for (name, contents) in optional {
             match contents {
                 Some(contents) => write_atomic(dir, name, &contents)?,
@@ -237,7 +268,7 @@ impl Trial {
             }
         }
         // meta.json last: it is what makes a directory a trial.
-        write_atomic(dir, META_FILE, &meta::meta_json(&self.meta))
+        write_atomic(dir, META_FILE, &files.meta)
     }
 
     /// SHA-256 of what the trial recorded: its capacitance (times and counts) and its scale
