@@ -1,11 +1,11 @@
 //! The BC network on disk and in memory: safetensors weights plus the JSON card beside them,
 //! loaded with the same checks as the PWP ([`crate::pwp::PwpModel`]).
 
-use crate::nn::weights::load_mlp;
+use crate::nn::weights::mlp_from_bytes;
 use crate::nn::{EmbeddingSpec, MlpSpec, ResidualMlp};
 use crate::pwp::card::{CardError, CardKind, ModelCard};
-use crate::pwp::model::{read_card, write_model};
-use crate::pwp::{ModelError, Normalization, TrainingInfo, WINDOW_SAMPLES};
+use crate::pwp::model::{parse_card, read_model_files, write_model};
+use crate::pwp::{card_path, ModelError, Normalization, TrainingInfo, WINDOW_SAMPLES};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -117,8 +117,15 @@ impl BcModel {
     /// card's own consistency, then every tensor's name, shape, dtype and finiteness against
     /// the card's architecture.
     pub fn load(path: &Path) -> Result<Self, ModelError> {
-        let card: BcCard = read_card(path, BcKind::MODEL, BcCard::validate)?;
-        let mlp = load_mlp(path, card.architecture)?;
+        let (card, weights) = read_model_files(path)?;
+        BcModel::from_bytes(path, &card, &weights)
+    }
+
+    /// [`BcModel::load`] on the files already read: the card's JSON and the weight file's
+    /// bytes (`path`, the weight file, and the card beside it name them in errors).
+    pub fn from_bytes(path: &Path, card: &str, weights: &[u8]) -> Result<Self, ModelError> {
+        let card: BcCard = parse_card(&card_path(path), card, BcKind::MODEL, BcCard::validate)?;
+        let mlp = mlp_from_bytes(path, weights, card.architecture)?;
         Ok(BcModel { mlp, card })
     }
 

@@ -5,9 +5,9 @@
 use super::card::{CardError, ClassifierCard, ClassifierNetwork, CLASSIFIER_MODEL};
 use super::slurp::{SlurpNet, SlurpSpec};
 use crate::nn::mlp::TensorSlot;
-use crate::nn::weights::{load_tensors, save_tensors};
+use crate::nn::weights::{save_tensors, tensors_from_bytes};
 use crate::nn::ResidualMlp;
-use crate::pwp::model::read_card;
+use crate::pwp::model::{parse_card, read_model_files};
 use crate::pwp::{card_path, ModelError};
 use std::collections::HashMap;
 use std::path::Path;
@@ -51,18 +51,30 @@ pub struct ClassifierModel {
 impl ClassifierModel {
     /// Loads `<path>` (safetensors) and the card beside it (`<stem>.json`), checking both.
     pub fn load(path: &Path) -> Result<Self, ModelError> {
-        let card: ClassifierCard = read_card(path, CLASSIFIER_MODEL, |c: &ClassifierCard| {
-            c.validate().map_err(|e| e.to_string())
-        })?;
+        let (card, weights) = read_model_files(path)?;
+        ClassifierModel::from_bytes(path, &card, &weights)
+    }
+
+    /// [`ClassifierModel::load`] on the files already read: the card's JSON and the weight
+    /// file's bytes (`path`, the weight file, and the card beside it name them in errors).
+    pub fn from_bytes(path: &Path, card: &str, weights: &[u8]) -> Result<Self, ModelError> {
+        let card: ClassifierCard = parse_card(
+            &card_path(path),
+            card,
+            CLASSIFIER_MODEL,
+            |c: &ClassifierCard| c.validate().map_err(|e| e.to_string()),
+        )?;
         let net = match &card.network {
             ClassifierNetwork::Robocap { architecture } => {
                 let spec = *architecture;
-                let params = load_tensors(path, &spec.tensors(), spec.param_count())?;
+                let params =
+                    tensors_from_bytes(path, weights, &spec.tensors(), spec.param_count())?;
                 ClassifierNet::Robocap(ResidualMlp::from_params(spec, params))
             }
             ClassifierNetwork::Slurp(spec) => {
                 let spec: SlurpSpec = spec.clone();
-                let params = load_tensors(path, &spec.tensors(), spec.param_count())?;
+                let params =
+                    tensors_from_bytes(path, weights, &spec.tensors(), spec.param_count())?;
                 ClassifierNet::Slurp(SlurpNet::from_params(spec, params))
             }
         };

@@ -1,7 +1,7 @@
 //! A PWP on disk and in memory: safetensors weights plus the JSON card beside them.
 
 use super::card::{card_path, CardKind, PwpCard, PwpKind};
-use crate::nn::weights::{load_mlp, save_mlp, WeightsError};
+use crate::nn::weights::{mlp_from_bytes, save_mlp, WeightsError};
 use crate::nn::ResidualMlp;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -54,8 +54,15 @@ pub struct PwpModel {
 impl PwpModel {
     /// Loads `<path>` (safetensors) and the card beside it (`<stem>.json`), checking both.
     pub fn load(path: &Path) -> Result<Self, ModelError> {
-        let card: PwpCard = read_card(path, PwpKind::MODEL, PwpCard::validate)?;
-        let mlp = load_mlp(path, card.architecture)?;
+        let (card, weights) = read_model_files(path)?;
+        PwpModel::from_bytes(path, &card, &weights)
+    }
+
+    /// [`PwpModel::load`] on the files already read: the card's JSON and the weight file's
+    /// bytes (`path`, the weight file, and the card beside it name them in errors).
+    pub fn from_bytes(path: &Path, card: &str, weights: &[u8]) -> Result<Self, ModelError> {
+        let card: PwpCard = parse_card(&card_path(path), card, PwpKind::MODEL, PwpCard::validate)?;
+        let mlp = mlp_from_bytes(path, weights, card.architecture)?;
         Ok(PwpModel { mlp, card })
     }
 
@@ -65,37 +72,49 @@ impl PwpModel {
     }
 }
 
-/// Reads the model card beside `weights` (`<stem>.json`) and checks it with `validate`. A card
-/// of another kind of model (its `model` key is not `kind`) is named as such, not reported as
-/// a missing field. One definition for every model robocap loads (PWP, BC).
-pub(crate) fn read_card<C: serde::de::DeserializeOwned, E: std::fmt::Display>(
-    weights: &Path,
-    kind: &str,
-    validate: impl FnOnce(&C) -> Result<(), E>,
-) -> Result<C, ModelError> {
+/// Reads the weight file `weights` and the model card beside it (`<stem>.json`): what every
+/// model's `load` reads before its `from_bytes` checks it.
+pub(crate) fn read_model_files(weights: &Path) -> Result<(String, Vec<u8>), ModelError> {
     let cpath = card_path(weights);
-    let text = std::fs::read_to_string(&cpath).map_err(|error| ModelError::Io {
+    let card = std::fs::read_to_string(&cpath).map_err(|error| ModelError::Io {
         path: cpath.clone(),
         error,
     })?;
+    let bytes = std::fs::read(weights).map_err(|error| WeightsError::Io {
+        path: weights.to_owned(),
+        error,
+    })?;
+    Ok((card, bytes))
+}
+
+/// Parses a model card's text (`cpath` names it in errors) and checks it with `validate`. A
+/// card of another kind of model (its `model` key is not `kind`) is named as such, not
+/// reported as a missing field. One definition for every model robocap loads (PWP, BC,
+/// classifiers).
+pub(crate) fn parse_card<C: serde::de::DeserializeOwned, E: std::fmt::Display>(
+    cpath: &Path,
+    text: &str,
+    kind: &str,
+    validate: impl FnOnce(&C) -> Result<(), E>,
+) -> Result<C, ModelError> {
     let syntax = |e: serde_json::Error| ModelError::CardSyntax {
-        path: cpath.clone(),
+        path: cpath.to_owned(),
         line: e.line(),
         column: e.column(),
         message: e.to_string(),
     };
-    let value: serde_json::Value = serde_json::from_str(&text).map_err(syntax)?;
+    let value: serde_json::Value = serde_json::from_str(text).map_err(syntax)?;
     if let Some(found) = value.get("model").and_then(|m| m.as_str()) {
         if found != kind {
             return Err(ModelError::CardInvalid {
-                path: cpath.clone(),
+                path: cpath.to_owned(),
                 message: format!("model is `{found}`, expected `{kind}`"),
             });
         }
     }
-    let card: C = serde_json::from_str(&text).map_err(syntax)?;
+    let card: C = serde_json::from_str(text).map_err(syntax)?;
     validate(&card).map_err(|e| ModelError::CardInvalid {
-        path: cpath.clone(),
+        path: cpath.to_owned(),
         message: e.to_string(),
     })?;
     Ok(card)
