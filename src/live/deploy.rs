@@ -140,6 +140,21 @@ impl Default for OutputSection {
 
 /// `host` (default ports) or `host:port` (command port) to the two addresses.
 fn arm_addresses(arm: &str, report_port: Option<u16>) -> Result<(SocketAddr, SocketAddr)> {
+    arm_addresses_with(arm, report_port, |with_port| {
+        with_port
+            .to_socket_addrs()
+            .with_context(|| format!("devices.arm: cannot resolve `{arm}`"))?
+            .next()
+            .ok_or_else(|| anyhow!("devices.arm: `{arm}` resolves to no address"))
+    })
+}
+
+/// [`arm_addresses`] with `resolve` turning `host:port` into the command address.
+fn arm_addresses_with(
+    arm: &str,
+    report_port: Option<u16>,
+    resolve: impl FnOnce(&str) -> Result<SocketAddr>,
+) -> Result<(SocketAddr, SocketAddr)> {
     let with_port = if !arm.starts_with('[') && arm.matches(':').count() > 1 {
         format!("[{arm}]:{ARM_COMMAND_PORT}") // a bare IPv6 address
     } else if arm
@@ -150,11 +165,7 @@ fn arm_addresses(arm: &str, report_port: Option<u16>) -> Result<(SocketAddr, Soc
     } else {
         format!("{arm}:{ARM_COMMAND_PORT}")
     };
-    let command = with_port
-        .to_socket_addrs()
-        .with_context(|| format!("devices.arm: cannot resolve `{arm}`"))?
-        .next()
-        .ok_or_else(|| anyhow!("devices.arm: `{arm}` resolves to no address"))?;
+    let command = resolve(&with_port)?;
     let report = SocketAddr::new(command.ip(), report_port.unwrap_or(ARM_REPORT_PORT));
     Ok((command, report))
 }
@@ -163,7 +174,31 @@ fn arm_addresses(arm: &str, report_port: Option<u16>) -> Result<(SocketAddr, Soc
 pub fn load_setup(path: &Path) -> Result<PourSetup> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let file: File = toml::from_str(&text).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    parse_setup(path, &text, arm_addresses)
+}
+
+/// [`load_setup`] on the file's text, without the network: `devices.arm` must be an IP
+/// address (with or without a port), never a host name to resolve, so that checking a file
+/// (the fuzz target, tests) does no DNS lookup. `path` names the file in errors and is where
+/// relative paths are taken from.
+pub fn parse_setup_offline(path: &Path, text: &str) -> Result<PourSetup> {
+    parse_setup(path, text, |arm, report_port| {
+        arm_addresses_with(arm, report_port, |with_port| {
+            with_port
+                .parse::<SocketAddr>()
+                .with_context(|| format!("devices.arm: `{arm}` is not an IP address"))
+        })
+    })
+}
+
+/// The checks of [`load_setup`]; `resolve` turns `devices.arm` and `devices.arm_report_port`
+/// into the command and report addresses.
+fn parse_setup(
+    path: &Path,
+    text: &str,
+    resolve: impl FnOnce(&str, Option<u16>) -> Result<(SocketAddr, SocketAddr)>,
+) -> Result<PourSetup> {
+    let file: File = toml::from_str(text).map_err(|e| anyhow!("{}: {e}", path.display()))?;
     file.control
         .validate()
         .map_err(|e| anyhow!("{}: {e}", path.display()))?;
@@ -191,8 +226,8 @@ pub fn load_setup(path: &Path) -> Result<PourSetup> {
         }
     };
     let d = &file.devices;
-    let (command, report) = arm_addresses(&d.arm, d.arm_report_port)
-        .with_context(|| format!("in {}", path.display()))?;
+    let (command, report) =
+        resolve(&d.arm, d.arm_report_port).with_context(|| format!("in {}", path.display()))?;
     let mut arm = ArmLinkConfig::new(command, report);
     if let Some(ms) = d.arm_io_timeout_ms {
         if !(1..=MAX_ARM_IO_TIMEOUT_MS).contains(&ms) {
