@@ -52,6 +52,9 @@
 
 use std::net::{IpAddr, Ipv4Addr};
 use std::path::PathBuf;
+use std::time::Duration;
+
+use super::link::DelaySchedule;
 
 use serde::{Deserialize, Serialize};
 
@@ -298,6 +301,20 @@ impl Default for ArmFaults {
             drop_after_s: None,
             drop_count: 1,
             stop_after_motion_s: None,
+        }
+    }
+}
+
+impl ArmFaults {
+    /// How the simulated arm holds back its command replies. Never panics for faults that
+    /// [`RigConfig::validate`] accepts (every duration within [`MAX_FAULT_MS`]).
+    pub fn reply_schedule(&self) -> DelaySchedule {
+        DelaySchedule {
+            fixed: Duration::from_secs_f64(self.reply_delay_ms * 1e-3),
+            jitter: Duration::from_secs_f64(self.reply_jitter_ms * 1e-3),
+            stall_p: self.stall_p,
+            stall: Duration::from_secs_f64(self.stall_ms * 1e-3),
+            stall_from_s: self.stall_from_s,
         }
     }
 }

@@ -202,6 +202,18 @@ fn private_link_dir() -> PathBuf {
     std::env::temp_dir().join(format!("robocap-rig.{}.{n}", std::process::id()))
 }
 
+/// The simulated world a rig with these settings starts with (container, substance, fill,
+/// wrist at rest): what [`Rig::start`] builds first, so that a config can be checked without
+/// starting devices and servers.
+pub fn initial_world(s: &WorldSettings) -> Result<World, RigError> {
+    let mut world =
+        World::try_new(world_config(s)?).map_err(|e| RigError::Config(format!("world: {e}")))?;
+    if let Some(deg) = s.initial_wrist_deg {
+        plant::tilt_at_rest(&mut world, deg.to_radians());
+    }
+    Ok(world)
+}
+
 fn world_config(s: &WorldSettings) -> Result<WorldConfig, RigError> {
     let mut cfg = WorldConfig::default();
     if let Some(c) = &s.container {
@@ -301,11 +313,7 @@ impl Rig {
     /// Starts the world, the devices and the servers (see the module docs).
     pub fn start(cfg: RigConfig) -> Result<RigHandle, RigError> {
         cfg.validate()?;
-        let mut world = World::try_new(world_config(&cfg.world)?)
-            .map_err(|e| RigError::Config(format!("world: {e}")))?;
-        if let Some(deg) = cfg.world.initial_wrist_deg {
-            plant::tilt_at_rest(&mut world, deg.to_radians());
-        }
+        let world = initial_world(&cfg.world)?;
 
         let (link_dir, remove_link_dir) = match &cfg.link_dir {
             Some(d) => (d.clone(), false),

@@ -28,7 +28,7 @@ use crate::rng::Rng;
 use super::arm::{status, GripperSense, REPORT_POSE, VERSION};
 use super::clock::RigClock;
 use super::config::ArmFaults;
-use super::link::{Cutoff, Delay, DelaySchedule, Link, LinkStats, TcpLink, Tracer};
+use super::link::{Cutoff, Delay, Link, LinkStats, TcpLink, Tracer};
 use super::Shared;
 
 /// What every connection thread needs.
@@ -129,13 +129,7 @@ fn command_conn(stream: TcpStream, n: u64, ctx: Arc<ServerCtx>) {
     })();
     let Ok(writer) = setup else { return };
     let a = &ctx.faults;
-    let schedule = DelaySchedule {
-        fixed: Duration::from_secs_f64(a.reply_delay_ms * 1e-3),
-        jitter: Duration::from_secs_f64(a.reply_jitter_ms * 1e-3),
-        stall_p: a.stall_p,
-        stall: Duration::from_secs_f64(a.stall_ms * 1e-3),
-        stall_from_s: a.stall_from_s,
-    };
+    let schedule = a.reply_schedule();
     let stats = &ctx.command_stats;
     let mut link = Tracer::new(
         Cutoff::new(
