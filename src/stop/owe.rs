@@ -480,7 +480,13 @@ impl OweCalibration {
             path: path.to_owned(),
             source,
         })?;
-        let cal: OweCalibration = toml::from_str(&text).map_err(|e| OweError::Parse {
+        OweCalibration::parse(path, &text)
+    }
+
+    /// Parses and checks a calibration file's text (`path` names it in errors): what
+    /// [`OweCalibration::load`] does once the file is read.
+    pub fn parse(path: &Path, text: &str) -> Result<OweCalibration, OweError> {
+        let cal: OweCalibration = toml::from_str(text).map_err(|e| OweError::Parse {
             path: path.to_owned(),
             message: e.to_string(),
         })?;
