@@ -73,6 +73,9 @@ pub const FN_READ_HOLDING: u8 = 0x03;
 pub const FN_WRITE_MULTIPLE: u8 = 0x10;
 /// Most registers one request may read or write (Modbus limit for 0x10).
 pub const MAX_REGISTERS: u16 = 123;
+/// Most data bytes of a read-holding-registers response: 125 registers, the Modbus limit for
+/// 0x03. The parser refuses more, as the emitter does (a response it reads, it can write).
+pub const MAX_READ_BYTES: usize = 2 * 125;
 
 /// Modbus CRC16: reflected polynomial 0xA001, initial value 0xFFFF. On the wire the low byte
 /// comes first (`crc16(..).to_le_bytes()`).
@@ -351,7 +354,8 @@ impl<'a> RtuResponse<'a> {
         match function {
             FN_READ_HOLDING => {
                 let bytes = usize::from(pdu[2]);
-                if bytes == 0 || bytes % 2 != 0 || pdu.len() != 3 + bytes {
+                if bytes == 0 || bytes % 2 != 0 || bytes > MAX_READ_BYTES || pdu.len() != 3 + bytes
+                {
                     return Err(RtuError::Inconsistent);
                 }
                 Ok(RtuResponse::ReadHolding {
@@ -393,7 +397,7 @@ impl<'a> RtuResponse<'a> {
         room(buf, need)?;
         match *self {
             RtuResponse::ReadHolding { slave, values } => {
-                if values.is_empty() || values.len() % 2 != 0 || values.len() > 2 * 125 {
+                if values.is_empty() || values.len() % 2 != 0 || values.len() > MAX_READ_BYTES {
                     return Err(RtuError::Inconsistent);
                 }
                 buf[0] = slave;
