@@ -19,7 +19,7 @@ use robocap::proto::scale::{emit_and, emit_hx711, emit_hx711_banner, emit_ohaus,
 use robocap::proto::teensy::text::TextSample;
 use robocap::proto::teensy::{TeensyFrame, PERIOD_US};
 use robocap::proto::xarm::frame::HEARTBEAT;
-use robocap::proto::xarm::modbus::{RtuRequest, RtuResponse};
+use robocap::proto::xarm::modbus::{RtuError, RtuRequest, RtuResponse};
 use robocap::proto::xarm::{Header, RealReport, Reply, ReplyBody, Request, Status};
 use robocap::pwp::{PwpCard, PwpModel};
 use robocap::rig::teensy::{TeensyClock, TeensyDevice};
@@ -71,6 +71,16 @@ fn trim_bookkeeping(card: &mut Value) {
     }
 }
 
+/// A residual-MLP card (PWP, BC) with its network shrunk to 3 wide, 1 block, a 2-d embedding:
+/// the same inputs and outputs, a weight file of a few kilobytes.
+fn tiny_mlp_card(mut card: Value) -> Value {
+    trim_bookkeeping(&mut card);
+    card["architecture"]["hidden"] = 3.into();
+    card["architecture"]["blocks"] = 1.into();
+    card["architecture"]["embedding"]["dim"] = 2.into();
+    card
+}
+
 fn read_card(root: &Path, rel: &str) -> Result<Value> {
     let text = std::fs::read_to_string(root.join(rel)).with_context(|| rel.to_owned())?;
     Ok(serde_json::from_str(&text)?)
@@ -92,14 +102,10 @@ fn model_cards(root: &Path, out: &mut Corpus) -> Result<()> {
         ("pwp", "models/pwp.json"),
         ("pwp-cv0", "models/pwp-cv/fold-0.json"),
     ] {
-        let Ok(mut card) = read_card(root, rel) else {
+        let Ok(card) = read_card(root, rel) else {
             continue;
         };
-        trim_bookkeeping(&mut card);
-        card["architecture"]["hidden"] = 3.into();
-        card["architecture"]["blocks"] = 1.into();
-        card["architecture"]["embedding"]["dim"] = 2.into();
-        let card: PwpCard = serde_json::from_value(card)?;
+        let card: PwpCard = serde_json::from_value(tiny_mlp_card(card))?;
         let model = PwpModel {
             mlp: ResidualMlp::init(card.architecture, &mut rng),
             card,
@@ -107,12 +113,7 @@ fn model_cards(root: &Path, out: &mut Corpus) -> Result<()> {
         let input = saved(tmp.path(), |p| Ok(model.save(p)?))?;
         out.put("model_card", name, &input)?;
     }
-    let mut card = read_card(root, "models/bc.json")?;
-    trim_bookkeeping(&mut card);
-    card["architecture"]["hidden"] = 3.into();
-    card["architecture"]["blocks"] = 1.into();
-    card["architecture"]["embedding"]["dim"] = 2.into();
-    let card: BcCard = serde_json::from_value(card)?;
+    let card: BcCard = serde_json::from_value(tiny_mlp_card(read_card(root, "models/bc.json")?))?;
     let model = BcModel {
         mlp: ResidualMlp::init(card.architecture, &mut rng),
         card,
@@ -447,43 +448,58 @@ fn xarm(out: &mut Corpus) -> Result<()> {
     out.put("xarm_report", "real-and-ft", &reports)?;
 
     let values = [0x00u8, 0x01, 0x01, 0xF4];
-    let rtus: [(&str, Vec<u8>); 4] = [
-        ("read-request", {
-            let r = RtuRequest::ReadHolding {
-                slave: 8,
-                addr: 0x0702,
-                count: 2,
-            };
-            let n = r.emit_adu(&mut buf)?;
-            buf[..n].to_vec()
-        }),
-        ("write-request", {
-            let r = RtuRequest::WriteMultiple {
-                slave: 8,
-                addr: 0x0700,
-                values: &values,
-            };
-            let n = r.emit_adu(&mut buf)?;
-            buf[..n].to_vec()
-        }),
-        ("read-response", {
-            let r = RtuResponse::ReadHolding {
-                slave: 8,
-                values: &values,
-            };
-            let n = r.emit_adu(&mut buf)?;
-            buf[..n].to_vec()
-        }),
-        ("exception", {
-            let r = RtuResponse::Exception {
-                slave: 8,
-                function: 0x10,
-                code: 2,
-            };
-            let n = r.emit(&mut buf)?;
-            buf[..n].to_vec()
-        }),
+    // Each frame as a closure writing it into a buffer (ADU with CRC, or a bare PDU).
+    type Emit<'a> = Box<dyn Fn(&mut [u8]) -> Result<usize, RtuError> + 'a>;
+    let frames: [(&str, Emit); 4] = [
+        (
+            "read-request",
+            Box::new(|b| {
+                RtuRequest::ReadHolding {
+                    slave: 8,
+                    addr: 0x0702,
+                    count: 2,
+                }
+                .emit_adu(b)
+            }),
+        ),
+        (
+            "write-request",
+            Box::new(|b| {
+                RtuRequest::WriteMultiple {
+                    slave: 8,
+                    addr: 0x0700,
+                    values: &values,
+                }
+                .emit_adu(b)
+            }),
+        ),
+        (
+            "read-response",
+            Box::new(|b| {
+                RtuResponse::ReadHolding {
+                    slave: 8,
+                    values: &values,
+                }
+                .emit_adu(b)
+            }),
+        ),
+        (
+            "exception",
+            Box::new(|b| {
+                RtuResponse::Exception {
+                    slave: 8,
+                    function: 0x10,
+                    code: 2,
+                }
+                .emit(b)
+            }),
+        ),
     ];
+    let mut rtus = Vec::new();
+    for (name, emit) in frames {
+        let n = emit(&mut buf)?;
+        rtus.push((name, buf[..n].to_vec()));
+    }
     for (name, bytes) in rtus {
         out.put("modbus", name, &bytes)?;
     }

@@ -42,7 +42,8 @@ fi
 build_flags=(-a -s none)
 nice -n 10 cargo +nightly fuzz build "${build_flags[@]}"
 
-printf '%-16s %12s %9s %9s %8s  %s\n' target executions wall_s exec/s corpus date
+# wall_s includes the (incremental) build of the run; fuzz_s and exec/s are libFuzzer's own.
+printf '%-16s %12s %8s %8s %9s %8s  %s\n' target executions wall_s fuzz_s exec/s corpus date
 status=0
 for t in "${targets[@]}"; do
   mkdir -p "work/$t" "corpus/$t"
@@ -57,10 +58,12 @@ for t in "${targets[@]}"; do
     status=1
   fi
   end=$(date +%s.%N)
-  execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' || echo 0)
+  execs=$(grep -ao 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' || echo 0)
+  rate=$(grep -ao 'stat::average_exec_per_sec: *[0-9]*' "$log" | grep -o '[0-9]*$' || echo 0)
+  fuzz_s=$(grep -ao 'Done [0-9]* runs in [0-9]* second' "$log" | grep -o 'in [0-9]*' | grep -o '[0-9]*' || echo -)
   wall=$(echo "$end - $start" | bc)
-  rate=$(echo "scale=0; $execs / $wall" | bc)
   files=$(find "work/$t" -type f | wc -l)
-  printf '%-16s %12s %9.0f %9s %8s  %s\n' "$t" "$execs" "$wall" "$rate" "$files" "$(date -u +%F)"
+  printf '%-16s %12s %8.0f %8s %9s %8s  %s\n' "$t" "$execs" "$wall" "$fuzz_s" "$rate" "$files" \
+    "$(date -u +%F)"
 done
 exit "$status"

@@ -16,7 +16,7 @@ use robocap::bc::BcModel;
 use robocap::classify::model::ClassifierModel;
 use robocap::classify::predictor::ClassifierPredictor;
 use robocap::dataset::ELECTRODES;
-use robocap::pwp::{PwpModel, PwpPredictor};
+use robocap::pwp::{ModelError, PwpModel, PwpPredictor};
 use robocap::stop::{bc_controller, owe_controller};
 use robocap_controller::{ControlConfig, StopPlan};
 use std::path::Path;
@@ -24,13 +24,26 @@ use std::path::Path;
 /// Most samples of a closing the target feeds a classifier (a card may ask for more).
 const MAX_CLOSING: usize = 4_096;
 
+/// The model `load` reads from `card` and `weights`, if it accepts them; then its card, written
+/// back as the trainer writes it (`card_of`), must be accepted again with the same weights.
+fn accepted<M, C: serde::Serialize>(
+    card: &str,
+    load: impl Fn(&str) -> Result<M, ModelError>,
+    card_of: impl Fn(&M) -> &C,
+) -> Option<M> {
+    let model = load(card).ok()?;
+    let json = serde_json::to_string_pretty(card_of(&model)).expect("a card serializes");
+    if let Err(e) = load(&json) {
+        panic!("the card written back is refused: {e}\n{json}");
+    }
+    Some(model)
+}
+
 fn pwp(path: &Path, card: &str, weights: &[u8]) {
-    let Ok(model) = PwpModel::from_bytes(path, card, weights) else {
+    let load = |c: &str| PwpModel::from_bytes(path, c, weights);
+    let Some(model) = accepted(card, load, |m| &m.card) else {
         return;
     };
-    let json = serde_json::to_string_pretty(&model.card).expect("a card serializes");
-    PwpModel::from_bytes(path, &json, weights)
-        .unwrap_or_else(|e| panic!("the card written back is refused: {e}\n{json}"));
     let Some(row) = model
         .card
         .substances
@@ -53,24 +66,20 @@ fn pwp(path: &Path, card: &str, weights: &[u8]) {
 }
 
 fn bc(path: &Path, card: &str, weights: &[u8]) {
-    let Ok(model) = BcModel::from_bytes(path, card, weights) else {
+    let load = |c: &str| BcModel::from_bytes(path, c, weights);
+    let Some(model) = accepted(card, load, |m| &m.card) else {
         return;
     };
-    let json = serde_json::to_string_pretty(&model.card).expect("a card serializes");
-    BcModel::from_bytes(path, &json, weights)
-        .unwrap_or_else(|e| panic!("the card written back is refused: {e}\n{json}"));
     if let Some(substance) = model.card.substances.first() {
         let _ = bc_controller(&model, substance, 100.0, ControlConfig::default());
     }
 }
 
 fn classifier(path: &Path, card: &str, weights: &[u8]) {
-    let Ok(model) = ClassifierModel::from_bytes(path, card, weights) else {
+    let load = |c: &str| ClassifierModel::from_bytes(path, c, weights);
+    let Some(model) = accepted(card, load, |m| &m.card) else {
         return;
     };
-    let json = serde_json::to_string_pretty(&model.card).expect("a card serializes");
-    ClassifierModel::from_bytes(path, &json, weights)
-        .unwrap_or_else(|e| panic!("the card written back is refused: {e}\n{json}"));
     let mut predictor = ClassifierPredictor::new(model);
     if predictor.samples() <= MAX_CLOSING {
         let closing = vec![[500.0; ELECTRODES]; predictor.samples()];
