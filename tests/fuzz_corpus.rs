@@ -26,7 +26,7 @@ fn inputs(kind: &str, target: &str) -> Vec<PathBuf> {
 }
 
 /// Runs `check` on every file, naming the file that fails.
-fn replay(target: &str, check: fn(&[u8]), files: &[PathBuf]) {
+fn replay(target: &str, check: properties::Check, files: &[PathBuf]) {
     for file in files {
         let data = std::fs::read(file).unwrap();
         let result = std::panic::catch_unwind(|| check(&data));

@@ -21,9 +21,12 @@ pub mod teensy_text;
 pub mod xarm_command;
 pub mod xarm_report;
 
+/// A target's property: panics when `data` breaks it.
+pub type Check = fn(data: &[u8]);
+
 /// Every target by name (its folder under `fuzz/corpus/` and `fuzz/reproducers/`, and its
 /// binary under `fuzz/fuzz_targets/`) with its property.
-pub const TARGETS: &[(&str, fn(&[u8]))] = &[
+pub const TARGETS: &[(&str, Check)] = &[
     ("dataset_trial", dataset_trial::check),
     ("model_card", model_card::check),
     ("modbus", modbus::check),
