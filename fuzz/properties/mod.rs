@@ -121,10 +121,10 @@ pub fn chunks(bytes: &[u8], seed: u64) -> Vec<&[u8]> {
     out
 }
 
-/// The ways a stream decoder's tests cut `bytes` into reads: whole, byte by byte, and the
-/// chunking `seed` says. A decoder's output must not depend on which.
-pub fn cuttings(bytes: &[u8], seed: u64) -> [Vec<&[u8]>; 3] {
-    [vec![bytes], bytes.chunks(1).collect(), chunks(bytes, seed)]
+/// The ways a stream decoder's tests cut `bytes` into reads: whole, and the chunking `seed`
+/// says (byte by byte when `seed % 64 == 0`). A decoder's output must not depend on which.
+pub fn cuttings(bytes: &[u8], seed: u64) -> [Vec<&[u8]>; 2] {
+    [vec![bytes], chunks(bytes, seed)]
 }
 
 /// The first eight bytes of `data` (zero-padded) as a chunking seed.

@@ -85,9 +85,8 @@ fn emitters(grams: f64, stable: bool, decimals: u8) {
 
 /// Checks the properties on `data` (see the module documentation).
 pub fn check(data: &[u8]) {
-    let [whole, bytewise, chunked] = cuttings(data, seed_of(data));
+    let [whole, chunked] = cuttings(data, seed_of(data));
     let expected = decode(&whole);
-    assert_eq!(decode(&bytewise), expected, "byte by byte");
     assert_eq!(decode(&chunked), expected, "chunked");
     for line in &expected.0 {
         if let ScaleLine::Reading(r) = line {

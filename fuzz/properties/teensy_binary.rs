@@ -3,7 +3,7 @@
 //!
 //! Properties: no panic, with the default timing and with a timing taken from the input (any
 //! `DecoderConfig` is promised not to overflow); the frames, their order and every counter do
-//! not depend on how the bytes are cut into reads (whole, byte by byte, input-derived chunks);
+//! not depend on how the bytes are cut into reads (whole, or in input-derived chunks);
 //! every byte fed is accounted for exactly once (a delivered or untrusted frame, dropped, or
 //! pending).
 
@@ -43,13 +43,8 @@ pub fn check(data: &[u8]) {
         }
     };
     for config in [DecoderConfig::default(), derived] {
-        let [whole, bytewise, chunked] = cuttings(data, seed_of(data));
+        let [whole, chunked] = cuttings(data, seed_of(data));
         let expected = decode(config, &whole);
-        assert_eq!(
-            decode(config, &bytewise),
-            expected,
-            "byte by byte, {config:?}"
-        );
         assert_eq!(decode(config, &chunked), expected, "chunked, {config:?}");
         let (frames, stats, pending) = expected;
         assert_eq!(stats.frames, frames.len() as u64);

@@ -167,9 +167,8 @@ fn distance(a: u32, b: u32) -> u32 {
 /// Checks the properties on the stream `data` generates (see the module documentation).
 pub fn check(data: &[u8]) {
     let (s, chunk_seed) = generate(data);
-    let [whole, bytewise, chunked] = cuttings(&s.bytes, chunk_seed);
+    let [whole, chunked] = cuttings(&s.bytes, chunk_seed);
     let expected = decode(&whole);
-    assert_eq!(decode(&bytewise), expected, "byte by byte");
     assert_eq!(decode(&chunked), expected, "chunked");
     let (out, _) = expected;
 

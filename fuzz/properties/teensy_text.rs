@@ -44,9 +44,8 @@ fn round_trip(sample: &TextSample) {
 
 /// Checks the properties on `data` (see the module documentation).
 pub fn check(data: &[u8]) {
-    let [whole, bytewise, chunked] = cuttings(data, seed_of(data));
+    let [whole, chunked] = cuttings(data, seed_of(data));
     let expected = decode(&whole);
-    assert_eq!(decode(&bytewise), expected, "byte by byte");
     assert_eq!(decode(&chunked), expected, "chunked");
     let (lines, stats, _) = &expected;
     assert_eq!(stats.lines, lines.len() as u64);

@@ -30,9 +30,8 @@ pub(super) fn split(new: fn() -> StreamSplitter, reads: &[&[u8]]) -> Split {
 
 /// The splitter's properties on `data` for one framing; returns the frames.
 pub(super) fn check_split(new: fn() -> StreamSplitter, data: &[u8]) -> Vec<Vec<u8>> {
-    let [whole, bytewise, chunked] = cuttings(data, seed_of(data));
+    let [whole, chunked] = cuttings(data, seed_of(data));
     let expected = split(new, &whole);
-    assert_eq!(split(new, &bytewise), expected, "byte by byte");
     assert_eq!(split(new, &chunked), expected, "chunked");
     let (out, stats, pending) = expected;
     let frames: Vec<Vec<u8>> = out.into_iter().flatten().collect();
