@@ -50,10 +50,19 @@ for t in "${targets[@]}"; do
   seeds=("work/$t" "corpus/$t")
   [ -d "reproducers/$t" ] && seeds+=("reproducers/$t")
   log="work/$t.log"
+  # Inputs no longer than the structure they exercise (a stream decoder's state fits in 64
+  # bytes, a Modbus frame in 256): short inputs run many times faster for the same coverage.
+  case "$t" in
+    modbus | teensy_grid) max_len=512 ;;
+    teensy_binary | teensy_text | scale_lines | xarm_report) max_len=1024 ;;
+    xarm_command) max_len=2048 ;;
+    robocap_toml | rig_config | owe_calibration) max_len=4096 ;;
+    *) max_len=16384 ;;
+  esac
   start=$(date +%s.%N)
   if ! nice -n 10 cargo +nightly fuzz run "${build_flags[@]}" "$t" "${seeds[@]}" -- \
       -runs="$runs" -max_total_time="$max_time" -timeout=10 -rss_limit_mb=2048 \
-      -max_len=65536 -print_final_stats=1 >"$log" 2>&1; then
+      -max_len="$max_len" -print_final_stats=1 >"$log" 2>&1; then
     echo "$t: FAILED (see fuzz/$log and fuzz/artifacts/$t/)" >&2
     status=1
   fi
