@@ -524,12 +524,18 @@ pub fn emit_hx711_banner(buf: &mut [u8]) -> Result<usize, EmitError> {
 }
 
 /// `grams` rounded to `decimals`, with negative zero made positive (balances print `+0`).
+/// A finite mass whose scaling overflows (`-1e307` to 2 decimals) is out of range too: it
+/// would round to an infinity, which the fixed-width fields print as `inf` (a line the parser
+/// rightly refuses).
 fn rounded(grams: f64, decimals: u8) -> Result<f64, EmitError> {
     if !grams.is_finite() || decimals > 6 {
         return Err(EmitError::OutOfRange);
     }
     let scale = 10f64.powi(i32::from(decimals));
     let v = (grams * scale).round() / scale;
+    if !v.is_finite() {
+        return Err(EmitError::OutOfRange);
+    }
     Ok(if v == 0.0 { 0.0 } else { v })
 }
 
