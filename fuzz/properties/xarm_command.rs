@@ -46,7 +46,8 @@ pub(super) fn check_split(new: fn() -> StreamSplitter, data: &[u8]) -> Vec<Vec<u
 
 fn requests_and_replies(frame: &[u8]) {
     let f = Frame::new_unchecked(frame);
-    let mut buf = vec![0u8; 1 << 17];
+    // Room for the frame itself, or a version reply (NUL-padded to 40 bytes) if longer.
+    let mut buf = vec![0u8; frame.len().max(64)];
     if let Ok(req) = Request::parse(&f) {
         let total = f.total_len();
         let n = req
