@@ -2,10 +2,10 @@
 //! on its 10 ms grid (stamps jittered by at most [`JITTER_US`], optionally starting within a
 //! few seconds of the 32-bit `micros()` wrap, counts realistic or `0xFF`-rich) with lost
 //! frames, damaged frames and bursts of garbage between them. The structure (what comes
-//! where, how long, how `0xFF`-rich) comes from the input bytes; the garbage bytes themselves
-//! come from a generator seeded by the input, as line noise would, so that the fuzzer explores
-//! shapes of damage rather than hand-crafting perfect counterfeit frames (which no decoder can
-//! tell from real ones).
+//! where, how long up to 40 bytes between two frames, how `0xFF`-rich up to half) comes from
+//! the input bytes; the garbage bytes themselves come from a generator seeded by the input, as
+//! line noise would, so that the fuzzer explores shapes of damage rather than hand-crafting
+//! perfect counterfeit frames (which no decoder can tell from real ones).
 //!
 //! Properties, for `TeensyDecoder` with the default timing:
 //! * the frames and counters do not depend on how the stream is cut into reads;
@@ -25,6 +25,12 @@ use robocap::proto::teensy::{
 pub const JITTER_US: u32 = 200;
 /// Most frames one input generates (keeps an execution short).
 const MAX_FRAMES: usize = 1_500;
+/// Most bytes of garbage between two frames. Longer `0xFF`-rich garbage can hold three
+/// counterfeit frames in step (headers 17 bytes apart, stamps one period apart), which the
+/// decoder accepts as a new time base by its rules, as any framing without a checksum must:
+/// the property would measure only that. 40 bytes is the longest burst of the decoder's own
+/// tests (`tests/proto_teensy.rs`), and fewer than the 51 of three frames.
+const MAX_GAP: usize = 40;
 /// Frames of a clean run after which every frame must be delivered.
 const RECOVERY_FRAMES: usize = 4;
 
@@ -99,10 +105,13 @@ fn generate(data: &[u8]) -> (Stream, u64) {
             .extend_from_slice(&b[1 + g.below(FRAME_LEN as u64 - 1) as usize..]);
         s.pieces.push(Piece::Garbage);
     }
+    // Garbage bytes since the last frame sent (whole or damaged).
+    let mut gap = s.bytes.len();
     while !input.is_empty() && s.frames.len() < MAX_FRAMES {
         let op = input.u8();
         match op % 8 {
             0..=3 => {
+                gap = 0;
                 let f = next_frame(&mut g, &mut s.frames);
                 s.bytes.extend_from_slice(&f.to_bytes());
                 s.pieces.push(Piece::Intact(s.frames.len() - 1));
@@ -112,8 +121,10 @@ fn generate(data: &[u8]) -> (Stream, u64) {
                 next_frame(&mut g, &mut s.frames);
             }
             5 => {
-                let len = 1 + usize::from(input.u8() % 48);
-                let ff_share = u64::from(input.u8());
+                // A burst: at most MAX_GAP bytes between two frames, at most half of them 0xFF.
+                let len = (1 + usize::from(input.u8() % 48)).min(MAX_GAP - gap);
+                let ff_share = u64::from(input.u8() / 2);
+                gap += len;
                 for _ in 0..len {
                     let b = if g.below(256) < ff_share {
                         0xFF
@@ -125,6 +136,7 @@ fn generate(data: &[u8]) -> (Stream, u64) {
                 s.pieces.push(Piece::Garbage);
             }
             6 => {
+                gap = 0;
                 let mut b = next_frame(&mut g, &mut s.frames).to_bytes().to_vec();
                 let at = usize::from(input.u8()) % FRAME_LEN;
                 match input.u8() % 3 {
@@ -139,7 +151,11 @@ fn generate(data: &[u8]) -> (Stream, u64) {
                 s.pieces.push(Piece::Damaged);
             }
             _ => {
-                for _ in 0..input.u8() % 64 {
+                let n = input.u8() % 64;
+                if n > 0 {
+                    gap = 0;
+                }
+                for _ in 0..n {
                     let f = next_frame(&mut g, &mut s.frames);
                     s.bytes.extend_from_slice(&f.to_bytes());
                     s.pieces.push(Piece::Intact(s.frames.len() - 1));
