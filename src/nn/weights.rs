@@ -202,8 +202,7 @@ pub fn load_mlp_as(
         path: path.to_owned(),
         error,
     })?;
-    let params = tensors_from_bytes_as(path, &bytes, &spec.tensors(), spec.param_count(), dtype)?;
-    Ok(ResidualMlp::from_params(spec, params))
+    mlp_from_bytes_as(path, &bytes, spec, dtype)
 }
 
 /// Parses safetensors bytes (named `path` in errors) for the architecture `spec`.
@@ -212,8 +211,18 @@ pub fn mlp_from_bytes(
     bytes: &[u8],
     spec: MlpSpec,
 ) -> Result<ResidualMlp, WeightsError> {
+    mlp_from_bytes_as(path, bytes, spec, WeightsDtype::F32)
+}
+
+/// [`mlp_from_bytes`] of a file whose tensors are all `dtype`, widened to f32 (exactly).
+pub fn mlp_from_bytes_as(
+    path: &Path,
+    bytes: &[u8],
+    spec: MlpSpec,
+    dtype: WeightsDtype,
+) -> Result<ResidualMlp, WeightsError> {
     check_spec(path, &spec)?;
-    let params = tensors_from_bytes(path, bytes, &spec.tensors(), spec.param_count())?;
+    let params = tensors_from_bytes_as(path, bytes, &spec.tensors(), spec.param_count(), dtype)?;
     Ok(ResidualMlp::from_params(spec, params))
 }
 
