@@ -153,18 +153,23 @@ fn a_recorded_live_pour_replays_to_the_same_stop() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let model = robocap::pwp::PwpModel::load(&root.join(robocap::rig::VIRTUAL_RIG_MODEL)).unwrap();
     let row = model.card.substance_row("water").unwrap();
-    let plan =
+    let cal =
         robocap::stop::owe::load_for(&root.join(robocap::rig::VIRTUAL_RIG_CALIBRATION), "water")
-            .unwrap()
-            .plan(60.0)
             .unwrap();
+    let plan = cal.plan(60.0).unwrap();
     let cfg = robocap_controller::ControlConfig {
         ready_min_s: cap.t_s[first_read - 1] - cap.t_s[0],
         ..robocap_controller::ControlConfig::default()
     };
-    let controller =
-        robocap::stop::owe_controller(cfg, plan, robocap::pwp::PwpPredictor::new(model, 1), row)
-            .unwrap();
+    // The live pour's rule: with a flow term, the stop weight at the flow of the tick.
+    let controller = robocap::stop::owe_controller_with(
+        cfg,
+        plan,
+        &cal,
+        robocap::pwp::PwpPredictor::new(model, 1),
+        row,
+    )
+    .unwrap();
     robocap_rt::flush_denormals();
     let angle = WristAngle::of(&p.trial, TiltProfile::default());
     assert_eq!(angle.source(), "arm.csv");
