@@ -1,6 +1,9 @@
 //! `robocap pour` and `robocap bench-loop` as a lab runs them: processes on the virtual rig,
 //! their printed summary, the files they leave, and Ctrl-C mid-pour.
 
+mod rig_support;
+
+use rig_support::robocap_toml;
 use robocap::dataset::{Dataset, Trial};
 use robocap::rig::{VIRTUAL_RIG_CALIBRATION, VIRTUAL_RIG_MODEL};
 use std::io::Read;
@@ -207,33 +210,6 @@ fn bench_loop_compares_the_loop_with_its_baseline() {
     assert!(doc["baseline_lateness"]["count"].as_u64().unwrap() > 250);
     assert!(doc["ratio_p999"].as_f64().unwrap().is_finite());
     assert!(out.path().join("bench-loop.png").exists());
-}
-
-/// A robocap.toml in `dir` for the devices of `rig`, the PWP `pwp` and the calibration folder
-/// `calibration`, then `extra` (more sections).
-fn robocap_toml(
-    rig: &robocap::rig::RigHandle,
-    dir: &Path,
-    pwp: &Path,
-    calibration: &Path,
-    extra: &str,
-) -> std::path::PathBuf {
-    let config = dir.join("robocap.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "[devices]\nteensy0 = {:?}\nteensy1 = {:?}\nscale = {:?}\narm = \"{}\"\n\
-             arm_report_port = {}\n[model]\npwp = {pwp:?}\ncalibration = {calibration:?}\n\
-             {extra}",
-            rig.teensy_path(0),
-            rig.teensy_path(1),
-            rig.scale_path(),
-            rig.command_addr(),
-            rig.report_addr().port(),
-        ),
-    )
-    .unwrap();
-    config
 }
 
 #[test]

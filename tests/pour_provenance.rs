@@ -2,6 +2,9 @@
 //! calibration fitted for another PWP, speed, container, fill or controller is refused before
 //! the arm moves, naming what differs; `--override-calibration` pours and records it.
 
+mod rig_support;
+
+use rig_support::robocap_toml;
 use robocap::dataset::Trial;
 use robocap::rig::{Rig, RigConfig, VIRTUAL_RIG_CALIBRATION, VIRTUAL_RIG_MODEL};
 use std::path::{Path, PathBuf};
@@ -124,23 +127,13 @@ fn a_calibration_fitted_for_another_setup_is_refused_naming_the_part_that_differ
 fn an_overridden_check_pours_and_the_trial_records_what_differed() {
     let rig = Rig::start(RigConfig::default()).unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let config = dir.path().join("robocap.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "[rig]\nname = \"bench 2\"\n[devices]\nteensy0 = {:?}\nteensy1 = {:?}\nscale = {:?}\n\
-             arm = \"{}\"\narm_report_port = {}\n[model]\npwp = {:?}\ncalibration = {:?}\n\
-             [control]\nback_deg_s = 25.0\n",
-            rig.teensy_path(0),
-            rig.teensy_path(1),
-            rig.scale_path(),
-            rig.command_addr(),
-            rig.report_addr().port(),
-            root().join(VIRTUAL_RIG_MODEL),
-            root().join(VIRTUAL_RIG_CALIBRATION),
-        ),
-    )
-    .unwrap();
+    let config = robocap_toml(
+        &rig,
+        dir.path(),
+        &root().join(VIRTUAL_RIG_MODEL),
+        &root().join(VIRTUAL_RIG_CALIBRATION),
+        "[rig]\nname = \"bench 2\"\n[control]\nback_deg_s = 25.0\n",
+    );
     let out = dir.path().join("runs");
     let o = pour(
         &config,

@@ -2,6 +2,9 @@
 //! rotate back), on the virtual rig in virtual time and live through a robocap.toml, kept as
 //! trials like the authors' recordings.
 
+mod rig_support;
+
+use rig_support::robocap_toml;
 use robocap::dataset::{ArmPhase, Dataset, Trial};
 use robocap::rig::{Rig, RigConfig, VIRTUAL_RIG_CALIBRATION, VIRTUAL_RIG_MODEL};
 use std::path::Path;
@@ -107,22 +110,13 @@ fn a_live_recording_through_a_robocap_toml_holds_at_the_angle_asked_for() {
     let rig = Rig::start(RigConfig::default()).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let config = dir.path().join("robocap.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "[devices]\nteensy0 = {:?}\nteensy1 = {:?}\nscale = {:?}\narm = \"{}\"\n\
-             arm_report_port = {}\n[model]\npwp = {:?}\ncalibration = {:?}\n",
-            rig.teensy_path(0),
-            rig.teensy_path(1),
-            rig.scale_path(),
-            rig.command_addr(),
-            rig.report_addr().port(),
-            root.join(VIRTUAL_RIG_MODEL),
-            root.join(VIRTUAL_RIG_CALIBRATION),
-        ),
-    )
-    .unwrap();
+    let config = robocap_toml(
+        &rig,
+        dir.path(),
+        &root.join(VIRTUAL_RIG_MODEL),
+        &root.join(VIRTUAL_RIG_CALIBRATION),
+        "",
+    );
     let out = dir.path().join("water");
     let config = config.to_string_lossy().into_owned();
     let stdout = robocap(

@@ -18,6 +18,33 @@ use robocap::proto::xarm::report::{RealReport, RealReportView};
 use robocap::rig::{Rig, RigConfig, RigHandle};
 use serialport::SerialPort;
 
+/// A robocap.toml in `dir` for the devices of `rig`, the PWP `pwp` and the calibration folder
+/// `calibration`, then `extra` (more sections, or keys of `[model]`).
+pub fn robocap_toml(
+    rig: &RigHandle,
+    dir: &Path,
+    pwp: &Path,
+    calibration: &Path,
+    extra: &str,
+) -> std::path::PathBuf {
+    let config = dir.join("robocap.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[devices]\nteensy0 = {:?}\nteensy1 = {:?}\nscale = {:?}\narm = \"{}\"\n\
+             arm_report_port = {}\n[model]\npwp = {pwp:?}\ncalibration = {calibration:?}\n\
+             {extra}",
+            rig.teensy_path(0),
+            rig.teensy_path(1),
+            rig.scale_path(),
+            rig.command_addr(),
+            rig.report_addr().port(),
+        ),
+    )
+    .unwrap();
+    config
+}
+
 /// Starts a rig on free ports with a private symlink folder.
 pub fn start(cfg: RigConfig) -> RigHandle {
     Rig::start(cfg).expect("start the rig")
